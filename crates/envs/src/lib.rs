@@ -1,3 +1,77 @@
-//! Simulated systems for the controllers (SPEC section 8).
+//! Simulated systems for the controllers (SPEC section 8), in plain `f64`.
 //!
-//! Scope (filled by issue 6). Nothing is implemented yet.
+//! Every system implements [`Env`], a Gymnasium-style interface: `reset`
+//! with a seed (or `reset_to` a given state), then `step` with an action
+//! until the episode terminates or is truncated. The systems:
+//!
+//! - [`MountainCar`]: Gymnasium's `MountainCarContinuous-v0`, bit for bit
+//!   (SPEC 8.1, with the `f32` rounding of the stored state).
+//! - [`Pendulum`]: Gymnasium's `Pendulum-v1`.
+//! - [`CartPole`]: the PILCO cart-pole swing-up (SPEC 8.2), RK4-integrated.
+//!
+//! [`wrappers`] disturb or reshape any of them: uniform action and
+//! observation noise, a changed initial-state range, action repeat and an
+//! episode length. [`rollout`] and [`random_rollout`] record
+//! [`Trajectory`]s, and [`training_pairs`] turns them into the
+//! `(x~ = [x, u], Delta = x_{t+1} - x_t)` data of the dynamics models.
+//!
+//! ```
+//! use envs::{ActionNoise, Env, EnvError, MountainCar, random_rollout, rollout, training_pairs};
+//!
+//! # fn main() -> Result<(), EnvError> {
+//! // Step by hand: push right from the bottom of the valley.
+//! let mut env = MountainCar::new();
+//! let observation = env.reset(0)?;
+//! assert_eq!(observation.len(), env.obs_dim());
+//! let step = env.step(&[1.0])?;
+//! assert!(step.reward < 0.0 && !step.terminated);
+//!
+//! // A disturbed system: U[-0.1, 0.1] noise on the force.
+//! let mut noisy = ActionNoise::new(MountainCar::new(), 0.1, 42)?;
+//!
+//! // One random trial and one with a bang-bang policy, then model data.
+//! let random = random_rollout(&mut noisy, 50, 1)?;
+//! let mut policy = |obs: &[f64], action: &mut [f64]| {
+//!     action[0] = if obs[1] >= 0.0 { 1.0 } else { -1.0 };
+//! };
+//! let trial = rollout(&mut noisy, &mut policy, 50, 2)?;
+//! let data = training_pairs(&[random, trial])?;
+//! assert_eq!((data.inputs.rows, data.inputs.cols), (100, 3));
+//! assert_eq!(data.targets.cols, 2);
+//!
+//! // Bad input is a typed error, not a panic.
+//! assert!(matches!(env.step(&[f64::NAN]), Err(EnvError::NonFiniteAction { .. })));
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! Dependencies:
+//! - `rand`: the `RngExt::random` draw of uniform `f64`s from the seeded
+//!   generators.
+//! - `rand_xoshiro`: `Xoshiro256PlusPlus`, the portable seeded generator of
+//!   resets, noise and random actions (its stream never changes between
+//!   versions, unlike `StdRng`).
+//! - `serde`: the environment configs (`deny_unknown_fields`) and the
+//!   recorded trajectories and training sets can be read and written.
+//! - `thiserror`: the [`EnvError`] enum.
+
+mod cartpole;
+mod env;
+mod error;
+mod mountain_car;
+pub mod ode;
+mod pendulum;
+mod rollout;
+mod seeding;
+mod training;
+pub mod wrappers;
+
+pub use cartpole::{CartPole, CartPoleConfig, tip_reward};
+pub use env::{Bounds, Env, Step, StepOutcome};
+pub use error::EnvError;
+pub use mountain_car::{MountainCar, MountainCarConfig};
+pub use pendulum::{Pendulum, PendulumConfig, angle_normalize};
+pub use rollout::{Trajectory, random_rollout, rollout};
+pub use seeding::derive_seed;
+pub use training::{Matrix, TrainingSet, training_pairs};
+pub use wrappers::{ActionNoise, ActionRepeat, InitialStateRange, ObservationNoise, TimeLimit};
