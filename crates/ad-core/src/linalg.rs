@@ -1,0 +1,423 @@
+//! Dense kernels shared by the tape ops and by downstream crates: the one
+//! Cholesky jitter policy of the project (SPEC section 2), triangular solves,
+//! symmetrisation and a small LU for determinants.
+//!
+//! These work on plain faer matrices, off the tape.
+
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::cholesky::llt;
+use faer::{Mat, MatMut, MatRef, Par};
+
+use crate::error::{AdError, Result};
+
+/// The jitter ladder tried when a Cholesky factorisation fails (SPEC section 2).
+///
+/// The matrix is first factorised as it is; on failure `factor * mean(diag A)`
+/// is added to the diagonal for each factor of the ladder in turn. If every
+/// rung fails the result is [`AdError::NotPositiveDefinite`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct JitterPolicy {
+    /// Relative jitters, tried in order after the plain factorisation.
+    pub relative: Vec<f64>,
+}
+
+impl Default for JitterPolicy {
+    /// `1e-8, 1e-7, 1e-6, 1e-5, 1e-4` times `mean(diag A)`, as SPEC section 2.
+    fn default() -> Self {
+        Self {
+            relative: vec![1e-8, 1e-7, 1e-6, 1e-5, 1e-4],
+        }
+    }
+}
+
+impl JitterPolicy {
+    /// No jitter at all: a matrix that is not numerically positive definite is
+    /// an error straight away.
+    pub fn strict() -> Self {
+        Self {
+            relative: Vec::new(),
+        }
+    }
+}
+
+/// Reusable scratch memory for faer's low-level kernels.
+#[derive(Default)]
+pub struct Scratch {
+    buf: Option<MemBuffer>,
+    bytes: usize,
+}
+
+impl std::fmt::Debug for Scratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scratch")
+            .field("bytes", &self.bytes)
+            .finish()
+    }
+}
+
+impl Scratch {
+    /// A stack with at least `req` bytes, growing the buffer only when needed.
+    pub fn stack(&mut self, req: StackReq) -> &mut MemStack {
+        let need = req.size_bytes();
+        if self.buf.is_none() || need > self.bytes {
+            self.buf = Some(MemBuffer::new(req));
+            self.bytes = need;
+        }
+        match &mut self.buf {
+            Some(buf) => MemStack::new(buf),
+            None => unreachable!("buffer allocated above"),
+        }
+    }
+}
+
+/// Factorises `a` (square, symmetric; only its lower triangle is read) into
+/// `out = L`, lower triangular with a zero upper triangle, following the
+/// jitter policy. Returns the absolute jitter that was added (0 when none was).
+///
+/// `op` names the caller in the error.
+pub fn cholesky_into(
+    out: &mut Mat<f64>,
+    a: MatRef<'_, f64>,
+    policy: &JitterPolicy,
+    scratch: &mut Scratch,
+    par: Par,
+    op: &'static str,
+) -> Result<f64> {
+    let n = a.nrows();
+    if a.ncols() != n {
+        return Err(AdError::InvalidShape {
+            op,
+            shape: (a.nrows(), a.ncols()),
+            expected: "a square matrix".into(),
+        });
+    }
+    if !all_finite_lower(a) {
+        return Err(AdError::NonFinite {
+            op,
+            what: "the matrix to factorise",
+        });
+    }
+    if out.nrows() != n || out.ncols() != n {
+        *out = Mat::zeros(n, n);
+    }
+    let mean_diag = if n == 0 {
+        0.0
+    } else {
+        (0..n).map(|i| a[(i, i)]).sum::<f64>() / n as f64
+    };
+    let mut jitter = 0.0;
+    let mut rungs = std::iter::once(0.0).chain(policy.relative.iter().copied());
+    let mut first_failure = None;
+    loop {
+        let Some(rel) = rungs.next() else { break };
+        jitter = rel * mean_diag.abs();
+        out.copy_from(a);
+        for i in 0..n {
+            out[(i, i)] += jitter;
+        }
+        let req = llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default());
+        let res = llt::factor::cholesky_in_place(
+            out.as_mut(),
+            Default::default(),
+            par,
+            scratch.stack(req),
+            Default::default(),
+        );
+        match res {
+            Ok(_) => {
+                zero_upper(out.as_mut());
+                return Ok(jitter);
+            }
+            Err(llt::factor::LltError::NonPositivePivot { index }) => {
+                if first_failure.is_none() {
+                    first_failure = Some(index);
+                }
+            }
+        }
+    }
+    let index = first_failure.unwrap_or(0);
+    Err(AdError::NotPositiveDefinite {
+        op,
+        size: n,
+        index,
+        pivot: failing_pivot(a, index, scratch, par),
+        max_jitter: jitter,
+    })
+}
+
+/// The Schur-complement pivot `a_kk - |L_{k,0:k}|^2` at index `k`, where the
+/// leading `k x k` block is known to factorise. Used only to word errors.
+fn failing_pivot(a: MatRef<'_, f64>, k: usize, scratch: &mut Scratch, par: Par) -> f64 {
+    if k >= a.nrows() {
+        return f64::NAN;
+    }
+    let mut lead = a.submatrix(0, 0, k, k).to_owned();
+    let req = llt::factor::cholesky_in_place_scratch::<f64>(k, par, Default::default());
+    if llt::factor::cholesky_in_place(
+        lead.as_mut(),
+        Default::default(),
+        par,
+        scratch.stack(req),
+        Default::default(),
+    )
+    .is_err()
+    {
+        return a[(k, k)];
+    }
+    let mut row = Mat::<f64>::zeros(k, 1);
+    for j in 0..k {
+        row[(j, 0)] = a[(k, j)];
+    }
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(
+        lead.as_ref(),
+        row.as_mut(),
+        par,
+    );
+    let s: f64 = (0..k).map(|j| row[(j, 0)] * row[(j, 0)]).sum();
+    a[(k, k)] - s
+}
+
+fn all_finite_lower(a: MatRef<'_, f64>) -> bool {
+    (0..a.ncols()).all(|j| (j..a.nrows()).all(|i| a[(i, j)].is_finite()))
+}
+
+/// Whether every entry of `a` is finite.
+pub fn all_finite(a: MatRef<'_, f64>) -> bool {
+    (0..a.ncols()).all(|j| (0..a.nrows()).all(|i| a[(i, j)].is_finite()))
+}
+
+/// Sets the strict upper triangle to zero.
+pub fn zero_upper(mut a: MatMut<'_, f64>) {
+    for j in 1..a.ncols() {
+        for i in 0..j.min(a.nrows()) {
+            a[(i, j)] = 0.0;
+        }
+    }
+}
+
+/// Sets the strict lower triangle to zero.
+pub fn zero_lower(mut a: MatMut<'_, f64>) {
+    for j in 0..a.ncols() {
+        for i in (j + 1)..a.nrows() {
+            a[(i, j)] = 0.0;
+        }
+    }
+}
+
+/// Replaces a square `a` by `(a + a^T) / 2`.
+pub fn symmetrize_in_place(mut a: MatMut<'_, f64>) {
+    let n = a.nrows();
+    for j in 0..n {
+        for i in (j + 1)..n {
+            let s = 0.5 * (a[(i, j)] + a[(j, i)]);
+            a[(i, j)] = s;
+            a[(j, i)] = s;
+        }
+    }
+}
+
+/// Solves `L L^T X = B` in place for a lower-triangular Cholesky factor `L`.
+pub fn cholesky_solve_in_place(l: MatRef<'_, f64>, mut b: MatMut<'_, f64>, par: Par) {
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(l, b.as_mut(), par);
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(l.transpose(), b, par);
+}
+
+/// Writes `(L L^T)^-1` into `out` from the Cholesky factor `L`. Used where the
+/// inverse itself is the quantity wanted (the gradient of a log-determinant).
+pub fn cholesky_inverse_into(
+    out: &mut Mat<f64>,
+    l: MatRef<'_, f64>,
+    scratch: &mut Scratch,
+    par: Par,
+) {
+    let n = l.nrows();
+    if out.nrows() != n || out.ncols() != n {
+        *out = Mat::zeros(n, n);
+    }
+    let req = llt::inverse::inverse_scratch::<f64>(n, par);
+    llt::inverse::inverse(out.as_mut(), l, par, scratch.stack(req));
+    // faer writes the lower triangle only.
+    for j in 0..n {
+        for i in (j + 1)..n {
+            out[(j, i)] = out[(i, j)];
+        }
+    }
+}
+
+/// LU factorisation with partial pivoting of a small square matrix, for
+/// determinants and their gradients.
+#[derive(Debug, Clone)]
+pub struct SmallLu {
+    lu: Mat<f64>,
+    perm: Vec<usize>,
+    sign: f64,
+}
+
+impl SmallLu {
+    /// Factorises `a`. A zero pivot is allowed (the determinant is then 0).
+    pub fn new(a: MatRef<'_, f64>) -> Self {
+        let n = a.nrows();
+        let mut lu = a.to_owned();
+        let mut perm: Vec<usize> = (0..n).collect();
+        let mut sign = 1.0;
+        for k in 0..n {
+            let mut p = k;
+            for i in (k + 1)..n {
+                if lu[(i, k)].abs() > lu[(p, k)].abs() {
+                    p = i;
+                }
+            }
+            if p != k {
+                for j in 0..n {
+                    let t = lu[(k, j)];
+                    lu[(k, j)] = lu[(p, j)];
+                    lu[(p, j)] = t;
+                }
+                perm.swap(k, p);
+                sign = -sign;
+            }
+            let piv = lu[(k, k)];
+            if piv == 0.0 {
+                continue;
+            }
+            for i in (k + 1)..n {
+                let f = lu[(i, k)] / piv;
+                lu[(i, k)] = f;
+                for j in (k + 1)..n {
+                    let v = lu[(k, j)];
+                    lu[(i, j)] -= f * v;
+                }
+            }
+        }
+        Self { lu, perm, sign }
+    }
+
+    /// The determinant.
+    pub fn det(&self) -> f64 {
+        (0..self.lu.nrows()).fold(self.sign, |d, i| d * self.lu[(i, i)])
+    }
+
+    /// Solves `A^T X = B` in place (`B` is overwritten by `X`).
+    pub fn solve_transpose_in_place(&self, b: &mut Mat<f64>) -> Result<()> {
+        let n = self.lu.nrows();
+        if (0..n).any(|i| self.lu[(i, i)] == 0.0) {
+            return Err(AdError::Singular { op: "det" });
+        }
+        // A = P^T L U, so A^T = U^T L^T P: solve U^T w = b, L^T v = w, x = P^T v.
+        for c in 0..b.ncols() {
+            for i in 0..n {
+                let mut s = b[(i, c)];
+                for k in 0..i {
+                    s -= self.lu[(k, i)] * b[(k, c)];
+                }
+                b[(i, c)] = s / self.lu[(i, i)];
+            }
+            for i in (0..n).rev() {
+                let mut s = b[(i, c)];
+                for k in (i + 1)..n {
+                    s -= self.lu[(k, i)] * b[(k, c)];
+                }
+                b[(i, c)] = s;
+            }
+            let v: Vec<f64> = (0..n).map(|i| b[(i, c)]).collect();
+            for i in 0..n {
+                b[(self.perm[i], c)] = v[i];
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jitter_rescues_a_singular_psd_matrix() {
+        // Rank one: needs jitter.
+        let a = Mat::from_fn(3, 3, |_, _| 1.0);
+        let mut l = Mat::zeros(0, 0);
+        let mut s = Scratch::default();
+        let j = cholesky_into(
+            &mut l,
+            a.as_ref(),
+            &JitterPolicy::default(),
+            &mut s,
+            Par::Seq,
+            "t",
+        )
+        .unwrap();
+        assert!(j > 0.0 && j <= 1e-4);
+        let err = cholesky_into(
+            &mut l,
+            a.as_ref(),
+            &JitterPolicy::strict(),
+            &mut s,
+            Par::Seq,
+            "t",
+        );
+        assert!(matches!(err, Err(AdError::NotPositiveDefinite { .. })));
+    }
+
+    #[test]
+    fn indefinite_matrix_reports_its_pivot() {
+        let a = faer::mat![[1.0, 2.0], [2.0, 1.0]];
+        let mut l = Mat::zeros(0, 0);
+        let mut s = Scratch::default();
+        let err = cholesky_into(
+            &mut l,
+            a.as_ref(),
+            &JitterPolicy::default(),
+            &mut s,
+            Par::Seq,
+            "t",
+        )
+        .unwrap_err();
+        match err {
+            AdError::NotPositiveDefinite {
+                index,
+                pivot,
+                max_jitter,
+                ..
+            } => {
+                assert_eq!(index, 1);
+                assert!((pivot + 3.0).abs() < 1e-12);
+                assert!((max_jitter - 1e-4).abs() < 1e-18);
+            }
+            e => panic!("unexpected {e}"),
+        }
+    }
+
+    #[test]
+    fn nan_is_an_error_not_a_factor() {
+        let a = faer::mat![[1.0, f64::NAN], [f64::NAN, 1.0]];
+        let mut l = Mat::zeros(0, 0);
+        let mut s = Scratch::default();
+        let err = cholesky_into(
+            &mut l,
+            a.as_ref(),
+            &JitterPolicy::default(),
+            &mut s,
+            Par::Seq,
+            "t",
+        );
+        assert!(matches!(err, Err(AdError::NonFinite { .. })));
+    }
+
+    #[test]
+    fn small_lu_determinant_and_transpose_solve() {
+        let a = faer::mat![[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]];
+        let lu = SmallLu::new(a.as_ref());
+        // det = 0*(1) - 2*(1 - 0) + 1*(0 - 3) = -5
+        assert!((lu.det() + 5.0).abs() < 1e-12);
+        let mut b = Mat::<f64>::identity(3, 3);
+        lu.solve_transpose_in_place(&mut b).unwrap();
+        let prod = a.transpose() * &b;
+        for i in 0..3 {
+            for j in 0..3 {
+                let e = if i == j { 1.0 } else { 0.0 };
+                assert!((prod[(i, j)] - e).abs() < 1e-12);
+            }
+        }
+    }
+}

@@ -1,0 +1,130 @@
+//! The fused Gaussian negative log marginal likelihood.
+//!
+//! For `Ky` (`n x n`, symmetric positive definite) and targets `Y`
+//! (`n x k`, `k` independent columns sharing `Ky`):
+//!
+//! `nlml = 1/2 sum_c y_c^T Ky^-1 y_c + k/2 log|Ky| + n k/2 log(2 pi)`
+//!
+//! computed through `Ky = L L^T` (tape jitter policy) with `alpha = Ky^-1 Y`.
+//! Gradients: `dKy = g/2 (k Ky^-1 - alpha alpha^T)` (the one place an
+//! inverse is formed, from the factor, because the gradient is that matrix),
+//! `dY = g alpha`.
+
+use faer::Mat;
+
+use crate::error::{AdError, Result};
+use crate::linalg::{cholesky_into, cholesky_inverse_into, cholesky_solve_in_place};
+use crate::tape::{Ctx, Op, Tape, Var};
+
+pub(crate) fn vjp(
+    ctx: &mut Ctx<'_>,
+    ky: usize,
+    y: usize,
+    factor: usize,
+    alpha: usize,
+    g: &Mat<f64>,
+) {
+    let saved = ctx.saved;
+    let (l, al) = (&saved[factor], &saved[alpha]);
+    let s = g[(0, 0)];
+    let (n, k) = (al.nrows(), al.ncols());
+    if ctx.wants(ky) {
+        let mut inv = ctx.temp(n, n);
+        cholesky_inverse_into(&mut inv, l.as_ref(), ctx.scratch, ctx.par);
+        let kf = k as f64;
+        let ga = ctx.acc(ky);
+        if k == 1 {
+            for j in 0..n {
+                let aj = al[(j, 0)];
+                for i in 0..n {
+                    ga[(i, j)] += 0.5 * s * (inv[(i, j)] - al[(i, 0)] * aj);
+                }
+            }
+        } else {
+            for j in 0..n {
+                for i in 0..n {
+                    let aa: f64 = (0..k).map(|c| al[(i, c)] * al[(j, c)]).sum();
+                    ga[(i, j)] += 0.5 * s * (kf * inv[(i, j)] - aa);
+                }
+            }
+        }
+        ctx.give(inv);
+    }
+    if ctx.wants(y) {
+        let gy = ctx.acc(y);
+        for c in 0..k {
+            for i in 0..n {
+                gy[(i, c)] += s * al[(i, c)];
+            }
+        }
+    }
+}
+
+impl Tape {
+    /// The Gaussian negative log marginal likelihood of the columns of `y`
+    /// under `N(0, ky)`, including the `n/2 log(2 pi)` constant, `1 x 1`.
+    /// One node; see the module docs for the gradient.
+    pub fn neg_log_marginal_likelihood(&mut self, ky: Var, y: Var) -> Result<Var> {
+        let (ik, iy) = (self.idx(ky)?, self.idx(y)?);
+        let (sk, sy) = (self.shape_of(ik), self.shape_of(iy));
+        if sk.0 != sk.1 || sy.0 != sk.0 {
+            return Err(AdError::ShapeMismatch {
+                op: "neg_log_marginal_likelihood",
+                left: sk,
+                right: sy,
+            });
+        }
+        if !crate::linalg::all_finite(self.values[iy].as_ref()) {
+            return Err(AdError::NonFinite {
+                op: "neg_log_marginal_likelihood",
+                what: "the targets",
+            });
+        }
+        let n = sk.0;
+        let mut l = self.pool.take(n, n);
+        let jitter = match cholesky_into(
+            &mut l,
+            self.values[ik].as_ref(),
+            &self.jitter,
+            &mut self.scratch,
+            self.par,
+            "neg_log_marginal_likelihood",
+        ) {
+            Ok(j) => j,
+            Err(e) => {
+                self.pool.give(l);
+                return Err(e);
+            }
+        };
+        let mut alpha = self.pool.take(sy.0, sy.1);
+        alpha.copy_from(&self.values[iy]);
+        cholesky_solve_in_place(l.as_ref(), alpha.as_mut(), self.par);
+        let vy = &self.values[iy];
+        let mut quad = 0.0;
+        for c in 0..sy.1 {
+            for i in 0..n {
+                quad += vy[(i, c)] * alpha[(i, c)];
+            }
+        }
+        let logdet: f64 = 2.0 * (0..n).map(|i| l[(i, i)].ln()).sum::<f64>();
+        let k = sy.1 as f64;
+        let value = 0.5 * quad
+            + 0.5 * k * logdet
+            + 0.5 * (n as f64) * k * (2.0 * std::f64::consts::PI).ln();
+        let factor = self.save(l);
+        let alpha = self.save(alpha);
+        let mut out = self.pool.take(1, 1);
+        out[(0, 0)] = value;
+        Ok(self.push(
+            Op::Nlml {
+                ky: ik,
+                y: iy,
+                factor,
+                alpha,
+                jitter,
+            },
+            out,
+            &[ik, iy],
+        ))
+    }
+}
