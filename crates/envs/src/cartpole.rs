@@ -29,8 +29,10 @@ pub struct CartPoleConfig {
     pub max_force: f64,
     /// Control period in s, force held constant over it (default 0.1).
     pub dt: f64,
-    /// Runge-Kutta 4 substeps per control period (default 50, `h = 2 ms`;
-    /// one period then agrees with a converged solution to about 1e-11).
+    /// Runge-Kutta 4 substeps per control period (default 100, `h = 1 ms`:
+    /// one period then agrees with a converged solution to below 1e-9 for
+    /// angular velocities up to 15 rad/s, and to about 1e-11 near rest; the
+    /// error falls as `substeps^-4`).
     pub substeps: usize,
     /// Width `c` of the saturating reward (default 0.25 m).
     pub reward_width: f64,
@@ -55,7 +57,7 @@ impl Default for CartPoleConfig {
             gravity: 9.82,
             max_force: 10.0,
             dt: 0.1,
-            substeps: 50,
+            substeps: 100,
             reward_width: 0.25,
             max_episode_steps: Some(40),
             initial_mean: [0.0; 4],

@@ -1,0 +1,8 @@
+//! Integration tests of `envs`, one binary.
+
+mod cartpole;
+mod common;
+mod episodes;
+mod generality;
+mod properties;
+mod reference;

@@ -1,0 +1,4 @@
+//! Gymnasium's own trajectories, replayed from their recorded reset states.
+
+mod mountain_car;
+mod pendulum;
