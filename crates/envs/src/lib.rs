@@ -14,6 +14,7 @@
 //! episode length. [`rollout`] and [`random_rollout`] record
 //! [`Trajectory`]s, and [`training_pairs`] turns them into the
 //! `(x~ = [x, u], Delta = x_{t+1} - x_t)` data of the dynamics models.
+//! [`EnvConfig`] reads a system and its disturbances from a config file.
 //!
 //! ```
 //! use envs::{ActionNoise, Env, EnvError, MountainCar, random_rollout, rollout, training_pairs};
@@ -54,8 +55,13 @@
 //! - `serde`: the environment configs (`deny_unknown_fields`) and the
 //!   recorded trajectories and training sets can be read and written.
 //! - `thiserror`: the [`EnvError`] enum.
+//! - `serde_json` (dev): reading Gymnasium's reference trajectories in the
+//!   tests, with `float_roundtrip` so that every number parses exactly.
+//! - `proptest` (dev): the property tests of the wrappers.
+//! - `criterion` (dev): the mountain-car steps-per-second benchmark.
 
 mod cartpole;
+mod config;
 mod env;
 mod error;
 mod mountain_car;
@@ -67,6 +73,7 @@ mod training;
 pub mod wrappers;
 
 pub use cartpole::{CartPole, CartPoleConfig, tip_reward};
+pub use config::{Disturbances, EnvConfig, StateRange, SystemConfig};
 pub use env::{Bounds, Env, Step, StepOutcome};
 pub use error::EnvError;
 pub use mountain_car::{MountainCar, MountainCarConfig};

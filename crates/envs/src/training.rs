@@ -18,9 +18,13 @@ pub struct Matrix {
 }
 
 impl Matrix {
-    /// Row `i` as a slice (panics if `i >= rows`, like slice indexing).
-    pub fn row(&self, i: usize) -> &[f64] {
-        &self.data[i * self.cols..(i + 1) * self.cols]
+    /// Row `i` as a slice, or `None` if `i >= rows`.
+    pub fn row(&self, i: usize) -> Option<&[f64]> {
+        if i < self.rows {
+            self.data.get(i * self.cols..(i + 1) * self.cols)
+        } else {
+            None
+        }
     }
 
     /// Element `(i, j)`, or `None` outside the matrix.
@@ -123,11 +127,11 @@ mod tests {
         assert_eq!((set.inputs.rows, set.inputs.cols), (8, 3));
         assert_eq!((set.targets.rows, set.targets.cols), (8, 2));
         assert_eq!(
-            set.inputs.row(0),
+            set.inputs.row(0).unwrap(),
             &[a.observations[0][0], a.observations[0][1], a.actions[0][0]]
         );
         assert_eq!(
-            set.targets.row(5),
+            set.targets.row(5).unwrap(),
             &[
                 b.observations[1][0] - b.observations[0][0],
                 b.observations[1][1] - b.observations[0][1]
@@ -135,6 +139,7 @@ mod tests {
         );
         assert_eq!(set.inputs.get(7, 2), Some(b.actions[2][0]));
         assert_eq!(set.inputs.get(8, 0), None);
+        assert_eq!(set.inputs.row(8), None);
     }
 
     #[test]

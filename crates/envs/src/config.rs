@@ -1,0 +1,250 @@
+//! Choosing and disturbing a system from a config file: [`EnvConfig`].
+
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    ActionNoise, ActionRepeat, CartPole, CartPoleConfig, Env, EnvError, InitialStateRange,
+    MountainCar, MountainCarConfig, ObservationNoise, Pendulum, PendulumConfig, TimeLimit,
+};
+
+/// Which system, with its settings; tagged by `kind`
+/// (`"mountain_car"`, `"pendulum"`, `"cart_pole"`). Each variant's struct
+/// rejects unknown fields and defaults every missing one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+#[non_exhaustive]
+pub enum SystemConfig {
+    /// [`MountainCar`].
+    MountainCar(MountainCarConfig),
+    /// [`Pendulum`].
+    Pendulum(PendulumConfig),
+    /// [`CartPole`].
+    CartPole(CartPoleConfig),
+}
+
+impl Default for SystemConfig {
+    fn default() -> Self {
+        Self::MountainCar(MountainCarConfig::default())
+    }
+}
+
+/// A box `[low, high)` of internal states.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StateRange {
+    /// Lower corner, in [`Env::state`] order.
+    pub low: Vec<f64>,
+    /// Upper corner.
+    pub high: Vec<f64>,
+}
+
+/// The disturbances of the robustness experiments (thesis 4-3) and the
+/// episode mechanics; the defaults change nothing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Disturbances {
+    /// Half-width `sigma` of the uniform action noise (default 0: none).
+    pub action_noise: f64,
+    /// Half-width `sigma` of the uniform observation noise (default 0).
+    pub observation_noise: f64,
+    /// Seed of the noise generators (default 0); each episode's noise is
+    /// derived from it and the reset seed.
+    pub noise_seed: u64,
+    /// Replaces the system's initial-state distribution (default `None`).
+    pub initial_state: Option<StateRange>,
+    /// Each action is held for this many system steps (default 1).
+    pub action_repeat: usize,
+    /// Truncate episodes after this many (outer) steps (default `None`: the
+    /// system's own limit).
+    pub episode_length: Option<usize>,
+}
+
+impl Default for Disturbances {
+    fn default() -> Self {
+        Self {
+            action_noise: 0.0,
+            observation_noise: 0.0,
+            noise_seed: 0,
+            initial_state: None,
+            action_repeat: 1,
+            episode_length: None,
+        }
+    }
+}
+
+/// A system and its disturbances, as read from a config file.
+///
+/// [`build`](EnvConfig::build) stacks, from the inside out: the system,
+/// the initial-state range, action repeat, action noise, observation noise,
+/// the episode length. Noise therefore disturbs each action the policy
+/// gives (held over the repeat) and each observation it sees once.
+///
+/// ```
+/// use envs::{Env, EnvConfig};
+///
+/// let text = r#"{
+///     "system": { "kind": "pendulum", "max_episode_steps": 100 },
+///     "disturbances": { "action_noise": 0.2, "action_repeat": 2 }
+/// }"#;
+/// let config: EnvConfig = serde_json::from_str(text).unwrap();
+/// let mut env = config.build().unwrap();
+/// env.reset(0).unwrap();
+/// assert!((env.dt() - 0.1).abs() < 1e-15);
+/// ```
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvConfig {
+    /// The system.
+    pub system: SystemConfig,
+    /// Its disturbances (default: none).
+    #[serde(default)]
+    pub disturbances: Disturbances,
+}
+
+impl EnvConfig {
+    /// Check every setting (by building the environment once).
+    pub fn validate(&self) -> Result<(), EnvError> {
+        self.build().map(|_| ())
+    }
+
+    /// The configured environment.
+    pub fn build(&self) -> Result<Box<dyn Env>, EnvError> {
+        let system: Box<dyn Env> = match &self.system {
+            SystemConfig::MountainCar(c) => {
+                check_limit(c.max_episode_steps)?;
+                Box::new(MountainCar::with_config(*c))
+            }
+            SystemConfig::Pendulum(c) => {
+                check_limit(c.max_episode_steps)?;
+                Box::new(Pendulum::with_config(*c))
+            }
+            SystemConfig::CartPole(c) => Box::new(CartPole::with_config(*c)?),
+        };
+        let d = &self.disturbances;
+        let env: Box<dyn Env> = match &d.initial_state {
+            Some(range) => Box::new(InitialStateRange::new(system, &range.low, &range.high)?),
+            None => system,
+        };
+        let env = ActionRepeat::new(env, d.action_repeat)?;
+        let env = ActionNoise::new(env, d.action_noise, d.noise_seed)?;
+        let env = ObservationNoise::new(env, d.observation_noise, d.noise_seed)?;
+        Ok(match d.episode_length {
+            Some(n) => Box::new(TimeLimit::new(env, n)?),
+            None => Box::new(env),
+        })
+    }
+}
+
+fn check_limit(limit: Option<usize>) -> Result<(), EnvError> {
+    if limit == Some(0) {
+        Err(EnvError::ZeroCount {
+            what: "max_episode_steps",
+            value: 0,
+        })
+    } else {
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<EnvConfig, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+
+    #[test]
+    fn default_round_trips() {
+        let config = EnvConfig::default();
+        let text = serde_json::to_string(&config).unwrap();
+        assert_eq!(parse(&text).unwrap(), config);
+        for system in [
+            SystemConfig::Pendulum(PendulumConfig::default()),
+            SystemConfig::CartPole(CartPoleConfig::default()),
+        ] {
+            let config = EnvConfig {
+                system,
+                disturbances: Disturbances {
+                    initial_state: Some(StateRange {
+                        low: vec![0.0],
+                        high: vec![1.0],
+                    }),
+                    ..Default::default()
+                },
+            };
+            let text = serde_json::to_string(&config).unwrap();
+            assert_eq!(parse(&text).unwrap(), config);
+        }
+    }
+
+    #[test]
+    fn unknown_fields_are_rejected_at_every_level() {
+        assert!(parse(r#"{"system": {"kind": "mountain_car", "rounding": false}}"#).is_err());
+        assert!(parse(r#"{"system": {"kind": "cart_pole"}, "noise": 1}"#).is_err());
+        assert!(
+            parse(r#"{"system": {"kind": "pendulum"}, "disturbances": {"sigma": 1}}"#).is_err()
+        );
+        assert!(parse(r#"{"system": {"kind": "acrobot"}}"#).is_err());
+        let c = parse(r#"{"system": {"kind": "cart_pole", "substeps": 10}}"#).unwrap();
+        assert!(matches!(
+            c.system,
+            SystemConfig::CartPole(CartPoleConfig { substeps: 10, .. })
+        ));
+    }
+
+    #[test]
+    fn build_validates() {
+        let mut config = EnvConfig::default();
+        assert!(config.validate().is_ok());
+        config.disturbances.action_noise = -1.0;
+        assert!(matches!(
+            config.validate(),
+            Err(EnvError::InvalidSigma { .. })
+        ));
+        config.disturbances.action_noise = 0.0;
+        config.disturbances.initial_state = Some(StateRange {
+            low: vec![0.0],
+            high: vec![1.0],
+        });
+        assert!(matches!(
+            config.validate(),
+            Err(EnvError::RangeLength { .. })
+        ));
+        config.disturbances.initial_state = None;
+        config.disturbances.action_repeat = 0;
+        assert!(config.validate().is_err());
+        config.disturbances.action_repeat = 1;
+        config.system = SystemConfig::MountainCar(MountainCarConfig {
+            max_episode_steps: Some(0),
+            ..Default::default()
+        });
+        assert!(config.validate().is_err());
+    }
+
+    #[test]
+    fn the_default_builds_plain_mountain_car() {
+        let mut built = EnvConfig::default().build().unwrap();
+        let mut plain = MountainCar::new();
+        assert_eq!(built.reset(3).unwrap(), plain.reset(3).unwrap());
+        for a in [0.5, -2.0, 1.0] {
+            assert_eq!(built.step(&[a]), plain.step(&[a]));
+        }
+    }
+
+    #[test]
+    fn episode_length_and_repeat() {
+        let config = EnvConfig {
+            system: SystemConfig::Pendulum(PendulumConfig::default()),
+            disturbances: Disturbances {
+                action_repeat: 4,
+                episode_length: Some(10),
+                ..Default::default()
+            },
+        };
+        let mut env = config.build().unwrap();
+        let t = crate::random_rollout(&mut env, 100, 0).unwrap();
+        assert_eq!(t.len(), 10);
+        assert!(t.truncated);
+    }
+}
