@@ -48,10 +48,7 @@ pub(crate) fn vjp(
         })
         .collect();
     {
-        let mut slots: Vec<Option<MatMut<'_, f64>>> = bufs
-            .iter_mut()
-            .map(|b| b.as_mut().map(|m| m.as_mut()))
-            .collect();
+        let mut slots: Vec<Option<MatMut<'_, f64>>> = bufs.iter_mut().map(|b| b.as_mut().map(|m| m.as_mut())).collect();
         op.backward(&inputs, values[out].as_ref(), g.as_ref(), &mut slots)?;
     }
     for (k, &p) in parents.iter().enumerate() {
@@ -71,12 +68,7 @@ pub(crate) fn vjp(
 impl Tape {
     /// Records a node computed outside the tape: `value` is the output of
     /// `op` applied to `inputs`, and `op.backward` gives its gradient.
-    pub fn custom(
-        &mut self,
-        inputs: &[Var],
-        value: Mat<f64>,
-        op: Box<dyn CustomOp>,
-    ) -> Result<Var> {
+    pub fn custom(&mut self, inputs: &[Var], value: Mat<f64>, op: Box<dyn CustomOp>) -> Result<Var> {
         let start = self.extra.len();
         for &v in inputs {
             match self.idx(v) {
@@ -94,9 +86,7 @@ impl Tape {
                 what: "the output of a custom op",
             });
         }
-        let needs = self.extra[start..]
-            .iter()
-            .any(|&p| self.nodes[p].needs_grad);
+        let needs = self.extra[start..].iter().any(|&p| self.nodes[p].needs_grad);
         self.customs.push(op);
         let op = self.customs.len() - 1;
         Ok(self.push_raw(

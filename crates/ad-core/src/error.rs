@@ -63,17 +63,13 @@ pub enum AdError {
         what: &'static str,
     },
     /// `backward` was asked for the gradient of a non-scalar output.
-    #[error(
-        "gradient asked of a non-scalar output of shape {shape:?}; seed it with `backward_with`"
-    )]
+    #[error("gradient asked of a non-scalar output of shape {shape:?}; seed it with `backward_with`")]
     NotScalar {
         /// Shape of the output.
         shape: Shape,
     },
     /// A [`Var`](crate::Var) from another tape, or from before a `clear`.
-    #[error(
-        "variable {index} is stale or belongs to another tape (tape generation {tape}, variable generation {var})"
-    )]
+    #[error("variable {index} is stale or belongs to another tape (tape generation {tape}, variable generation {var})")]
     StaleVar {
         /// Index of the variable.
         index: usize,

@@ -34,9 +34,7 @@ impl JitterPolicy {
     /// No jitter at all: a matrix that is not numerically positive definite is
     /// an error straight away.
     pub fn strict() -> Self {
-        Self {
-            relative: Vec::new(),
-        }
+        Self { relative: Vec::new() }
     }
 }
 
@@ -49,9 +47,7 @@ pub struct Scratch {
 
 impl std::fmt::Debug for Scratch {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Scratch")
-            .field("bytes", &self.bytes)
-            .finish()
+        f.debug_struct("Scratch").field("bytes", &self.bytes).finish()
     }
 }
 
@@ -168,11 +164,7 @@ fn failing_pivot(a: MatRef<'_, f64>, k: usize, scratch: &mut Scratch, par: Par) 
     for j in 0..k {
         row[(j, 0)] = a[(k, j)];
     }
-    faer::linalg::triangular_solve::solve_lower_triangular_in_place(
-        lead.as_ref(),
-        row.as_mut(),
-        par,
-    );
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(lead.as_ref(), row.as_mut(), par);
     let s: f64 = (0..k).map(|j| row[(j, 0)] * row[(j, 0)]).sum();
     a[(k, k)] - s
 }
@@ -224,12 +216,7 @@ pub fn cholesky_solve_in_place(l: MatRef<'_, f64>, mut b: MatMut<'_, f64>, par: 
 
 /// Writes `(L L^T)^-1` into `out` from the Cholesky factor `L`. Used where the
 /// inverse itself is the quantity wanted (the gradient of a log-determinant).
-pub fn cholesky_inverse_into(
-    out: &mut Mat<f64>,
-    l: MatRef<'_, f64>,
-    scratch: &mut Scratch,
-    par: Par,
-) {
+pub fn cholesky_inverse_into(out: &mut Mat<f64>, l: MatRef<'_, f64>, scratch: &mut Scratch, par: Par) {
     let n = l.nrows();
     if out.nrows() != n || out.ncols() != n {
         *out = Mat::zeros(n, n);
@@ -338,24 +325,9 @@ mod tests {
         let a = Mat::from_fn(3, 3, |_, _| 1.0);
         let mut l = Mat::zeros(0, 0);
         let mut s = Scratch::default();
-        let j = cholesky_into(
-            &mut l,
-            a.as_ref(),
-            &JitterPolicy::default(),
-            &mut s,
-            Par::Seq,
-            "t",
-        )
-        .unwrap();
+        let j = cholesky_into(&mut l, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t").unwrap();
         assert!(j > 0.0 && j <= 1e-4);
-        let err = cholesky_into(
-            &mut l,
-            a.as_ref(),
-            &JitterPolicy::strict(),
-            &mut s,
-            Par::Seq,
-            "t",
-        );
+        let err = cholesky_into(&mut l, a.as_ref(), &JitterPolicy::strict(), &mut s, Par::Seq, "t");
         assert!(matches!(err, Err(AdError::NotPositiveDefinite { .. })));
     }
 
@@ -364,15 +336,7 @@ mod tests {
         let a = faer::mat![[1.0, 2.0], [2.0, 1.0]];
         let mut l = Mat::zeros(0, 0);
         let mut s = Scratch::default();
-        let err = cholesky_into(
-            &mut l,
-            a.as_ref(),
-            &JitterPolicy::default(),
-            &mut s,
-            Par::Seq,
-            "t",
-        )
-        .unwrap_err();
+        let err = cholesky_into(&mut l, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t").unwrap_err();
         match err {
             AdError::NotPositiveDefinite {
                 index,
@@ -393,14 +357,7 @@ mod tests {
         let a = faer::mat![[1.0, f64::NAN], [f64::NAN, 1.0]];
         let mut l = Mat::zeros(0, 0);
         let mut s = Scratch::default();
-        let err = cholesky_into(
-            &mut l,
-            a.as_ref(),
-            &JitterPolicy::default(),
-            &mut s,
-            Par::Seq,
-            "t",
-        );
+        let err = cholesky_into(&mut l, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t");
         assert!(matches!(err, Err(AdError::NonFinite { .. })));
     }
 

@@ -44,9 +44,7 @@ impl MatrixData {
                 got: self.data.len(),
             });
         }
-        Ok(Mat::from_fn(self.rows, self.cols, |i, j| {
-            self.data[i * self.cols + j]
-        }))
+        Ok(Mat::from_fn(self.rows, self.cols, |i, j| self.data[i * self.cols + j]))
     }
 }
 

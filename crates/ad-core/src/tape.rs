@@ -401,9 +401,7 @@ impl Tape {
     pub fn jitter_used(&self, v: Var) -> Option<f64> {
         let i = self.idx(v).ok()?;
         match self.nodes[i].op {
-            Op::Cholesky { jitter, .. } | Op::SpdSolve { jitter, .. } | Op::Nlml { jitter, .. } => {
-                Some(jitter)
-            }
+            Op::Cholesky { jitter, .. } | Op::SpdSolve { jitter, .. } | Op::Nlml { jitter, .. } => Some(jitter),
             _ => None,
         }
     }
@@ -529,11 +527,7 @@ impl Tape {
             Op::Dot { a, b } => ops::reduce::vjp_dot(&mut ctx, a, b, g),
             Op::Trace { a } => ops::reduce::vjp_trace(&mut ctx, a, g),
             Op::Block { a, r0, c0 } => ops::shape::vjp_block(&mut ctx, a, r0, c0, g),
-            Op::Concat {
-                start,
-                len,
-                horizontal,
-            } => ops::shape::vjp_concat(&mut ctx, start, len, horizontal, g),
+            Op::Concat { start, len, horizontal } => ops::shape::vjp_concat(&mut ctx, start, len, horizontal, g),
             Op::Diag { a } => ops::shape::vjp_diag(&mut ctx, a, g),
             Op::DiagMat { a } => ops::shape::vjp_diag_mat(&mut ctx, a, g),
             Op::Reshape { a } => ops::shape::vjp_reshape(&mut ctx, a, g),
@@ -542,16 +536,10 @@ impl Tape {
             Op::TriSolve { l, b, spec } => ops::triangular::vjp(&mut ctx, l, b, spec, i, g),
             Op::CholSolve { l, b } => ops::solve::vjp_chol_solve(&mut ctx, l, b, i, g),
             Op::LogDetChol { l } => ops::logdet::vjp(&mut ctx, l, g),
-            Op::SpdSolve { a, b, factor, .. } => {
-                ops::solve::vjp_spd_solve(&mut ctx, a, b, factor, i, g)
-            }
+            Op::SpdSolve { a, b, factor, .. } => ops::solve::vjp_spd_solve(&mut ctx, a, b, factor, i, g),
             Op::Det { a } => ops::det::vjp(&mut ctx, a, i, g)?,
             Op::Nlml {
-                ky,
-                y,
-                factor,
-                alpha,
-                ..
+                ky, y, factor, alpha, ..
             } => ops::nlml::vjp(&mut ctx, ky, y, factor, alpha, g),
             Op::Custom { start, len, op } => {
                 let custom = &self.customs[op];

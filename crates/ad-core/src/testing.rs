@@ -21,6 +21,17 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use crate::error::Result;
 use crate::tape::{Tape, Var};
 
+/// A proptest configuration with a fixed seed (so every run tests the same
+/// cases) and no failure-persistence files.
+pub fn proptest_config(cases: u32) -> proptest::test_runner::Config {
+    proptest::test_runner::Config {
+        cases,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x5eed_d1c0),
+        failure_persistence: None,
+        ..proptest::test_runner::Config::default()
+    }
+}
+
 /// A seeded, portable generator for tests.
 pub fn rng(seed: u64) -> Xoshiro256PlusPlus {
     Xoshiro256PlusPlus::seed_from_u64(seed)
@@ -105,11 +116,7 @@ where
         let vars: Vec<Var> = inputs
             .iter()
             .zip(&tangents)
-            .map(|(m, t)| {
-                tape.constant(Mat::from_fn(m.nrows(), m.ncols(), |i, j| {
-                    m[(i, j)] + h * t[(i, j)]
-                }))
-            })
+            .map(|(m, t)| tape.constant(Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)] + h * t[(i, j)])))
             .collect();
         let out = f(&mut tape, &vars)?;
         let y = tape.value(out)?;

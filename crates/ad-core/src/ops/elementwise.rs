@@ -95,14 +95,7 @@ fn reduce_into(acc: &mut Mat<f64>, rows: usize, cols: usize, f: impl Fn(usize, u
     }
 }
 
-pub(crate) fn vjp(
-    ctx: &mut Ctx<'_>,
-    kind: BinaryKind,
-    a: usize,
-    b: usize,
-    out: usize,
-    g: &Mat<f64>,
-) {
+pub(crate) fn vjp(ctx: &mut Ctx<'_>, kind: BinaryKind, a: usize, b: usize, out: usize, g: &Mat<f64>) {
     let values = ctx.values;
     let (va, vb, y) = (&values[a], &values[b], &values[out]);
     let (r, c) = (g.nrows(), g.ncols());

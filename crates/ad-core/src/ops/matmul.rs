@@ -11,11 +11,7 @@ use crate::error::{AdError, Result};
 use crate::tape::{Ctx, Op, Tape, Var};
 
 fn view(m: &Mat<f64>, t: bool) -> MatRef<'_, f64> {
-    if t {
-        m.as_ref().transpose()
-    } else {
-        m.as_ref()
-    }
+    if t { m.as_ref().transpose() } else { m.as_ref() }
 }
 
 pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, ta: bool, tb: bool, g: &Mat<f64>) {
@@ -26,46 +22,18 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, ta: bool, tb: bool, g: 
         let ga = ctx.acc(a);
         if ta {
             // A^T = G op(B)^T  =>  A = op(B) G^T
-            matmul(
-                ga.as_mut(),
-                Accum::Add,
-                view(vb, tb),
-                g.as_ref().transpose(),
-                1.0,
-                par,
-            );
+            matmul(ga.as_mut(), Accum::Add, view(vb, tb), g.as_ref().transpose(), 1.0, par);
         } else {
-            matmul(
-                ga.as_mut(),
-                Accum::Add,
-                g.as_ref(),
-                view(vb, tb).transpose(),
-                1.0,
-                par,
-            );
+            matmul(ga.as_mut(), Accum::Add, g.as_ref(), view(vb, tb).transpose(), 1.0, par);
         }
     }
     if ctx.wants(b) {
         let gb = ctx.acc(b);
         if tb {
             // B^T = op(A)^T G  =>  B = G^T op(A)
-            matmul(
-                gb.as_mut(),
-                Accum::Add,
-                g.as_ref().transpose(),
-                view(va, ta),
-                1.0,
-                par,
-            );
+            matmul(gb.as_mut(), Accum::Add, g.as_ref().transpose(), view(va, ta), 1.0, par);
         } else {
-            matmul(
-                gb.as_mut(),
-                Accum::Add,
-                view(va, ta).transpose(),
-                g.as_ref(),
-                1.0,
-                par,
-            );
+            matmul(gb.as_mut(), Accum::Add, view(va, ta).transpose(), g.as_ref(), 1.0, par);
         }
     }
 }
@@ -85,16 +53,7 @@ impl Tape {
         let mut out = self.pool.take(va.nrows(), vb.ncols());
         let (va, vb) = (view(&self.values[ia], ta), view(&self.values[ib], tb));
         matmul(out.as_mut(), Accum::Replace, va, vb, 1.0, self.par);
-        Ok(self.push(
-            Op::MatMul {
-                a: ia,
-                b: ib,
-                ta,
-                tb,
-            },
-            out,
-            &[ia, ib],
-        ))
+        Ok(self.push(Op::MatMul { a: ia, b: ib, ta, tb }, out, &[ia, ib]))
     }
 
     /// `a b`.

@@ -16,14 +16,7 @@ use crate::error::{AdError, Result};
 use crate::linalg::{cholesky_into, cholesky_inverse_into, cholesky_solve_in_place};
 use crate::tape::{Ctx, Op, Tape, Var};
 
-pub(crate) fn vjp(
-    ctx: &mut Ctx<'_>,
-    ky: usize,
-    y: usize,
-    factor: usize,
-    alpha: usize,
-    g: &Mat<f64>,
-) {
+pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, alpha: usize, g: &Mat<f64>) {
     let saved = ctx.saved;
     let (l, al) = (&saved[factor], &saved[alpha]);
     let s = g[(0, 0)];
@@ -108,9 +101,7 @@ impl Tape {
         }
         let logdet: f64 = 2.0 * (0..n).map(|i| l[(i, i)].ln()).sum::<f64>();
         let k = sy.1 as f64;
-        let value = 0.5 * quad
-            + 0.5 * k * logdet
-            + 0.5 * (n as f64) * k * (2.0 * std::f64::consts::PI).ln();
+        let value = 0.5 * quad + 0.5 * k * logdet + 0.5 * (n as f64) * k * (2.0 * std::f64::consts::PI).ln();
         let factor = self.save(l);
         let alpha = self.save(alpha);
         let mut out = self.pool.take(1, 1);

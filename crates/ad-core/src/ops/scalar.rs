@@ -34,11 +34,7 @@ pub(crate) fn vjp_powi(ctx: &mut Ctx<'_>, a: usize, n: i32, g: &Mat<f64>) {
         let ga = ctx.acc(a);
         for j in 0..g.ncols() {
             for i in 0..g.nrows() {
-                let d = if n == 0 {
-                    0.0
-                } else {
-                    n as f64 * x[(i, j)].powi(n - 1)
-                };
+                let d = if n == 0 { 0.0 } else { n as f64 * x[(i, j)].powi(n - 1) };
                 ga[(i, j)] += g[(i, j)] * d;
             }
         }

@@ -29,13 +29,7 @@ pub(crate) fn vjp_block(ctx: &mut Ctx<'_>, a: usize, r0: usize, c0: usize, g: &M
     }
 }
 
-pub(crate) fn vjp_concat(
-    ctx: &mut Ctx<'_>,
-    start: usize,
-    len: usize,
-    horizontal: bool,
-    g: &Mat<f64>,
-) {
+pub(crate) fn vjp_concat(ctx: &mut Ctx<'_>, start: usize, len: usize, horizontal: bool, g: &Mat<f64>) {
     let extra = ctx.extra;
     let mut offset = 0;
     for &p in &extra[start..start + len] {
@@ -178,30 +172,16 @@ impl Tape {
         for k in start..self.extra.len() {
             let v = &self.values[self.extra[k]];
             if horizontal {
-                out.as_mut()
-                    .submatrix_mut(0, offset, v.nrows(), v.ncols())
-                    .copy_from(v);
+                out.as_mut().submatrix_mut(0, offset, v.nrows(), v.ncols()).copy_from(v);
                 offset += v.ncols();
             } else {
-                out.as_mut()
-                    .submatrix_mut(offset, 0, v.nrows(), v.ncols())
-                    .copy_from(v);
+                out.as_mut().submatrix_mut(offset, 0, v.nrows(), v.ncols()).copy_from(v);
                 offset += v.nrows();
             }
         }
         let len = parts.len();
-        let needs = self.extra[start..]
-            .iter()
-            .any(|&p| self.nodes[p].needs_grad);
-        Ok(self.push_raw(
-            Op::Concat {
-                start,
-                len,
-                horizontal,
-            },
-            out,
-            needs,
-        ))
+        let needs = self.extra[start..].iter().any(|&p| self.nodes[p].needs_grad);
+        Ok(self.push_raw(Op::Concat { start, len, horizontal }, out, needs))
     }
 
     /// Side-by-side concatenation `[a, b, ...]` (equal row counts).

@@ -48,14 +48,7 @@ pub(crate) fn vjp_chol_solve(ctx: &mut Ctx<'_>, l: usize, b: usize, out: usize, 
             sym[(j, j)] *= 2.0;
         }
         let mut lb = ctx.temp(n, n);
-        matmul(
-            lb.as_mut(),
-            Accum::Replace,
-            sym.as_ref(),
-            vl.as_ref(),
-            1.0,
-            ctx.par,
-        );
+        matmul(lb.as_mut(), Accum::Replace, sym.as_ref(), vl.as_ref(), 1.0, ctx.par);
         let ga = ctx.acc(l);
         for j in 0..n {
             for i in j..n {
@@ -71,14 +64,7 @@ pub(crate) fn vjp_chol_solve(ctx: &mut Ctx<'_>, l: usize, b: usize, out: usize, 
     ctx.give(bb);
 }
 
-pub(crate) fn vjp_spd_solve(
-    ctx: &mut Ctx<'_>,
-    a: usize,
-    b: usize,
-    factor: usize,
-    out: usize,
-    g: &Mat<f64>,
-) {
+pub(crate) fn vjp_spd_solve(ctx: &mut Ctx<'_>, a: usize, b: usize, factor: usize, out: usize, g: &Mat<f64>) {
     if !ctx.wants(a) && !ctx.wants(b) {
         return;
     }

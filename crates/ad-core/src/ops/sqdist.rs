@@ -45,14 +45,7 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, s: Option<usize>, g: &M
         }
         if wants_a {
             let mut gb = ctx.temp(n, d);
-            faer::linalg::matmul::matmul(
-                gb.as_mut(),
-                faer::Accum::Replace,
-                g.as_ref(),
-                vb.as_ref(),
-                1.0,
-                ctx.par,
-            );
+            faer::linalg::matmul::matmul(gb.as_mut(), faer::Accum::Replace, g.as_ref(), vb.as_ref(), 1.0, ctx.par);
             let ga = ctx.acc(a);
             for k in 0..d {
                 let sk = 2.0 * scale_at(vs, k);
@@ -154,14 +147,6 @@ impl Tape {
         } else {
             2
         };
-        Ok(self.push(
-            Op::SqDist {
-                a: ia,
-                b: ib,
-                s: is,
-            },
-            out,
-            &parents[..np],
-        ))
+        Ok(self.push(Op::SqDist { a: ia, b: ib, s: is }, out, &parents[..np]))
     }
 }

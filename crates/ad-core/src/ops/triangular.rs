@@ -8,9 +8,7 @@
 //! `A` that is read.
 
 use faer::linalg::matmul::matmul;
-use faer::linalg::triangular_solve::{
-    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
-};
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 use crate::error::{AdError, Result};
@@ -80,14 +78,7 @@ fn applied(a: &Mat<f64>, spec: TriSolveSpec) -> MatRef<'_, f64> {
     }
 }
 
-pub(crate) fn vjp(
-    ctx: &mut Ctx<'_>,
-    l: usize,
-    b: usize,
-    spec: TriSolveSpec,
-    out: usize,
-    g: &Mat<f64>,
-) {
+pub(crate) fn vjp(ctx: &mut Ctx<'_>, l: usize, b: usize, spec: TriSolveSpec, out: usize, g: &Mat<f64>) {
     if !ctx.wants(l) && !ctx.wants(b) {
         return;
     }
@@ -128,11 +119,7 @@ pub(crate) fn vjp(
         for j in 0..n {
             let range = if lower { j..n } else { 0..j + 1 };
             for i in range {
-                ga[(i, j)] += if spec.transpose {
-                    ub[(j, i)]
-                } else {
-                    ub[(i, j)]
-                };
+                ga[(i, j)] += if spec.transpose { ub[(j, i)] } else { ub[(i, j)] };
             }
         }
         ctx.give(ub);

@@ -44,19 +44,9 @@ impl Default for AdamConfig {
 impl AdamConfig {
     /// Checks every setting, naming the first one out of range.
     pub fn validate(&self) -> Result<(), AdError> {
-        let bad = |name, value, reason| {
-            Err(AdError::InvalidSetting {
-                name,
-                value,
-                reason,
-            })
-        };
+        let bad = |name, value, reason| Err(AdError::InvalidSetting { name, value, reason });
         if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
-            return bad(
-                "learning_rate",
-                self.learning_rate,
-                "must be positive and finite",
-            );
+            return bad("learning_rate", self.learning_rate, "must be positive and finite");
         }
         if !(0.0..1.0).contains(&self.beta1) {
             return bad("beta1", self.beta1, "must be in [0, 1)");
@@ -105,13 +95,7 @@ impl AdamState {
 
     /// One Adam update of `x` with gradient `grad` (modified in place by
     /// clipping and weight decay) and learning rate `lr`.
-    pub fn step(
-        &mut self,
-        config: &AdamConfig,
-        lr: f64,
-        x: &mut [f64],
-        grad: &mut [f64],
-    ) -> Result<(), AdError> {
+    pub fn step(&mut self, config: &AdamConfig, lr: f64, x: &mut [f64], grad: &mut [f64]) -> Result<(), AdError> {
         if x.len() != self.m.len() || grad.len() != self.m.len() {
             return Err(AdError::LengthMismatch {
                 what: "Adam step",
@@ -177,17 +161,11 @@ impl std::fmt::Debug for Adam {
 impl Adam {
     /// Adam with these settings and a constant learning rate.
     pub fn new(config: AdamConfig) -> Self {
-        Self {
-            config,
-            schedule: None,
-        }
+        Self { config, schedule: None }
     }
 
     /// Multiplies the learning rate at iteration `t` (from 0) by `schedule(t)`.
-    pub fn with_schedule(
-        mut self,
-        schedule: impl Fn(usize) -> f64 + Send + Sync + 'static,
-    ) -> Self {
+    pub fn with_schedule(mut self, schedule: impl Fn(usize) -> f64 + Send + Sync + 'static) -> Self {
         self.schedule = Some(Box::new(schedule));
         self
     }
@@ -208,12 +186,7 @@ impl Adam {
 
     /// Minimises `f` from `x0`, calling `observer` after every iteration.
     /// Returns the best point seen (Adam is not monotone).
-    pub fn minimize_observed<E, F, O>(
-        &self,
-        mut f: F,
-        x0: &[f64],
-        mut observer: O,
-    ) -> Result<OptimReport, E>
+    pub fn minimize_observed<E, F, O>(&self, mut f: F, x0: &[f64], mut observer: O) -> Result<OptimReport, E>
     where
         E: From<AdError>,
         F: FnMut(&[f64], &mut [f64]) -> Result<f64, E>,
@@ -240,9 +213,7 @@ impl Adam {
                     }
                     .into());
                 }
-                stop = StopReason::LineSearch(format!(
-                    "non-finite objective at iteration {t}; kept the best point"
-                ));
+                stop = StopReason::LineSearch(format!("non-finite objective at iteration {t}; kept the best point"));
                 break;
             }
             if value < best {

@@ -207,12 +207,7 @@ impl Lbfgs {
 
     /// Minimises `f` from `x0`, calling `observer` after every evaluation of
     /// the objective (L-BFGS evaluates one or more points per iteration).
-    pub fn minimize_observed<E, F, O>(
-        &self,
-        mut f: F,
-        x0: &[f64],
-        mut observer: O,
-    ) -> Result<OptimReport, E>
+    pub fn minimize_observed<E, F, O>(&self, mut f: F, x0: &[f64], mut observer: O) -> Result<OptimReport, E>
     where
         E: From<AdError>,
         F: FnMut(&[f64], &mut [f64]) -> Result<f64, E>,
@@ -264,9 +259,7 @@ impl Lbfgs {
             Ok(res) => {
                 let state = res.state();
                 let stop = match state.get_termination_status() {
-                    TerminationStatus::Terminated(TerminationReason::MaxItersReached) => {
-                        StopReason::MaxIterations
-                    }
+                    TerminationStatus::Terminated(TerminationReason::MaxItersReached) => StopReason::MaxIterations,
                     TerminationStatus::Terminated(TerminationReason::SolverConverged) => {
                         if state
                             .get_gradient()

@@ -59,10 +59,7 @@ pub struct OptimReport {
 impl OptimReport {
     /// Whether the stop was a convergence test rather than a budget or a failure.
     pub fn converged(&self) -> bool {
-        matches!(
-            self.stop,
-            StopReason::GradientTolerance | StopReason::CostTolerance
-        )
+        matches!(self.stop, StopReason::GradientTolerance | StopReason::CostTolerance)
     }
 }
 
