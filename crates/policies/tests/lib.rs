@@ -1,0 +1,9 @@
+//! The integration tests of `policies`, one binary (nalgebra style).
+
+mod common;
+mod config;
+mod errors;
+mod fast_path;
+mod gradients;
+mod init;
+mod save_load;
