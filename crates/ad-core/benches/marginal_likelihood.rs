@@ -1,1 +1,126 @@
-fn main() {}
+//! Forward and forward+backward of the GP negative log marginal likelihood
+//! (SE-ARD kernel, 3 inputs) on the tape, through the generic ops and
+//! through the fused op, beside a plain faer Cholesky of the same size.
+//!
+//! `cargo bench -p ad-core --bench marginal_likelihood`
+
+use std::hint::black_box;
+
+use ad_core::testing::{random_matrix, rng};
+use ad_core::{Mat, Tape, Var};
+use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
+use faer::Par;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+
+struct Data {
+    x: Mat<f64>,
+    y: Mat<f64>,
+    theta: [f64; 5], // 3 lengthscales, sf2, sn2
+}
+
+fn data(n: usize) -> Data {
+    let mut r = rng(n as u64);
+    Data {
+        x: random_matrix(&mut r, n, 3) * 3.0,
+        y: random_matrix(&mut r, n, 1),
+        theta: [0.8, 1.2, 1.0, 1.5, 0.05],
+    }
+}
+
+/// Builds `Ky` on the tape; returns `(Ky, the parameter Vars)`.
+fn ky(t: &mut Tape, d: &Data) -> (Var, [Var; 3]) {
+    let x = t.constant_ref(d.x.as_ref());
+    let ls = t.param_slice(1, 3, &d.theta[..3]).unwrap();
+    let sf2 = t.param_scalar(d.theta[3]);
+    let sn2 = t.param_scalar(d.theta[4]);
+    let one = t.scalar(1.0);
+    let l2 = t.square(ls).unwrap();
+    let inv = t.div(one, l2).unwrap();
+    let d2 = t.sqdist(x, x, Some(inv)).unwrap();
+    let e = t.scale(d2, -0.5).unwrap();
+    let k = t.exp(e).unwrap();
+    let k = t.mul(k, sf2).unwrap();
+    (t.add_diag(k, sn2).unwrap(), [ls, sf2, sn2])
+}
+
+fn composed(t: &mut Tape, d: &Data, backward: bool) -> f64 {
+    t.clear();
+    let (kyv, _) = ky(t, d);
+    let y = t.constant_ref(d.y.as_ref());
+    let l = t.cholesky(kyv).unwrap();
+    let alpha = t.chol_solve(l, y).unwrap();
+    let quad = t.dot(y, alpha).unwrap();
+    let ld = t.logdet_chol(l).unwrap();
+    let s = t.add(quad, ld).unwrap();
+    let s = t.scale(s, 0.5).unwrap();
+    if backward {
+        t.backward(s).unwrap();
+    }
+    t.scalar_value(s).unwrap()
+}
+
+fn fused(t: &mut Tape, d: &Data, backward: bool) -> f64 {
+    t.clear();
+    let (kyv, _) = ky(t, d);
+    let y = t.constant_ref(d.y.as_ref());
+    let s = t.neg_log_marginal_likelihood(kyv, y).unwrap();
+    if backward {
+        t.backward(s).unwrap();
+    }
+    t.scalar_value(s).unwrap()
+}
+
+fn bench(c: &mut Criterion) {
+    let mut group = c.benchmark_group("nlml");
+    for n in [100usize, 400, 1000, 2000] {
+        let d = data(n);
+        if n >= 1000 {
+            group.sample_size(10);
+        } else {
+            group.sample_size(30);
+        }
+        let mut t = Tape::new();
+        let (kyv, _) = ky(&mut t, &d);
+        let kym = t.value(kyv).unwrap().to_owned();
+        let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
+            n,
+            Par::Seq,
+            Default::default(),
+        ));
+        group.bench_with_input(BenchmarkId::new("faer_cholesky", n), &n, |b, _| {
+            b.iter_batched_ref(
+                || kym.clone(),
+                |a| {
+                    llt::factor::cholesky_in_place(
+                        a.as_mut(),
+                        Default::default(),
+                        Par::Seq,
+                        MemStack::new(&mut mem),
+                        Default::default(),
+                    )
+                    .unwrap();
+                    black_box(a[(n - 1, n - 1)])
+                },
+                BatchSize::LargeInput,
+            )
+        });
+        let mut t = Tape::new();
+        group.bench_with_input(BenchmarkId::new("composed_forward", n), &n, |b, _| {
+            b.iter(|| black_box(composed(&mut t, &d, false)))
+        });
+        group.bench_with_input(BenchmarkId::new("composed_forward_backward", n), &n, |b, _| {
+            b.iter(|| black_box(composed(&mut t, &d, true)))
+        });
+        group.bench_with_input(BenchmarkId::new("fused_forward", n), &n, |b, _| {
+            b.iter(|| black_box(fused(&mut t, &d, false)))
+        });
+        group.bench_with_input(BenchmarkId::new("fused_forward_backward", n), &n, |b, _| {
+            b.iter(|| black_box(fused(&mut t, &d, true)))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

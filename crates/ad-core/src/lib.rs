@@ -24,7 +24,7 @@
 //!
 //! ```
 //! use ad_core::Tape;
-//! use faer::{mat, Mat};
+//! use faer::mat;
 //!
 //! let x = mat![[0.0], [0.5], [1.3]];
 //! let y = mat![[0.1], [0.4], [-0.2]];
@@ -35,8 +35,8 @@
 //! let d2 = tape.sqdist(xv, xv, Some(inv_l2))?;
 //! let half = tape.scale(d2, -0.5)?;
 //! let k = tape.exp(half)?;
-//! let noise = tape.constant(Mat::identity(3, 3) * 0.01);
-//! let ky = tape.add(k, noise)?;
+//! let noise = tape.scalar(0.01);
+//! let ky = tape.add_diag(k, noise)?;
 //! let nlml = tape.neg_log_marginal_likelihood(ky, yv)?;
 //! tape.backward(nlml)?;
 //! let g = tape.grad(inv_l2).expect("a parameter gets a gradient");
@@ -72,6 +72,7 @@
 //!   matrices.
 
 mod custom;
+mod dense;
 mod error;
 pub mod linalg;
 pub mod matrix_io;

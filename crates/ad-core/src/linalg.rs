@@ -170,7 +170,7 @@ fn failing_pivot(a: MatRef<'_, f64>, k: usize, scratch: &mut Scratch, par: Par) 
 }
 
 fn all_finite_lower(a: MatRef<'_, f64>) -> bool {
-    (0..a.ncols()).all(|j| (j..a.nrows()).all(|i| a[(i, j)].is_finite()))
+    (0..a.ncols()).all(|j| a.col(j).iter().skip(j).all(|x| x.is_finite()))
 }
 
 /// Whether every entry of `a` is finite.

@@ -95,6 +95,10 @@ pub(crate) enum Op {
     Diag {
         a: usize,
     },
+    AddDiag {
+        a: usize,
+        d: usize,
+    },
     DiagMat {
         a: usize,
     },
@@ -530,6 +534,7 @@ impl Tape {
             Op::Concat { start, len, horizontal } => ops::shape::vjp_concat(&mut ctx, start, len, horizontal, g),
             Op::Diag { a } => ops::shape::vjp_diag(&mut ctx, a, g),
             Op::DiagMat { a } => ops::shape::vjp_diag_mat(&mut ctx, a, g),
+            Op::AddDiag { a, d } => ops::diagonal::vjp(&mut ctx, a, d, g),
             Op::Reshape { a } => ops::shape::vjp_reshape(&mut ctx, a, g),
             Op::SqDist { a, b, s } => ops::sqdist::vjp(&mut ctx, a, b, s, g),
             Op::Cholesky { a, .. } => ops::cholesky::vjp(&mut ctx, a, i, g),

@@ -7,6 +7,7 @@
 
 use faer::Mat;
 
+use crate::dense;
 use crate::error::{AdError, Result, Shape};
 use crate::tape::{Ctx, Op, Tape, Var};
 
@@ -55,16 +56,19 @@ fn at(m: &Mat<f64>, i: usize, j: usize) -> f64 {
 
 fn forward(kind: BinaryKind, a: &Mat<f64>, b: &Mat<f64>, out: &mut Mat<f64>) {
     let (r, c) = (out.nrows(), out.ncols());
-    let same = a.nrows() == r && a.ncols() == c && b.nrows() == r && b.ncols() == c;
+    let full = |m: &Mat<f64>| m.nrows() == r && m.ncols() == c;
+    let scalar = |m: &Mat<f64>| m.nrows() == 1 && m.ncols() == 1;
     macro_rules! apply {
         ($f:expr) => {{
             let f = $f;
-            if same {
-                for j in 0..c {
-                    for i in 0..r {
-                        out[(i, j)] = f(a[(i, j)], b[(i, j)]);
-                    }
-                }
+            if full(a) && full(b) {
+                dense::zip_into(out, a, b, f);
+            } else if full(a) && scalar(b) {
+                let bv = b[(0, 0)];
+                dense::map_into(out, a, |x| f(x, bv));
+            } else if scalar(a) && full(b) {
+                let av = a[(0, 0)];
+                dense::map_into(out, b, |y| f(av, y));
             } else {
                 for j in 0..c {
                     for i in 0..r {
@@ -95,25 +99,45 @@ fn reduce_into(acc: &mut Mat<f64>, rows: usize, cols: usize, f: impl Fn(usize, u
     }
 }
 
+/// Accumulates into the gradient of one operand `acc` the entries
+/// `g(i, j) * h(i, j)` of the output shape, summed over broadcast axes.
+/// `h` is the partial derivative of the output with respect to that operand.
+fn send(acc: &mut Mat<f64>, g: &Mat<f64>, h: impl Fn(usize, usize) -> f64) {
+    reduce_into(acc, g.nrows(), g.ncols(), |i, j| g[(i, j)] * h(i, j));
+}
+
 pub(crate) fn vjp(ctx: &mut Ctx<'_>, kind: BinaryKind, a: usize, b: usize, out: usize, g: &Mat<f64>) {
     let values = ctx.values;
     let (va, vb, y) = (&values[a], &values[b], &values[out]);
-    let (r, c) = (g.nrows(), g.ncols());
+    let gshape = (g.nrows(), g.ncols());
+    let full = |m: &Mat<f64>| (m.nrows(), m.ncols()) == gshape;
+    let scalar = |m: &Mat<f64>| m.nrows() == 1 && m.ncols() == 1;
     if ctx.wants(a) {
         let ga = ctx.acc(a);
         match kind {
-            BinaryKind::Add | BinaryKind::Sub => reduce_into(ga, r, c, |i, j| g[(i, j)]),
-            BinaryKind::Mul => reduce_into(ga, r, c, |i, j| g[(i, j)] * at(vb, i, j)),
-            BinaryKind::Div => reduce_into(ga, r, c, |i, j| g[(i, j)] / at(vb, i, j)),
+            BinaryKind::Add | BinaryKind::Sub if full(va) => dense::acc_scaled(ga, g, 1.0),
+            BinaryKind::Mul if full(va) && full(vb) => dense::acc_zip(ga, g, vb, |g, b| g * b),
+            BinaryKind::Mul if full(va) && scalar(vb) => dense::acc_scaled(ga, g, vb[(0, 0)]),
+            BinaryKind::Mul if scalar(va) && full(vb) => ga[(0, 0)] += dense::sum_zip(g, vb, |g, b| g * b),
+            BinaryKind::Div if full(va) && full(vb) => dense::acc_zip(ga, g, vb, |g, b| g / b),
+            BinaryKind::Add | BinaryKind::Sub => send(ga, g, |_, _| 1.0),
+            BinaryKind::Mul => send(ga, g, |i, j| at(vb, i, j)),
+            BinaryKind::Div => send(ga, g, |i, j| 1.0 / at(vb, i, j)),
         }
     }
     if ctx.wants(b) {
         let gb = ctx.acc(b);
         match kind {
-            BinaryKind::Add => reduce_into(gb, r, c, |i, j| g[(i, j)]),
-            BinaryKind::Sub => reduce_into(gb, r, c, |i, j| -g[(i, j)]),
-            BinaryKind::Mul => reduce_into(gb, r, c, |i, j| g[(i, j)] * at(va, i, j)),
-            BinaryKind::Div => reduce_into(gb, r, c, |i, j| -g[(i, j)] * y[(i, j)] / at(vb, i, j)),
+            BinaryKind::Add if full(vb) => dense::acc_scaled(gb, g, 1.0),
+            BinaryKind::Sub if full(vb) => dense::acc_scaled(gb, g, -1.0),
+            BinaryKind::Mul if full(vb) && full(va) => dense::acc_zip(gb, g, va, |g, a| g * a),
+            BinaryKind::Mul if full(vb) && scalar(va) => dense::acc_scaled(gb, g, va[(0, 0)]),
+            BinaryKind::Mul if scalar(vb) && full(va) => gb[(0, 0)] += dense::sum_zip(g, va, |g, a| g * a),
+            BinaryKind::Div if full(vb) && full(va) => dense::acc_zip3(gb, g, y, vb, |g, y, b| -g * y / b),
+            BinaryKind::Add => send(gb, g, |_, _| 1.0),
+            BinaryKind::Sub => send(gb, g, |_, _| -1.0),
+            BinaryKind::Mul => send(gb, g, |i, j| at(va, i, j)),
+            BinaryKind::Div => send(gb, g, |i, j| -y[(i, j)] / at(vb, i, j)),
         }
     }
 }

@@ -3,6 +3,7 @@
 
 pub(crate) mod cholesky;
 pub(crate) mod det;
+pub(crate) mod diagonal;
 pub(crate) mod elementwise;
 pub(crate) mod logdet;
 pub(crate) mod matmul;

@@ -27,10 +27,12 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, alpha: 
         let kf = k as f64;
         let ga = ctx.acc(ky);
         if k == 1 {
+            let a0 = al.col_as_slice(0);
             for j in 0..n {
-                let aj = al[(j, 0)];
-                for i in 0..n {
-                    ga[(i, j)] += 0.5 * s * (inv[(i, j)] - al[(i, 0)] * aj);
+                let aj = a0[j];
+                let (gcol, icol) = (ga.col_as_slice_mut(j), inv.col_as_slice(j));
+                for ((gij, &vij), &ai) in gcol.iter_mut().zip(icol).zip(a0) {
+                    *gij += 0.5 * s * (vij - ai * aj);
                 }
             }
         } else {

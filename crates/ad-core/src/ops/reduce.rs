@@ -73,13 +73,7 @@ impl Tape {
     /// Sum of all entries, `1 x 1`.
     pub fn sum(&mut self, a: Var) -> Result<Var> {
         let ia = self.idx(a)?;
-        let x = &self.values[ia];
-        let mut s = 0.0;
-        for j in 0..x.ncols() {
-            for i in 0..x.nrows() {
-                s += x[(i, j)];
-            }
-        }
+        let s = crate::dense::sum(&self.values[ia]);
         Ok(self.scalar_node(Op::Sum { a: ia }, s, &[ia]))
     }
 
@@ -140,13 +134,7 @@ impl Tape {
                 right: sb,
             });
         }
-        let (x, y) = (&self.values[ia], &self.values[ib]);
-        let mut s = 0.0;
-        for j in 0..sa.1 {
-            for i in 0..sa.0 {
-                s += x[(i, j)] * y[(i, j)];
-            }
-        }
+        let s = crate::dense::sum_zip(&self.values[ia], &self.values[ib], |x, y| x * y);
         Ok(self.scalar_node(Op::Dot { a: ia, b: ib }, s, &[ia, ib]))
     }
 

@@ -7,23 +7,13 @@ use crate::tape::{Ctx, Op, Tape, Var};
 
 pub(crate) fn vjp_scale(ctx: &mut Ctx<'_>, a: usize, c: f64, g: &Mat<f64>) {
     if ctx.wants(a) {
-        let ga = ctx.acc(a);
-        for j in 0..g.ncols() {
-            for i in 0..g.nrows() {
-                ga[(i, j)] += c * g[(i, j)];
-            }
-        }
+        crate::dense::acc_scaled(ctx.acc(a), g, c);
     }
 }
 
 pub(crate) fn vjp_shift(ctx: &mut Ctx<'_>, a: usize, g: &Mat<f64>) {
     if ctx.wants(a) {
-        let ga = ctx.acc(a);
-        for j in 0..g.ncols() {
-            for i in 0..g.nrows() {
-                ga[(i, j)] += g[(i, j)];
-            }
-        }
+        crate::dense::acc_scaled(ctx.acc(a), g, 1.0);
     }
 }
 
@@ -31,13 +21,13 @@ pub(crate) fn vjp_powi(ctx: &mut Ctx<'_>, a: usize, n: i32, g: &Mat<f64>) {
     if ctx.wants(a) {
         let values = ctx.values;
         let x = &values[a];
-        let ga = ctx.acc(a);
-        for j in 0..g.ncols() {
-            for i in 0..g.nrows() {
-                let d = if n == 0 { 0.0 } else { n as f64 * x[(i, j)].powi(n - 1) };
-                ga[(i, j)] += g[(i, j)] * d;
-            }
-        }
+        let nf = n as f64;
+        crate::dense::acc_zip(
+            ctx.acc(a),
+            g,
+            x,
+            |g, x| if n == 0 { 0.0 } else { g * nf * x.powi(n - 1) },
+        );
     }
 }
 
@@ -46,12 +36,7 @@ impl Tape {
         let ia = self.idx(a)?;
         let (r, c) = self.shape_of(ia);
         let mut out = self.pool.take(r, c);
-        let x = &self.values[ia];
-        for j in 0..c {
-            for i in 0..r {
-                out[(i, j)] = f(x[(i, j)]);
-            }
-        }
+        crate::dense::map_into(&mut out, &self.values[ia], f);
         Ok((ia, out))
     }
 

@@ -36,9 +36,8 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, s: Option<usize>, g: &M
         row_sum.fill(0.0);
         for j in 0..m {
             let mut cs = 0.0;
-            for i in 0..n {
-                let gij = g[(i, j)];
-                row_sum[(i, 0)] += gij;
+            for (r, &gij) in row_sum.col_as_slice_mut(0).iter_mut().zip(g.col_as_slice(j)) {
+                *r += gij;
                 cs += gij;
             }
             col_sum[(j, 0)] = cs;
@@ -82,11 +81,12 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, s: Option<usize>, g: &M
             let gs = ctx.acc(s);
             for k in 0..d {
                 let mut acc = 0.0;
+                let ak = va.col_as_slice(k);
                 for j in 0..m {
                     let bjk = vb[(j, k)];
-                    for i in 0..n {
-                        let diff = va[(i, k)] - bjk;
-                        acc += g[(i, j)] * diff * diff;
+                    for (&gij, &aik) in g.col_as_slice(j).iter().zip(ak) {
+                        let diff = aik - bjk;
+                        acc += gij * diff * diff;
                     }
                 }
                 gs[(0, k)] += acc;
@@ -130,12 +130,13 @@ impl Tape {
             let (va, vb) = (&self.values[ia], &self.values[ib]);
             let vs = is.map(|s| &self.values[s]);
             for j in 0..m {
+                let col = out.col_as_slice_mut(j);
                 for k in 0..d {
                     let bjk = vb[(j, k)];
                     let sk = scale_at(vs, k);
-                    for i in 0..n {
-                        let diff = va[(i, k)] - bjk;
-                        out[(i, j)] += sk * diff * diff;
+                    for (o, &aik) in col.iter_mut().zip(va.col_as_slice(k)) {
+                        let diff = aik - bjk;
+                        *o += sk * diff * diff;
                     }
                 }
             }

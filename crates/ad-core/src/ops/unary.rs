@@ -117,10 +117,26 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, kind: UnaryKind, a: usize, out: usize, g: &
     let values = ctx.values;
     let (x, y) = (&values[a], &values[out]);
     let ga = ctx.acc(a);
-    for j in 0..g.ncols() {
-        for i in 0..g.nrows() {
-            ga[(i, j)] += g[(i, j)] * kind.df(x[(i, j)], y[(i, j)]);
-        }
+    macro_rules! go {
+        ($k:expr) => {
+            crate::dense::acc_zip3(ga, g, x, y, |g, x, y| g * $k.df(x, y))
+        };
+    }
+    // One monomorphised loop per function: the match stays out of the loop.
+    match kind {
+        UnaryKind::Neg => go!(UnaryKind::Neg),
+        UnaryKind::Exp => go!(UnaryKind::Exp),
+        UnaryKind::Log => go!(UnaryKind::Log),
+        UnaryKind::Sqrt => go!(UnaryKind::Sqrt),
+        UnaryKind::Square => go!(UnaryKind::Square),
+        UnaryKind::Abs => go!(UnaryKind::Abs),
+        UnaryKind::Tanh => go!(UnaryKind::Tanh),
+        UnaryKind::Sin => go!(UnaryKind::Sin),
+        UnaryKind::Cos => go!(UnaryKind::Cos),
+        UnaryKind::Relu => go!(UnaryKind::Relu),
+        UnaryKind::Softplus => go!(UnaryKind::Softplus),
+        UnaryKind::Sigmoid => go!(UnaryKind::Sigmoid),
+        UnaryKind::Elu => go!(UnaryKind::Elu),
     }
 }
 
@@ -132,10 +148,25 @@ macro_rules! unary_methods {
                 let (r, c) = self.shape_of(ia);
                 let mut out = self.pool.take(r, c);
                 let x = &self.values[ia];
-                for j in 0..c {
-                    for i in 0..r {
-                        out[(i, j)] = kind.f(x[(i, j)]);
-                    }
+                macro_rules! go {
+                    ($k:expr) => {
+                        crate::dense::map_into(&mut out, x, |x| $k.f(x))
+                    };
+                }
+                match kind {
+                    UnaryKind::Neg => go!(UnaryKind::Neg),
+                    UnaryKind::Exp => go!(UnaryKind::Exp),
+                    UnaryKind::Log => go!(UnaryKind::Log),
+                    UnaryKind::Sqrt => go!(UnaryKind::Sqrt),
+                    UnaryKind::Square => go!(UnaryKind::Square),
+                    UnaryKind::Abs => go!(UnaryKind::Abs),
+                    UnaryKind::Tanh => go!(UnaryKind::Tanh),
+                    UnaryKind::Sin => go!(UnaryKind::Sin),
+                    UnaryKind::Cos => go!(UnaryKind::Cos),
+                    UnaryKind::Relu => go!(UnaryKind::Relu),
+                    UnaryKind::Softplus => go!(UnaryKind::Softplus),
+                    UnaryKind::Sigmoid => go!(UnaryKind::Sigmoid),
+                    UnaryKind::Elu => go!(UnaryKind::Elu),
                 }
                 Ok(self.push(Op::Unary { kind, a: ia }, out, &[ia]))
             }

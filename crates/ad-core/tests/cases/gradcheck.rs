@@ -135,6 +135,9 @@ proptest! {
         assert_grad(|t, v| t.reshape(v[0], 1, r * c), &inputs[..1], seed);
         let col = mats(seed, &[(r, 1)]);
         assert_grad(|t, v| t.diag_mat(v[0]), &col, seed);
+        let sq = mats(seed, &[(r, r), (r, 1), (1, 1)]);
+        assert_grad(|t, v| t.add_diag(v[0], v[1]), &sq[..2], seed);
+        assert_grad(|t, v| t.add_diag(v[0], v[1]), &[sq[0].clone(), sq[2].clone()], seed);
         let row = mats(seed, &[(1, c)]);
         assert_grad(|t, v| t.diag_mat(v[0]), &row, seed);
     }
