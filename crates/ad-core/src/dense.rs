@@ -26,9 +26,14 @@ pub(crate) fn zip_into(out: &mut Mat<f64>, a: &Mat<f64>, b: &Mat<f64>, f: impl F
     }
 }
 
-/// `acc += f(g, x)` entrywise for equal shapes.
+/// `acc += f(g, x)` entrywise for equal shapes; `acc = f(g, x)` when `fresh`
+/// (a gradient slot touched for the first time holds garbage, and writing it
+/// directly saves the pass that would zero it).
 #[inline]
-pub(crate) fn acc_zip(acc: &mut Mat<f64>, g: &Mat<f64>, x: &Mat<f64>, f: impl Fn(f64, f64) -> f64) {
+pub(crate) fn acc_zip(acc: &mut Mat<f64>, fresh: bool, g: &Mat<f64>, x: &Mat<f64>, f: impl Fn(f64, f64) -> f64) {
+    if fresh {
+        return zip_into(acc, g, x, f);
+    }
     for j in 0..g.ncols() {
         let (o, g, x) = (acc.col_as_slice_mut(j), g.col_as_slice(j), x.col_as_slice(j));
         for ((o, &g), &x) in o.iter_mut().zip(g).zip(x) {
@@ -37,9 +42,30 @@ pub(crate) fn acc_zip(acc: &mut Mat<f64>, g: &Mat<f64>, x: &Mat<f64>, f: impl Fn
     }
 }
 
-/// `acc += f(g, x, y)` entrywise for equal shapes.
+/// `acc += f(g, x, y)` entrywise for equal shapes (`=` when `fresh`).
 #[inline]
-pub(crate) fn acc_zip3(acc: &mut Mat<f64>, g: &Mat<f64>, x: &Mat<f64>, y: &Mat<f64>, f: impl Fn(f64, f64, f64) -> f64) {
+pub(crate) fn acc_zip3(
+    acc: &mut Mat<f64>,
+    fresh: bool,
+    g: &Mat<f64>,
+    x: &Mat<f64>,
+    y: &Mat<f64>,
+    f: impl Fn(f64, f64, f64) -> f64,
+) {
+    if fresh {
+        for j in 0..g.ncols() {
+            let (o, g, x, y) = (
+                acc.col_as_slice_mut(j),
+                g.col_as_slice(j),
+                x.col_as_slice(j),
+                y.col_as_slice(j),
+            );
+            for (((o, &g), &x), &y) in o.iter_mut().zip(g).zip(x).zip(y) {
+                *o = f(g, x, y);
+            }
+        }
+        return;
+    }
     for j in 0..g.ncols() {
         let (o, g, x, y) = (
             acc.col_as_slice_mut(j),
@@ -53,9 +79,12 @@ pub(crate) fn acc_zip3(acc: &mut Mat<f64>, g: &Mat<f64>, x: &Mat<f64>, y: &Mat<f
     }
 }
 
-/// `acc += c * g` entrywise for equal shapes.
+/// `acc += c * g` entrywise for equal shapes (`=` when `fresh`).
 #[inline]
-pub(crate) fn acc_scaled(acc: &mut Mat<f64>, g: &Mat<f64>, c: f64) {
+pub(crate) fn acc_scaled(acc: &mut Mat<f64>, fresh: bool, g: &Mat<f64>, c: f64) {
+    if fresh {
+        return map_into(acc, g, |g| c * g);
+    }
     for j in 0..g.ncols() {
         let (o, g) = (acc.col_as_slice_mut(j), g.col_as_slice(j));
         for (o, &g) in o.iter_mut().zip(g) {

@@ -102,10 +102,9 @@ pub fn cholesky_into(
         (0..n).map(|i| a[(i, i)]).sum::<f64>() / n as f64
     };
     let mut jitter = 0.0;
-    let mut rungs = std::iter::once(0.0).chain(policy.relative.iter().copied());
+    let rungs = std::iter::once(0.0).chain(policy.relative.iter().copied());
     let mut first_failure = None;
-    loop {
-        let Some(rel) = rungs.next() else { break };
+    for rel in rungs {
         jitter = rel * mean_diag.abs();
         out.copy_from(a);
         for i in 0..n {
@@ -196,6 +195,22 @@ pub fn zero_lower(mut a: MatMut<'_, f64>) {
     }
 }
 
+/// Copies the strict lower triangle of a square matrix onto its upper
+/// triangle, in cache-sized tiles.
+pub fn mirror_lower_to_upper(a: &mut Mat<f64>) {
+    const TILE: usize = 64;
+    let n = a.nrows();
+    for jb in (0..n).step_by(TILE) {
+        for ib in (jb..n).step_by(TILE) {
+            for j in jb..(jb + TILE).min(n) {
+                for i in ib.max(j + 1)..(ib + TILE).min(n) {
+                    a[(j, i)] = a[(i, j)];
+                }
+            }
+        }
+    }
+}
+
 /// Replaces a square `a` by `(a + a^T) / 2`.
 pub fn symmetrize_in_place(mut a: MatMut<'_, f64>) {
     let n = a.nrows();
@@ -223,12 +238,9 @@ pub fn cholesky_inverse_into(out: &mut Mat<f64>, l: MatRef<'_, f64>, scratch: &m
     }
     let req = llt::inverse::inverse_scratch::<f64>(n, par);
     llt::inverse::inverse(out.as_mut(), l, par, scratch.stack(req));
-    // faer writes the lower triangle only.
-    for j in 0..n {
-        for i in (j + 1)..n {
-            out[(j, i)] = out[(i, j)];
-        }
-    }
+    // faer writes the lower triangle only; mirror it tile by tile so both
+    // the reads and the writes stay in cache.
+    mirror_lower_to_upper(out);
 }
 
 /// LU factorisation with partial pivoting of a small square matrix, for

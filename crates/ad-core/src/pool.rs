@@ -10,8 +10,11 @@ use faer::Mat;
 /// computation is small, so a linear scan beats hashing.
 #[derive(Default, Debug)]
 pub(crate) struct Pool {
-    free: Vec<((usize, usize), Vec<Mat<f64>>)>,
+    free: Vec<ShapeStack>,
 }
+
+/// The free buffers of one shape.
+type ShapeStack = ((usize, usize), Vec<Mat<f64>>);
 
 impl Pool {
     /// A matrix of the given shape with unspecified contents.

@@ -581,6 +581,15 @@ impl Ctx<'_> {
         self.grads[p].get_or_insert_with(|| pool.take_zeroed(r, c))
     }
 
+    /// The gradient slot of node `p` and whether it is fresh: a fresh slot
+    /// holds garbage and must be written, not accumulated into.
+    pub(crate) fn slot(&mut self, p: usize) -> (&mut Mat<f64>, bool) {
+        let (r, c) = (self.values[p].nrows(), self.values[p].ncols());
+        let fresh = self.grads[p].is_none();
+        let pool = &mut *self.pool;
+        (self.grads[p].get_or_insert_with(|| pool.take(r, c)), fresh)
+    }
+
     /// A temporary buffer; give it back with [`Ctx::give`].
     pub(crate) fn temp(&mut self, rows: usize, cols: usize) -> Mat<f64> {
         self.pool.take(rows, cols)

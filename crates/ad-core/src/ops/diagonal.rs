@@ -11,7 +11,8 @@ use crate::tape::{Ctx, Op, Tape, Var};
 
 pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, d: usize, g: &Mat<f64>) {
     if ctx.wants(a) {
-        crate::dense::acc_scaled(ctx.acc(a), g, 1.0);
+        let (ga, fresh) = ctx.slot(a);
+        crate::dense::acc_scaled(ga, fresh, g, 1.0);
     }
     if ctx.wants(d) {
         let gd = ctx.acc(d);

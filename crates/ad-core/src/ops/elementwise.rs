@@ -113,27 +113,57 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, kind: BinaryKind, a: usize, b: usize, out: 
     let full = |m: &Mat<f64>| (m.nrows(), m.ncols()) == gshape;
     let scalar = |m: &Mat<f64>| m.nrows() == 1 && m.ncols() == 1;
     if ctx.wants(a) {
-        let ga = ctx.acc(a);
+        let (ga, fresh) = ctx.slot(a);
         match kind {
-            BinaryKind::Add | BinaryKind::Sub if full(va) => dense::acc_scaled(ga, g, 1.0),
-            BinaryKind::Mul if full(va) && full(vb) => dense::acc_zip(ga, g, vb, |g, b| g * b),
-            BinaryKind::Mul if full(va) && scalar(vb) => dense::acc_scaled(ga, g, vb[(0, 0)]),
-            BinaryKind::Mul if scalar(va) && full(vb) => ga[(0, 0)] += dense::sum_zip(g, vb, |g, b| g * b),
-            BinaryKind::Div if full(va) && full(vb) => dense::acc_zip(ga, g, vb, |g, b| g / b),
+            BinaryKind::Add | BinaryKind::Sub if full(va) => dense::acc_scaled(ga, fresh, g, 1.0),
+            BinaryKind::Mul if full(va) && full(vb) => dense::acc_zip(ga, fresh, g, vb, |g, b| g * b),
+            BinaryKind::Mul if full(va) && scalar(vb) => dense::acc_scaled(ga, fresh, g, vb[(0, 0)]),
+            BinaryKind::Div if full(va) && full(vb) => dense::acc_zip(ga, fresh, g, vb, |g, b| g / b),
+            _ if fresh => {
+                ga.fill(0.0);
+                general_a(kind, ga, g, vb);
+            }
+            _ => general_a(kind, ga, g, vb),
+        }
+    }
+    if ctx.wants(b) {
+        let (gb, fresh) = ctx.slot(b);
+        match kind {
+            BinaryKind::Add if full(vb) => dense::acc_scaled(gb, fresh, g, 1.0),
+            BinaryKind::Sub if full(vb) => dense::acc_scaled(gb, fresh, g, -1.0),
+            BinaryKind::Mul if full(vb) && full(va) => dense::acc_zip(gb, fresh, g, va, |g, a| g * a),
+            BinaryKind::Mul if full(vb) && scalar(va) => dense::acc_scaled(gb, fresh, g, va[(0, 0)]),
+            BinaryKind::Div if full(vb) && full(va) => dense::acc_zip3(gb, fresh, g, y, vb, |g, y, b| -g * y / b),
+            _ if fresh => {
+                gb.fill(0.0);
+                general_b(kind, gb, g, va, vb, y);
+            }
+            _ => general_b(kind, gb, g, va, vb, y),
+        }
+    }
+}
+
+/// The gradient of the first operand in the broadcasting cases.
+fn general_a(kind: BinaryKind, ga: &mut Mat<f64>, g: &Mat<f64>, vb: &Mat<f64>) {
+    let scalar = |m: &Mat<f64>| m.nrows() == 1 && m.ncols() == 1;
+    let full_g = |m: &Mat<f64>| m.nrows() == g.nrows() && m.ncols() == g.ncols();
+    {
+        match kind {
+            BinaryKind::Mul if scalar(ga) && full_g(vb) => ga[(0, 0)] += dense::sum_zip(g, vb, |g, b| g * b),
             BinaryKind::Add | BinaryKind::Sub => send(ga, g, |_, _| 1.0),
             BinaryKind::Mul => send(ga, g, |i, j| at(vb, i, j)),
             BinaryKind::Div => send(ga, g, |i, j| 1.0 / at(vb, i, j)),
         }
     }
-    if ctx.wants(b) {
-        let gb = ctx.acc(b);
+}
+
+/// The gradient of the second operand in the broadcasting cases.
+fn general_b(kind: BinaryKind, gb: &mut Mat<f64>, g: &Mat<f64>, va: &Mat<f64>, vb: &Mat<f64>, y: &Mat<f64>) {
+    let scalar = |m: &Mat<f64>| m.nrows() == 1 && m.ncols() == 1;
+    let full_g = |m: &Mat<f64>| m.nrows() == g.nrows() && m.ncols() == g.ncols();
+    {
         match kind {
-            BinaryKind::Add if full(vb) => dense::acc_scaled(gb, g, 1.0),
-            BinaryKind::Sub if full(vb) => dense::acc_scaled(gb, g, -1.0),
-            BinaryKind::Mul if full(vb) && full(va) => dense::acc_zip(gb, g, va, |g, a| g * a),
-            BinaryKind::Mul if full(vb) && scalar(va) => dense::acc_scaled(gb, g, va[(0, 0)]),
-            BinaryKind::Mul if scalar(vb) && full(va) => gb[(0, 0)] += dense::sum_zip(g, va, |g, a| g * a),
-            BinaryKind::Div if full(vb) && full(va) => dense::acc_zip3(gb, g, y, vb, |g, y, b| -g * y / b),
+            BinaryKind::Mul if scalar(gb) && full_g(va) => gb[(0, 0)] += dense::sum_zip(g, va, |g, a| g * a),
             BinaryKind::Add => send(gb, g, |_, _| 1.0),
             BinaryKind::Sub => send(gb, g, |_, _| -1.0),
             BinaryKind::Mul => send(gb, g, |i, j| at(va, i, j)),

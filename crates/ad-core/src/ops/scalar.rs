@@ -7,13 +7,15 @@ use crate::tape::{Ctx, Op, Tape, Var};
 
 pub(crate) fn vjp_scale(ctx: &mut Ctx<'_>, a: usize, c: f64, g: &Mat<f64>) {
     if ctx.wants(a) {
-        crate::dense::acc_scaled(ctx.acc(a), g, c);
+        let (ga, fresh) = ctx.slot(a);
+        crate::dense::acc_scaled(ga, fresh, g, c);
     }
 }
 
 pub(crate) fn vjp_shift(ctx: &mut Ctx<'_>, a: usize, g: &Mat<f64>) {
     if ctx.wants(a) {
-        crate::dense::acc_scaled(ctx.acc(a), g, 1.0);
+        let (ga, fresh) = ctx.slot(a);
+        crate::dense::acc_scaled(ga, fresh, g, 1.0);
     }
 }
 
@@ -22,11 +24,13 @@ pub(crate) fn vjp_powi(ctx: &mut Ctx<'_>, a: usize, n: i32, g: &Mat<f64>) {
         let values = ctx.values;
         let x = &values[a];
         let nf = n as f64;
+        let (ga, fresh) = ctx.slot(a);
         crate::dense::acc_zip(
-            ctx.acc(a),
+            ga,
+            fresh,
             g,
             x,
-            |g, x| if n == 0 { 0.0 } else { g * nf * x.powi(n - 1) },
+            |g, x: f64| if n == 0 { 0.0 } else { g * nf * x.powi(n - 1) },
         );
     }
 }

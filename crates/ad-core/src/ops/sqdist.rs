@@ -76,8 +76,8 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, s: Option<usize>, g: &M
         ctx.give(row_sum);
         ctx.give(col_sum);
     }
-    if let Some(s) = s {
-        if ctx.wants(s) {
+    if let Some(s) = s.filter(|&s| ctx.wants(s)) {
+        {
             let gs = ctx.acc(s);
             for k in 0..d {
                 let mut acc = 0.0;

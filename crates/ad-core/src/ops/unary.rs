@@ -116,10 +116,10 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, kind: UnaryKind, a: usize, out: usize, g: &
     }
     let values = ctx.values;
     let (x, y) = (&values[a], &values[out]);
-    let ga = ctx.acc(a);
+    let (ga, fresh) = ctx.slot(a);
     macro_rules! go {
         ($k:expr) => {
-            crate::dense::acc_zip3(ga, g, x, y, |g, x, y| g * $k.df(x, y))
+            crate::dense::acc_zip3(ga, fresh, g, x, y, |g, x, y| g * $k.df(x, y))
         };
     }
     // One monomorphised loop per function: the match stays out of the loop.

@@ -57,10 +57,8 @@ impl AdamConfig {
         if !(self.epsilon > 0.0) {
             return bad("epsilon", self.epsilon, "must be positive");
         }
-        if let Some(c) = self.clip_grad_norm {
-            if !(c > 0.0) {
-                return bad("clip_grad_norm", c, "must be positive");
-            }
+        if let Some(c) = self.clip_grad_norm.filter(|c| !(*c > 0.0)) {
+            return bad("clip_grad_norm", c, "must be positive");
         }
         if !(self.weight_decay >= 0.0) {
             return bad("weight_decay", self.weight_decay, "must be non-negative");

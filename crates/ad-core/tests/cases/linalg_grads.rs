@@ -55,7 +55,7 @@ proptest! {
         let mut r = rng(seed);
         let base = random_spd(&mut r, n, 0.5);
         let x = random_matrix(&mut r, n, n);
-        assert_grad(|t, v| { let a = sym_near(t, v[0], &base)?; t.cholesky(a) }, &[x.clone()], seed);
+        assert_grad(|t, v| { let a = sym_near(t, v[0], &base)?; t.cholesky(a) }, std::slice::from_ref(&x), seed);
         // Through a scalar, as a marginal likelihood uses it.
         assert_grad(|t, v| { let a = sym_near(t, v[0], &base)?; let l = t.cholesky(a)?; t.logdet_chol(l) }, &[x], seed);
     }
@@ -93,7 +93,7 @@ proptest! {
     fn log_determinant_and_determinant(n in 1usize..=20, seed in any::<u64>()) {
         let mut r = rng(seed);
         let x = random_matrix(&mut r, n, n);
-        assert_grad(|t, v| { let l = lower_from(t, v[0], n)?; t.logdet_chol(l) }, &[x.clone()], seed);
+        assert_grad(|t, v| { let l = lower_from(t, v[0], n)?; t.logdet_chol(l) }, std::slice::from_ref(&x), seed);
         let small = n.min(6);
         let base = random_spd(&mut r, small, 1.0);
         let y = random_matrix(&mut r, small, small);
