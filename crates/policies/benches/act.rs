@@ -16,6 +16,15 @@ fn policies_to_bench() -> Vec<(&'static str, policies::AnyPolicy)> {
                 .expect("valid"),
         ),
         (
+            "rbf_50_direct",
+            PolicyConfig::Rbf(RbfConfig {
+                weights: policies::RbfWeights::Direct,
+                ..RbfConfig::default()
+            })
+            .build(&a_max, &init, 1)
+            .expect("valid"),
+        ),
+        (
             "linear",
             PolicyConfig::Linear(LinearConfig::default())
                 .build(&a_max, &init, 1)
@@ -71,5 +80,22 @@ fn tape(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, act, tape);
+/// Only putting the parameters on the tape (for the RBF policy this holds
+/// the pseudo-target solves).
+fn vars(c: &mut Criterion) {
+    let mut group = c.benchmark_group("tape_vars");
+    for (name, p) in policies_to_bench() {
+        let mut tape = Tape::new();
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                tape.clear();
+                let vars = p.current_vars(&mut tape, Leaf::Param).expect("valid");
+                vars.params().len()
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, act, tape, vars);
 criterion_main!(benches);

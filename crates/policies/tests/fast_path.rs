@@ -88,3 +88,68 @@ proptest! {
         prop_assert!(gap <= 1e-14, "{}: gap {}", p.kind(), gap);
     }
 }
+
+/// What moment matching reads on the tape equals what it reads off it.
+#[test]
+fn rbf_tape_parts_equal_the_accessors() {
+    for kind in [0, 1] {
+        let p = policy(kind, 9, 3, 2, squash(1));
+        let rbf = p.as_rbf().expect("an RBF policy");
+        let mut tape = Tape::new();
+        let vars = p.current_vars(&mut tape, Leaf::Param).unwrap();
+        let parts = rbf.tape_parts(&vars).unwrap();
+        assert_eq!(tape.value(parts.centres).unwrap(), rbf.centres());
+        assert_eq!(tape.value(parts.lengthscales).unwrap(), rbf.lengthscales());
+        for a in 0..2 {
+            let b = tape.value(parts.beta[a]).unwrap();
+            let il = tape.value(parts.inv_lengthscales_sq[a]).unwrap();
+            for j in 0..rbf.num_basis() {
+                assert_eq!(b[(j, 0)], rbf.beta()[(j, a)]);
+            }
+            for k in 0..3 {
+                assert_eq!(il[(0, k)], rbf.inv_lengthscales_sq()[(a, k)]);
+            }
+        }
+        // Direct weights: beta is the weight block itself.
+        if kind == 1 {
+            assert_eq!(rbf.beta(), rbf.targets());
+        }
+        assert!(policy(2, 1, 3, 2, squash(0)).as_rbf().is_none());
+    }
+}
+
+/// Constant leaves take no gradient; the read-back then gives zeros.
+#[test]
+fn constant_leaves_give_zero_gradients() {
+    for p in all_policies(2, 2, 1) {
+        let mut tape = Tape::new();
+        let vars = p.current_vars(&mut tape, Leaf::Constant).unwrap();
+        let x = tape.param(Mat::from_fn(3, 2, |i, j| 0.2 * i as f64 - 0.1 * j as f64));
+        let u = p.forward(&mut tape, &vars, x).unwrap();
+        let s = tape.sum(u).unwrap();
+        tape.backward(s).unwrap();
+        let mut g = vec![1.0; p.num_params()];
+        p.grad_into(&tape, &vars, &mut g).unwrap();
+        assert!(g.iter().all(|&v| v == 0.0));
+        assert!(tape.grad(x).is_some());
+    }
+}
+
+/// `forward` is `forward_unsquashed` followed by the squashing.
+#[test]
+fn forward_is_squashed_unsquashed_output() {
+    for p in all_policies(12, 2, 2) {
+        let mut tape = Tape::new();
+        let vars = p.current_vars(&mut tape, Leaf::Param).unwrap();
+        let x = tape.constant(Mat::from_fn(4, 2, |i, j| 0.3 * i as f64 - 0.2 * j as f64));
+        let raw = p.forward_unsquashed(&mut tape, &vars, x).unwrap();
+        let u = p.forward(&mut tape, &vars, x).unwrap();
+        let (rv, uv) = (tape.value(raw).unwrap(), tape.value(u).unwrap());
+        for i in 0..4 {
+            for a in 0..2 {
+                let want = p.squash().apply(rv[(i, a)], p.action_max()[a]);
+                assert_eq!(uv[(i, a)], want);
+            }
+        }
+    }
+}

@@ -6,4 +6,5 @@ mod errors;
 mod fast_path;
 mod gradients;
 mod init;
+mod reference;
 mod save_load;
