@@ -1,0 +1,2 @@
+//! Placeholder; the rollout benchmarks follow.
+fn main() {}

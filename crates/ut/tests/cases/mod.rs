@@ -1,0 +1,4 @@
+//! The test modules.
+
+mod support;
+mod table_3_2;
