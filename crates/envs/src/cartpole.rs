@@ -4,9 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::EnvError;
-use crate::env::{
-    Bounds, Env, Episode, StepOutcome, check_action, check_observation_buffer, check_state,
-};
+use crate::env::{Bounds, Env, Episode, StepOutcome, check_action, check_observation_buffer, check_state};
 use crate::ode;
 use crate::seeding;
 
@@ -197,19 +195,12 @@ impl Default for CartPole {
 
 fn derivative(c: &CartPoleConfig, z: &[f64; 4], f: f64) -> [f64; 4] {
     let [_, dx, dth, th] = *z;
-    let (big_m, m, l, b, g) = (
-        c.cart_mass,
-        c.pole_mass,
-        c.pole_length,
-        c.friction,
-        c.gravity,
-    );
+    let (big_m, m, l, b, g) = (c.cart_mass, c.pole_mass, c.pole_length, c.friction, c.gravity);
     let (s, co) = th.sin_cos();
     let total = big_m + m;
     let den = 4.0 * total - 3.0 * m * co * co;
     let ddx = (2.0 * m * l * dth * dth * s + 3.0 * m * g * s * co + 4.0 * f - 4.0 * b * dx) / den;
-    let ddth = (-3.0 * m * l * dth * dth * s * co - 6.0 * total * g * s - 6.0 * (f - b * dx) * co)
-        / (l * den);
+    let ddth = (-3.0 * m * l * dth * dth * s * co - 6.0 * total * g * s - 6.0 * (f - b * dx) * co) / (l * den);
     [dx, ddx, ddth, dth]
 }
 
@@ -261,9 +252,7 @@ impl Env for CartPole {
     fn reset(&mut self, seed: u64) -> Result<Vec<f64>, EnvError> {
         let mut rng = seeding::reset_rng(seed);
         let c = &self.config;
-        self.state = std::array::from_fn(|i| {
-            c.initial_mean[i] + c.initial_std[i] * seeding::standard_normal(&mut rng)
-        });
+        self.state = std::array::from_fn(|i| c.initial_mean[i] + c.initial_std[i] * seeding::standard_normal(&mut rng));
         self.episode.begin();
         Ok(self.state.to_vec())
     }
@@ -275,11 +264,7 @@ impl Env for CartPole {
         Ok(self.state.to_vec())
     }
 
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError> {
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
         check_action(action, 1)?;
         check_observation_buffer(observation, 4)?;
         self.episode.check_running()?;
@@ -368,9 +353,7 @@ mod tests {
     fn truncates_after_four_seconds() {
         let mut env = CartPole::new();
         env.reset(0).unwrap();
-        let steps = (0..)
-            .take_while(|_| !env.step(&[1.0]).unwrap().truncated)
-            .count();
+        let steps = (0..).take_while(|_| !env.step(&[1.0]).unwrap().truncated).count();
         assert_eq!(steps + 1, 40);
     }
 }

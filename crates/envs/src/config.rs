@@ -3,12 +3,12 @@
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    ActionNoise, ActionRepeat, CartPole, CartPoleConfig, Env, EnvError, InitialStateRange,
-    MountainCar, MountainCarConfig, ObservationNoise, Pendulum, PendulumConfig, TimeLimit,
+    ActionNoise, ActionRepeat, CartPole, CartPoleConfig, Env, EnvError, InitialStateRange, MountainCar,
+    MountainCarConfig, ObservationNoise, Pendulum, PendulumConfig, Swimmer, SwimmerConfig, TimeLimit,
 };
 
 /// Which system, with its settings; tagged by `kind`
-/// (`"mountain_car"`, `"pendulum"`, `"cart_pole"`). Each variant's struct
+/// (`"mountain_car"`, `"pendulum"`, `"cart_pole"`, `"swimmer"`). Each variant's struct
 /// rejects unknown fields and defaults every missing one.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -20,6 +20,8 @@ pub enum SystemConfig {
     Pendulum(PendulumConfig),
     /// [`CartPole`].
     CartPole(CartPoleConfig),
+    /// [`Swimmer`].
+    Swimmer(SwimmerConfig),
 }
 
 impl Default for SystemConfig {
@@ -119,6 +121,7 @@ impl EnvConfig {
                 Box::new(Pendulum::with_config(*c))
             }
             SystemConfig::CartPole(c) => Box::new(CartPole::with_config(*c)?),
+            SystemConfig::Swimmer(c) => Box::new(Swimmer::with_config(*c)?),
         };
         let d = &self.disturbances;
         let env: Box<dyn Env> = match &d.initial_state {
@@ -162,6 +165,7 @@ mod tests {
         for system in [
             SystemConfig::Pendulum(PendulumConfig::default()),
             SystemConfig::CartPole(CartPoleConfig::default()),
+            SystemConfig::Swimmer(SwimmerConfig::default()),
         ] {
             let config = EnvConfig {
                 system,
@@ -182,9 +186,7 @@ mod tests {
     fn unknown_fields_are_rejected_at_every_level() {
         assert!(parse(r#"{"system": {"kind": "mountain_car", "rounding": false}}"#).is_err());
         assert!(parse(r#"{"system": {"kind": "cart_pole"}, "noise": 1}"#).is_err());
-        assert!(
-            parse(r#"{"system": {"kind": "pendulum"}, "disturbances": {"sigma": 1}}"#).is_err()
-        );
+        assert!(parse(r#"{"system": {"kind": "pendulum"}, "disturbances": {"sigma": 1}}"#).is_err());
         assert!(parse(r#"{"system": {"kind": "acrobot"}}"#).is_err());
         let c = parse(r#"{"system": {"kind": "cart_pole", "substeps": 10}}"#).unwrap();
         assert!(matches!(
@@ -198,19 +200,13 @@ mod tests {
         let mut config = EnvConfig::default();
         assert!(config.validate().is_ok());
         config.disturbances.action_noise = -1.0;
-        assert!(matches!(
-            config.validate(),
-            Err(EnvError::InvalidSigma { .. })
-        ));
+        assert!(matches!(config.validate(), Err(EnvError::InvalidSigma { .. })));
         config.disturbances.action_noise = 0.0;
         config.disturbances.initial_state = Some(StateRange {
             low: vec![0.0],
             high: vec![1.0],
         });
-        assert!(matches!(
-            config.validate(),
-            Err(EnvError::RangeLength { .. })
-        ));
+        assert!(matches!(config.validate(), Err(EnvError::RangeLength { .. })));
         config.disturbances.initial_state = None;
         config.disturbances.action_repeat = 0;
         assert!(config.validate().is_err());

@@ -114,11 +114,7 @@ pub trait Env {
     /// into `observation` (length [`obs_dim`](Env::obs_dim)) and return the
     /// reward and episode flags. The allocation-free form of
     /// [`step`](Env::step).
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError>;
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError>;
 
     /// Apply `action` for one control period (allocates the observation).
     fn step(&mut self, action: &[f64]) -> Result<Step, EnvError> {
@@ -162,11 +158,7 @@ macro_rules! forward_env {
         fn reset_to(&mut self, state: &[f64]) -> Result<Vec<f64>, EnvError> {
             (**self).reset_to(state)
         }
-        fn step_into(
-            &mut self,
-            action: &[f64],
-            observation: &mut [f64],
-        ) -> Result<StepOutcome, EnvError> {
+        fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
             (**self).step_into(action, observation)
         }
         fn step(&mut self, action: &[f64]) -> Result<Step, EnvError> {
@@ -218,10 +210,7 @@ pub(crate) fn check_state(state: &[f64], expected: usize) -> Result<(), EnvError
 }
 
 /// Check the length of an observation buffer.
-pub(crate) fn check_observation_buffer(
-    observation: &[f64],
-    expected: usize,
-) -> Result<(), EnvError> {
+pub(crate) fn check_observation_buffer(observation: &[f64], expected: usize) -> Result<(), EnvError> {
     if observation.len() == expected {
         Ok(())
     } else {
@@ -307,10 +296,7 @@ mod tests {
     fn checks_name_the_bad_component() {
         assert_eq!(
             check_action(&[0.0, 1.0], 1),
-            Err(EnvError::ActionLength {
-                expected: 1,
-                found: 2
-            })
+            Err(EnvError::ActionLength { expected: 1, found: 2 })
         );
         assert!(matches!(
             check_action(&[0.0, f64::NAN], 2),
@@ -331,16 +317,10 @@ mod tests {
         assert_eq!(e.check_running(), Ok(()));
         assert!(!e.record(false, Some(2)));
         assert!(e.record(false, Some(2)));
-        assert_eq!(
-            e.check_running(),
-            Err(EnvError::EpisodeEnded { terminated: false })
-        );
+        assert_eq!(e.check_running(), Err(EnvError::EpisodeEnded { terminated: false }));
         e.begin();
         assert!(!e.record(true, Some(1)));
-        assert_eq!(
-            e.check_running(),
-            Err(EnvError::EpisodeEnded { terminated: true })
-        );
+        assert_eq!(e.check_running(), Err(EnvError::EpisodeEnded { terminated: true }));
         assert_eq!(e.steps(), 1);
     }
 

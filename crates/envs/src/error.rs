@@ -108,9 +108,7 @@ pub enum EnvError {
     },
     /// Trajectories with different observation or action dimensions were
     /// combined into one training set.
-    #[error(
-        "trajectory {index} has observation/action dimensions {found:?}, the first has {expected:?}"
-    )]
+    #[error("trajectory {index} has observation/action dimensions {found:?}, the first has {expected:?}")]
     TrajectoryShape {
         /// Index of the first mismatching trajectory.
         index: usize,
@@ -118,6 +116,106 @@ pub enum EnvError {
         expected: (usize, usize),
         /// `(obs_dim, action_dim)` of the mismatching one.
         found: (usize, usize),
+    },
+    /// A simulation left the finite numbers (e.g. from an absurd
+    /// `reset_to` state); the environment is left at the state before the
+    /// step.
+    #[error("the simulation diverged in step {step} of the episode: state[{index}] is not finite")]
+    SimulationDiverged {
+        /// The step (1-based, within the episode) that diverged.
+        step: usize,
+        /// The first non-finite state component.
+        index: usize,
+    },
+    /// The Python interpreter of the Gymnasium bridge could not be started.
+    #[error(
+        "could not start the Python interpreter `{interpreter}`: {reason}; install Python 3 \
+         (with `pip install gymnasium`) or point PILCO_PYTHON at an interpreter that has it"
+    )]
+    PythonNotFound {
+        /// The interpreter tried (`PILCO_PYTHON`, default `python3`).
+        interpreter: String,
+        /// Why it failed to start.
+        reason: String,
+    },
+    /// The bridge's Python lacks a module it needs (`gymnasium`, or an
+    /// environment's own dependency such as `mujoco`).
+    #[error("Python `{interpreter}` has no module `{module}`: install it with `{install}` ({message})")]
+    PythonModuleMissing {
+        /// The interpreter.
+        interpreter: String,
+        /// The missing module.
+        module: String,
+        /// The command that installs it.
+        install: String,
+        /// Python's own message.
+        message: String,
+    },
+    /// Gymnasium does not know the environment id.
+    #[error("Gymnasium has no environment `{id}`: {message}")]
+    UnknownGymnasiumEnv {
+        /// The id given to `gymnasium.make`.
+        id: String,
+        /// Gymnasium's message.
+        message: String,
+    },
+    /// The Gymnasium environment cannot be driven through the bridge
+    /// (a space that is not a `Box`, a state that cannot be set, ...).
+    #[error("Gymnasium environment `{id}` is not supported by the bridge: {reason}")]
+    UnsupportedGymnasiumEnv {
+        /// The environment id.
+        id: String,
+        /// What is missing.
+        reason: String,
+    },
+    /// The Gymnasium environment raised an exception.
+    #[error("Gymnasium environment `{id}` failed in {during}: {message}")]
+    GymnasiumFailed {
+        /// The environment id.
+        id: String,
+        /// The request (`"make"`, `"reset"`, `"step 12"`, ...).
+        during: String,
+        /// The Python exception.
+        message: String,
+    },
+    /// The bridge's Python child exited (crashed or was killed).
+    #[error(
+        "the Python child running `{id}` exited during {during} (last completed step of the \
+         episode: {last_step}): {status}; its last output on stderr: {stderr}"
+    )]
+    BridgeChildExited {
+        /// The environment id.
+        id: String,
+        /// The request it died in (`"make"`, `"reset"`, `"step 12"`, ...).
+        during: String,
+        /// Steps completed in the current episode before the request.
+        last_step: usize,
+        /// Its exit status, as far as known.
+        status: String,
+        /// The end of what it wrote to stderr (a Python traceback, say).
+        stderr: String,
+    },
+    /// The bridge's Python child did not answer in time; it was killed.
+    #[error("the Python child running `{id}` did not answer {during} within {seconds} s; it was stopped")]
+    BridgeTimeout {
+        /// The environment id.
+        id: String,
+        /// The request that timed out.
+        during: String,
+        /// The timeout.
+        seconds: f64,
+    },
+    /// The bridge's Python child answered something that is not a valid reply.
+    #[error("the Python child running `{id}` sent a malformed reply to {during}: {reason}: {reply:?}")]
+    BridgeMalformedReply {
+        /// The environment id.
+        id: String,
+        /// The request.
+        during: String,
+        /// What is wrong with it.
+        reason: String,
+        /// The reply (shortened to 200 characters).
+        reply: String,
     },
 }
 
@@ -134,10 +232,7 @@ mod tests {
         assert_eq!(e.to_string(), "action[1] is NaN, not a finite number");
         let e = EnvError::EpisodeEnded { terminated: true };
         assert!(e.to_string().contains("terminated"));
-        let e = EnvError::ActionLength {
-            expected: 1,
-            found: 3,
-        };
+        let e = EnvError::ActionLength { expected: 1, found: 3 };
         assert!(e.to_string().contains('3') && e.to_string().contains('1'));
     }
 }

@@ -69,6 +69,7 @@ pub mod ode;
 mod pendulum;
 mod rollout;
 mod seeding;
+pub mod swimmer;
 mod training;
 pub mod wrappers;
 
@@ -80,5 +81,6 @@ pub use mountain_car::{MountainCar, MountainCarConfig};
 pub use pendulum::{Pendulum, PendulumConfig, angle_normalize};
 pub use rollout::{Trajectory, random_rollout, rollout};
 pub use seeding::derive_seed;
+pub use swimmer::{Swimmer, SwimmerConfig};
 pub use training::{Matrix, TrainingSet, training_pairs};
 pub use wrappers::{ActionNoise, ActionRepeat, InitialStateRange, ObservationNoise, TimeLimit};

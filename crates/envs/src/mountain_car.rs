@@ -173,11 +173,7 @@ impl Env for MountainCar {
     }
 
     #[inline]
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError> {
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
         check_action(action, 1)?;
         check_observation_buffer(observation, 2)?;
         self.episode.check_running()?;
@@ -199,9 +195,7 @@ impl Env for MountainCar {
         } else {
             [position, velocity]
         };
-        let truncated = self
-            .episode
-            .record(terminated, self.config.max_episode_steps);
+        let truncated = self.episode.record(terminated, self.config.max_episode_steps);
         self.observe(observation);
         Ok(StepOutcome {
             reward,
@@ -267,10 +261,7 @@ mod tests {
             assert!(!s.terminated);
             assert_eq!(s.truncated, i == 999, "step {i}");
         }
-        assert_eq!(
-            env.step(&[0.0]),
-            Err(EnvError::EpisodeEnded { terminated: false })
-        );
+        assert_eq!(env.step(&[0.0]), Err(EnvError::EpisodeEnded { terminated: false }));
     }
 
     #[test]
@@ -285,10 +276,7 @@ mod tests {
         ));
         assert!(matches!(
             env.step(&[0.0, 0.0]),
-            Err(EnvError::ActionLength {
-                expected: 1,
-                found: 2
-            })
+            Err(EnvError::ActionLength { expected: 1, found: 2 })
         ));
         assert!(matches!(
             env.step_into(&[0.0], &mut [0.0; 3]),

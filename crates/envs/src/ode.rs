@@ -3,12 +3,7 @@
 /// Integrate `dy/dt = f(y)` (autonomous; a zero-order-hold input is part
 /// of `f`) over `duration` with `substeps` classical Runge-Kutta 4 steps of
 /// `h = duration / substeps`. Global error `O(h^4)`.
-pub fn rk4<const N: usize>(
-    f: impl Fn(&[f64; N]) -> [f64; N],
-    y: [f64; N],
-    duration: f64,
-    substeps: usize,
-) -> [f64; N] {
+pub fn rk4<const N: usize>(f: impl Fn(&[f64; N]) -> [f64; N], y: [f64; N], duration: f64, substeps: usize) -> [f64; N] {
     let substeps = substeps.max(1);
     let h = duration / substeps as f64;
     let mut y = y;
@@ -19,11 +14,7 @@ pub fn rk4<const N: usize>(
 }
 
 /// One classical Runge-Kutta 4 step of size `h`.
-pub fn rk4_step<const N: usize>(
-    f: impl Fn(&[f64; N]) -> [f64; N],
-    y: &[f64; N],
-    h: f64,
-) -> [f64; N] {
+pub fn rk4_step<const N: usize>(f: impl Fn(&[f64; N]) -> [f64; N], y: &[f64; N], h: f64) -> [f64; N] {
     let axpy = |a: f64, x: &[f64; N]| -> [f64; N] { std::array::from_fn(|i| y[i] + a * x[i]) };
     let k1 = f(y);
     let k2 = f(&axpy(h / 2.0, &k1));

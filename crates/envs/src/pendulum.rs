@@ -5,9 +5,7 @@ use std::f64::consts::PI;
 use serde::{Deserialize, Serialize};
 
 use crate::EnvError;
-use crate::env::{
-    Bounds, Env, Episode, StepOutcome, check_action, check_observation_buffer, check_state,
-};
+use crate::env::{Bounds, Env, Episode, StepOutcome, check_action, check_observation_buffer, check_state};
 use crate::seeding;
 
 const MAX_SPEED: f64 = 8.0;
@@ -170,11 +168,7 @@ impl Env for Pendulum {
         Ok(self.observation())
     }
 
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError> {
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
         check_action(action, 1)?;
         check_observation_buffer(observation, 3)?;
         self.episode.check_running()?;
@@ -187,8 +181,8 @@ impl Env for Pendulum {
             u * u
         };
         let cost = angle_normalize(th).powi(2) + 0.1 * (thdot * thdot) + 0.001 * u2;
-        let new_thdot = (thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT)
-            .clamp(-MAX_SPEED, MAX_SPEED);
+        let new_thdot =
+            (thdot + (3.0 * G / (2.0 * L) * th.sin() + 3.0 / (M * L * L) * u) * DT).clamp(-MAX_SPEED, MAX_SPEED);
         let new_th = th + new_thdot * DT;
         self.state = [new_th, new_thdot];
         let truncated = self.episode.record(false, self.config.max_episode_steps);

@@ -70,10 +70,7 @@ pub fn rollout<E: Env + ?Sized>(
     let mut observation = vec![0.0; obs_dim];
     for _ in 0..steps {
         action.fill(0.0);
-        let current = trajectory
-            .observations
-            .last()
-            .map_or(&[][..], |o| o.as_slice());
+        let current = trajectory.observations.last().map_or(&[][..], |o| o.as_slice());
         policy(current, &mut action);
         let outcome = env.step_into(&action, &mut observation)?;
         trajectory.actions.push(action.clone());
@@ -93,11 +90,7 @@ pub fn rollout<E: Env + ?Sized>(
 /// [`Env::action_bounds`] (PILCO's initial random trials). The actions come
 /// from their own generator, derived from `seed`, so they do not disturb
 /// the reset. Unbounded action spaces are [`EnvError::InvalidRange`].
-pub fn random_rollout<E: Env + ?Sized>(
-    env: &mut E,
-    steps: usize,
-    seed: u64,
-) -> Result<Trajectory, EnvError> {
+pub fn random_rollout<E: Env + ?Sized>(env: &mut E, steps: usize, seed: u64) -> Result<Trajectory, EnvError> {
     let bounds = env.action_bounds();
     for (index, (&low, &high)) in bounds.low.iter().zip(bounds.high).enumerate() {
         if !(low.is_finite() && high.is_finite() && low <= high) {

@@ -67,18 +67,8 @@ pub fn training_pairs(trajectories: &[Trajectory]) -> Result<TrainingSet, EnvErr
             && t.observations.iter().all(|o| o.len() == d)
             && t.actions.iter().all(|a| a.len() == f);
         if !well_formed {
-            let found = t
-                .observations
-                .iter()
-                .map(Vec::len)
-                .find(|&l| l != d)
-                .unwrap_or(d);
-            let found_f = t
-                .actions
-                .iter()
-                .map(Vec::len)
-                .find(|&l| l != f)
-                .unwrap_or(f);
+            let found = t.observations.iter().map(Vec::len).find(|&l| l != d).unwrap_or(d);
+            let found_f = t.actions.iter().map(Vec::len).find(|&l| l != f).unwrap_or(f);
             return Err(EnvError::TrajectoryShape {
                 index,
                 expected: (d, f),

@@ -59,10 +59,7 @@ impl<E: Env> Env for ActionNoise<E> {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<f64>, EnvError> {
-        self.rng = seeding::stream_rng(
-            seeding::derive_seed(self.noise_seed, seed),
-            stream::ACTION_NOISE,
-        );
+        self.rng = seeding::stream_rng(seeding::derive_seed(self.noise_seed, seed), stream::ACTION_NOISE);
         self.inner.reset(seed)
     }
 
@@ -70,11 +67,7 @@ impl<E: Env> Env for ActionNoise<E> {
         self.inner.reset_to(state)
     }
 
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError> {
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
         if self.sigma == 0.0 {
             return self.inner.step_into(action, observation);
         }
@@ -122,10 +115,7 @@ mod tests {
     fn bad_actions_still_rejected() {
         let mut env = ActionNoise::new(MountainCar::new(), 0.2, 9).unwrap();
         env.reset(1).unwrap();
-        assert!(matches!(
-            env.step(&[f64::NAN]),
-            Err(EnvError::NonFiniteAction { .. })
-        ));
+        assert!(matches!(env.step(&[f64::NAN]), Err(EnvError::NonFiniteAction { .. })));
         assert!(matches!(env.step(&[]), Err(EnvError::ActionLength { .. })));
     }
 }

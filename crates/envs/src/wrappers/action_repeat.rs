@@ -53,11 +53,7 @@ impl<E: Env> Env for ActionRepeat<E> {
         self.inner.reset_to(state)
     }
 
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError> {
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
         let mut total = StepOutcome {
             reward: 0.0,
             terminated: false,

@@ -83,11 +83,7 @@ impl<E: Env> Env for InitialStateRange<E> {
         self.inner.reset_to(state)
     }
 
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError> {
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
         self.inner.step_into(action, observation)
     }
 }
@@ -99,8 +95,7 @@ mod tests {
 
     #[test]
     fn draws_in_the_box_and_keeps_f64() {
-        let mut env =
-            InitialStateRange::new(MountainCar::new(), &[-1.0, -0.01], &[-0.2, 0.01]).unwrap();
+        let mut env = InitialStateRange::new(MountainCar::new(), &[-1.0, -0.01], &[-0.2, 0.01]).unwrap();
         for seed in 0..100 {
             env.reset(seed).unwrap();
             let s = env.state();
@@ -127,8 +122,7 @@ mod tests {
 
     #[test]
     fn fixed_component() {
-        let mut env =
-            InitialStateRange::new(MountainCar::new(), &[-0.5, 0.0], &[-0.5, 0.0]).unwrap();
+        let mut env = InitialStateRange::new(MountainCar::new(), &[-0.5, 0.0], &[-0.5, 0.0]).unwrap();
         env.reset(0).unwrap();
         assert_eq!(env.state(), &[-0.5, 0.0]);
     }

@@ -71,10 +71,7 @@ impl<E: Env> Env for ObservationNoise<E> {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<f64>, EnvError> {
-        self.rng = seeding::stream_rng(
-            seeding::derive_seed(self.noise_seed, seed),
-            stream::OBSERVATION_NOISE,
-        );
+        self.rng = seeding::stream_rng(seeding::derive_seed(self.noise_seed, seed), stream::OBSERVATION_NOISE);
         let mut observation = self.inner.reset(seed)?;
         self.disturb(&mut observation);
         Ok(observation)
@@ -86,11 +83,7 @@ impl<E: Env> Env for ObservationNoise<E> {
         Ok(observation)
     }
 
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError> {
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
         let outcome = self.inner.step_into(action, observation)?;
         self.disturb(observation);
         Ok(outcome)

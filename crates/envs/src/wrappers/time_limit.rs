@@ -67,19 +67,13 @@ impl<E: Env> Env for TimeLimit<E> {
         Ok(observation)
     }
 
-    fn step_into(
-        &mut self,
-        action: &[f64],
-        observation: &mut [f64],
-    ) -> Result<StepOutcome, EnvError> {
+    fn step_into(&mut self, action: &[f64], observation: &mut [f64]) -> Result<StepOutcome, EnvError> {
         // A bad action is reported as such even after the end, as by the
         // environments themselves.
         crate::env::check_action(action, self.inner.action_dim())?;
         self.episode.check_running()?;
         let mut outcome = self.inner.step_into(action, observation)?;
-        let truncated = self
-            .episode
-            .record(outcome.terminated, Some(self.max_steps));
+        let truncated = self.episode.record(outcome.terminated, Some(self.max_steps));
         outcome.truncated |= truncated;
         self.episode.end_if(&outcome);
         Ok(outcome)
@@ -100,10 +94,7 @@ mod tests {
         assert!(!env.step(&[0.0]).unwrap().truncated);
         assert_eq!(env.elapsed_steps(), 2);
         assert!(env.step(&[0.0]).unwrap().truncated);
-        assert_eq!(
-            env.step(&[0.0]),
-            Err(EnvError::EpisodeEnded { terminated: false })
-        );
+        assert_eq!(env.step(&[0.0]), Err(EnvError::EpisodeEnded { terminated: false }));
         env.reset(0).unwrap();
         assert!(env.step(&[0.0]).is_ok());
     }

@@ -12,13 +12,7 @@ use envs::{CartPole, CartPoleConfig, Env};
 /// ```
 fn lagrangian(c: &CartPoleConfig, z: &[f64; 4], f: f64) -> [f64; 4] {
     let [_, dx, dth, th] = *z;
-    let (big_m, m, l, b, g) = (
-        c.cart_mass,
-        c.pole_mass,
-        c.pole_length,
-        c.friction,
-        c.gravity,
-    );
+    let (big_m, m, l, b, g) = (c.cart_mass, c.pole_mass, c.pole_length, c.friction, c.gravity);
     let (a11, a12, a22) = (big_m + m, 0.5 * m * l * th.cos(), m * l * l / 3.0);
     let r1 = f - b * dx + 0.5 * m * l * dth * dth * th.sin();
     let r2 = -0.5 * m * g * l * th.sin();
@@ -33,12 +27,7 @@ fn fine_solution(c: &CartPoleConfig, z0: [f64; 4], f: f64, n: usize) -> [f64; 4]
     let h = c.dt / n as f64;
     let mut z = z0;
     let add = |z: &[f64; 4], k: &[f64; 4], s: f64| -> [f64; 4] {
-        [
-            z[0] + s * k[0],
-            z[1] + s * k[1],
-            z[2] + s * k[2],
-            z[3] + s * k[3],
-        ]
+        [z[0] + s * k[0], z[1] + s * k[1], z[2] + s * k[2], z[3] + s * k[3]]
     };
     for _ in 0..n {
         let k1 = lagrangian(c, &z, f);
@@ -107,17 +96,10 @@ fn conservation_without_friction() {
         max_episode_steps: None,
         ..Default::default()
     };
-    let (big_m, m, l, g) = (
-        config.cart_mass,
-        config.pole_mass,
-        config.pole_length,
-        config.gravity,
-    );
+    let (big_m, m, l, g) = (config.cart_mass, config.pole_mass, config.pole_length, config.gravity);
     let energy = |z: &[f64]| {
         let [_, dx, dth, th] = [z[0], z[1], z[2], z[3]];
-        0.5 * (big_m + m) * dx * dx
-            + 0.5 * m * l * th.cos() * dx * dth
-            + m * l * l * dth * dth / 6.0
+        0.5 * (big_m + m) * dx * dx + 0.5 * m * l * th.cos() * dx * dth + m * l * l * dth * dth / 6.0
             - 0.5 * m * g * l * th.cos()
     };
     let momentum = |z: &[f64]| (big_m + m) * z[1] + 0.5 * m * l * z[3].cos() * z[2];

@@ -19,7 +19,8 @@ fn reference_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/gymnasium")
 }
 
-fn matrix(v: &Value, key: &str) -> Vec<Vec<f64>> {
+/// `v[key]` as a list of rows of numbers.
+pub fn matrix(v: &Value, key: &str) -> Vec<Vec<f64>> {
     v[key]
         .as_array()
         .unwrap_or_else(|| panic!("{key} missing"))
@@ -34,7 +35,8 @@ fn matrix(v: &Value, key: &str) -> Vec<Vec<f64>> {
         .collect()
 }
 
-fn flags(v: &Value, key: &str) -> Vec<bool> {
+/// `v[key]` as a list of booleans.
+pub fn flags(v: &Value, key: &str) -> Vec<bool> {
     v[key]
         .as_array()
         .unwrap_or_else(|| panic!("{key} missing"))
@@ -43,8 +45,8 @@ fn flags(v: &Value, key: &str) -> Vec<bool> {
         .collect()
 }
 
-/// Every file `prefix*.json`, sorted by name (at least one).
-pub fn load(prefix: &str) -> Vec<Recorded> {
+/// Every file `prefix*.json`, sorted by name (at least one), parsed.
+pub fn files(prefix: &str) -> Vec<(String, Value)> {
     let dir = reference_dir();
     let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("reading {}: {e}", dir.display()))
@@ -62,20 +64,33 @@ pub fn load(prefix: &str) -> Vec<Recorded> {
         .map(|p| {
             let text = std::fs::read_to_string(p).expect("readable reference file");
             let v: Value = serde_json::from_str(&text).expect("valid JSON");
-            Recorded {
-                name: p.file_name().unwrap().to_string_lossy().into_owned(),
-                actions: matrix(&v, "actions"),
-                observations: matrix(&v, "observations"),
-                states: matrix(&v, "states"),
-                rewards: v["rewards"]
-                    .as_array()
-                    .expect("rewards")
-                    .iter()
-                    .map(|x| x.as_f64().expect("reward"))
-                    .collect(),
-                terminated: flags(&v, "terminated"),
-                truncated: flags(&v, "truncated"),
-            }
+            (p.file_name().unwrap().to_string_lossy().into_owned(), v)
+        })
+        .collect()
+}
+
+/// `v[key]` as a list of numbers.
+pub fn numbers(v: &Value, key: &str) -> Vec<f64> {
+    v[key]
+        .as_array()
+        .unwrap_or_else(|| panic!("{key} missing"))
+        .iter()
+        .map(|x| x.as_f64().unwrap_or_else(|| panic!("{key}: not a number")))
+        .collect()
+}
+
+/// Every file `prefix*.json` with `states`, sorted by name (at least one).
+pub fn load(prefix: &str) -> Vec<Recorded> {
+    files(prefix)
+        .into_iter()
+        .map(|(name, v)| Recorded {
+            name,
+            actions: matrix(&v, "actions"),
+            observations: matrix(&v, "observations"),
+            states: matrix(&v, "states"),
+            rewards: numbers(&v, "rewards"),
+            terminated: flags(&v, "terminated"),
+            truncated: flags(&v, "truncated"),
         })
         .collect()
 }

@@ -32,10 +32,7 @@ fn reaching_the_goal_terminates_with_the_bonus() {
     assert_eq!(step.reward, reward);
     assert_eq!(step.reward, 100.0 - 0.25 * 0.1);
     assert_eq!(step.observation, vec![p, v]);
-    assert_eq!(
-        env.step(&[0.0]),
-        Err(EnvError::EpisodeEnded { terminated: true })
-    );
+    assert_eq!(env.step(&[0.0]), Err(EnvError::EpisodeEnded { terminated: true }));
     // A reset starts a new episode.
     env.reset(0).unwrap();
     assert!(env.step(&[0.0]).is_ok());
@@ -68,10 +65,7 @@ fn left_wall_stops_the_car() {
     let step = env.step(&[-1.0]).unwrap();
     assert_eq!(step.observation, vec![f32r(-1.2), 0.0]);
     assert_eq!(env.state(), &[f32r(-1.2), 0.0]);
-    assert_eq!(
-        spec_step(-1.19, -0.06, -1.0),
-        (f32r(-1.2), 0.0, false, -0.1)
-    );
+    assert_eq!(spec_step(-1.19, -0.06, -1.0), (f32r(-1.2), 0.0, false, -0.1));
     // At the wall, pushing right: the velocity is kept.
     let step = env.step(&[1.0]).unwrap();
     assert!(step.observation[1] > 0.0);

@@ -2,8 +2,8 @@
 //! swimmer (8-dimensional observation, 2 actions), through `dyn Env`.
 
 use envs::{
-    ActionNoise, ActionRepeat, Bounds, Env, EnvError, ObservationNoise, StepOutcome, TimeLimit,
-    random_rollout, rollout, training_pairs,
+    ActionNoise, ActionRepeat, Bounds, Env, EnvError, ObservationNoise, StepOutcome, TimeLimit, random_rollout,
+    rollout, training_pairs,
 };
 
 /// A linear toy with the swimmer's shapes: `x' = 0.9 x + B u`, reward `x_0`.
@@ -26,10 +26,7 @@ impl Env for Toy {
         8
     }
     fn action_bounds(&self) -> Bounds<'_> {
-        Bounds {
-            low: &LOW,
-            high: &HIGH,
-        }
+        Bounds { low: &LOW, high: &HIGH }
     }
     fn observation_bounds(&self) -> Option<Bounds<'_>> {
         None
@@ -94,15 +91,9 @@ fn swimmer_shaped_system_through_the_stack() {
     assert!(random.truncated);
     let trial = rollout(&mut env, &mut |_, a| a.copy_from_slice(&[0.5, -0.5]), 10, 4).unwrap();
     let data = training_pairs(&[random, trial]).unwrap();
-    assert_eq!(
-        (data.inputs.rows, data.inputs.cols, data.targets.cols),
-        (35, 10, 8)
-    );
+    assert_eq!((data.inputs.rows, data.inputs.cols, data.targets.cols), (35, 10, 8));
     assert!(matches!(
         env.step(&[0.0]),
-        Err(EnvError::ActionLength {
-            expected: 2,
-            found: 1
-        })
+        Err(EnvError::ActionLength { expected: 2, found: 1 })
     ));
 }

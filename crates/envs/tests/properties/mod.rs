@@ -2,8 +2,8 @@
 //! bit for bit, and action repeat k is k manual steps.
 
 use envs::{
-    ActionNoise, ActionRepeat, CartPole, Env, InitialStateRange, MountainCar, ObservationNoise,
-    Pendulum, Step, TimeLimit,
+    ActionNoise, ActionRepeat, CartPole, Env, InitialStateRange, MountainCar, ObservationNoise, Pendulum, Step,
+    TimeLimit,
 };
 use proptest::prelude::*;
 

@@ -2,3 +2,4 @@
 
 mod mountain_car;
 mod pendulum;
+pub mod swimmer;
