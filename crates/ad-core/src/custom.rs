@@ -87,6 +87,7 @@ impl Tape {
             });
         }
         let needs = self.extra[start..].iter().any(|&p| self.nodes[p].needs_grad);
+        let value = self.pool.adopt(value);
         self.customs.push(op);
         let op = self.customs.len() - 1;
         Ok(self.push_raw(

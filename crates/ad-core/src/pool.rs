@@ -30,6 +30,25 @@ impl Pool {
         Mat::zeros(rows, cols)
     }
 
+    /// `value` itself or, when a free buffer of its shape is waiting, that
+    /// buffer holding a copy of it (and `value` is dropped). Matrices made
+    /// outside the pool (custom-op outputs, leaves passed by value) would
+    /// otherwise be handed to the pool at every `clear` and never taken out,
+    /// so the pool of a reused tape would grow without bound.
+    pub(crate) fn adopt(&mut self, value: Mat<f64>) -> Mat<f64> {
+        let (rows, cols) = (value.nrows(), value.ncols());
+        for (shape, stack) in &mut self.free {
+            if *shape == (rows, cols) {
+                if let Some(mut m) = stack.pop() {
+                    m.copy_from(&value);
+                    return m;
+                }
+                break;
+            }
+        }
+        value
+    }
+
     /// A matrix of the given shape filled with zeros.
     pub(crate) fn take_zeroed(&mut self, rows: usize, cols: usize) -> Mat<f64> {
         let mut m = self.take(rows, cols);

@@ -270,11 +270,13 @@ impl Tape {
 
     /// A leaf that takes a gradient.
     pub fn param(&mut self, value: Mat<f64>) -> Var {
+        let value = self.pool.adopt(value);
         self.push_leaf(value, true)
     }
 
     /// A leaf that takes no gradient (data, fixed matrices).
     pub fn constant(&mut self, value: Mat<f64>) -> Var {
+        let value = self.pool.adopt(value);
         self.push_leaf(value, false)
     }
 
