@@ -1,4 +1,59 @@
-//! The learning loop of DKL-PILCO (thesis Algorithm 5) and classic PILCO, and
-//! the `pilco` program.
+//! The learning loop of DKL-PILCO (thesis Algorithm 5) and classic PILCO
+//! (Algorithm 2), and the `pilco` program.
 //!
-//! Scope (filled by issue 7). Nothing is implemented yet.
+//! A run is a [`RunConfig`] (read from TOML, every unknown key an error)
+//! driven by a [`Learner`]: random trials, then iterations of model
+//! training, policy optimisation through the predicted belief
+//! ([`Planner`]) and a trial on the system. Every iteration writes the
+//! data, the policy, the model and the metrics to the run directory
+//! ([`RunDir`]) atomically, so `pilco run --resume` continues an
+//! interrupted run and reproduces the uninterrupted one.
+//!
+//! ```
+//! use pilco::{Learner, RunConfig};
+//! use ad_core::optim::Control;
+//!
+//! let mut config = RunConfig::default(); // mountain car
+//! config.task.iterations = 1;
+//! config.task.random_rollout_steps = 20;
+//! config.task.episode_steps = 20;
+//! config.planning.horizon = 5;
+//! if let pilco::OptimiserConfig::Adam(a) = &mut config.planning.optimiser {
+//!     a.max_iters = 3;
+//! }
+//! let mut learner = Learner::new(config, None)?;
+//! learner.run(None, &mut |_| Control::Continue)?;
+//! assert_eq!(learner.metrics().len(), 2); // random trials + one iteration
+//! # Ok::<(), pilco::PilcoError>(())
+//! ```
+//!
+//! Dependencies:
+//! - `ad-core`, `gp`, `ut`, `policies`, `envs`: the parts being tied together.
+//! - `faer`: the matrices they exchange.
+//! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
+//! - `thiserror`: the [`PilcoError`] type.
+//! - `clap`, `indicatif`, `anyhow`: the `pilco` program's command line,
+//!   progress bars and top-level error plumbing (not used by the library).
+
+mod config;
+mod error;
+mod features;
+mod learner;
+mod metrics;
+mod model;
+mod planner;
+mod run_dir;
+mod success;
+
+pub use config::{
+    FeatureConfig, ModelConfig, OptimiserConfig, PlanningConfig, PropagationConfig, RunConfig, SeGpModelConfig,
+    SuccessConfig, TaskConfig, UtPropagationConfig,
+};
+pub use error::{PilcoError, Result, Stage};
+pub use features::Features;
+pub use learner::{Event, Learner, run_policy_on};
+pub use metrics::IterationMetrics;
+pub use model::{DynamicsModel, ModelReport};
+pub use planner::{ObjectiveError, PlanReport, Planner, PredictedTrajectory};
+pub use run_dir::{RUN_FORMAT, RUN_VERSION, RunDir, RunInfo};
+pub use success::succeeded;

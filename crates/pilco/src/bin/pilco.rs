@@ -1,0 +1,207 @@
+//! The `pilco` program: `pilco run`, `pilco eval`, `pilco predict`.
+//!
+//! Any error is one line on standard error and exit code 2.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use ad_core::optim::Control;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use pilco::{Event, IterationMetrics, Learner, PilcoError, RunConfig, RunDir, Stage};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "pilco",
+    version,
+    about = "Data-efficient model-based RL: DKL-PILCO and PILCO"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Learn a policy (no config: the default mountain-car run).
+    Run {
+        /// The TOML config.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Overrides the config's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// The run directory (default `runs/<config name>-<seed>`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Continue the run in `--out`.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Run the learned policy of a run directory on the system.
+    Eval {
+        /// The run directory.
+        #[arg(long)]
+        run: PathBuf,
+        /// Number of episodes.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Half-width of uniform action noise.
+        #[arg(long)]
+        action_noise: Option<f64>,
+        /// Half-width of uniform observation noise.
+        #[arg(long)]
+        obs_noise: Option<f64>,
+        /// Initial-state range of the first state coordinate (the others keep
+        /// the system's reset), as `A B`.
+        #[arg(long, num_args = 2)]
+        init_range: Option<Vec<f64>>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run {
+            config,
+            seed,
+            out,
+            resume,
+        } => run(config, seed, out, resume),
+        Command::Eval {
+            run,
+            episodes,
+            action_noise,
+            obs_noise,
+            init_range,
+        } => eval(run, episodes, action_noise, obs_noise, init_range),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pilco: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn summary(m: &IterationMetrics) -> String {
+    format!(
+        "iteration {:>2}: real return {:>9.3}  predicted {:>8.3}  success {:<5}  data {:>5}  {:>7.2} s",
+        m.iteration, m.real_return, m.predicted_return, m.success, m.data_size, m.seconds
+    )
+}
+
+fn run(config: Option<PathBuf>, seed: Option<u64>, out: Option<PathBuf>, resume: bool) -> Result<(), PilcoError> {
+    let started = Instant::now();
+    let name = config
+        .as_ref()
+        .and_then(|p| p.file_stem())
+        .map_or("mountain_car_dkl".to_string(), |s| s.to_string_lossy().into_owned());
+    let mut learner = if resume {
+        let out = out.ok_or_else(|| PilcoError::value("--resume", "needs --out naming the run directory"))?;
+        Learner::resume(RunDir::open(&out)?)?
+    } else {
+        let mut cfg = match &config {
+            Some(path) => RunConfig::from_file(path)?,
+            None => RunConfig::default(),
+        };
+        if let Some(s) = seed {
+            cfg.seed = s;
+        }
+        let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/{name}-{}", cfg.seed)));
+        let dir = RunDir::create(&out)?;
+        eprintln!("pilco: writing to {}", dir.path().display());
+        Learner::new(cfg, Some(dir))?
+    };
+    let bar = ProgressBar::hidden();
+    let style =
+        ProgressStyle::with_template("{prefix} {spinner} {msg}").unwrap_or_else(|_| ProgressStyle::default_spinner());
+    let visible = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let bar = if visible {
+        ProgressBar::new_spinner().with_style(style)
+    } else {
+        bar
+    };
+    let mut observer = |e: Event<'_>| {
+        match e {
+            Event::Stage { iteration, stage } => {
+                bar.set_prefix(format!("iteration {iteration}"));
+                bar.set_message(stage.to_string());
+                if stage == Stage::PolicyOptimisation {
+                    bar.set_message("policy optimisation");
+                }
+            }
+            Event::PolicyProgress { start, progress, .. } => {
+                bar.set_message(format!(
+                    "policy optimisation (start {start}) step {:>4}: predicted J = {:.4}",
+                    progress.iteration, progress.value
+                ));
+                bar.tick();
+            }
+            Event::Iteration(m) => {
+                bar.suspend(|| println!("{}", summary(m)));
+            }
+        }
+        Control::Continue
+    };
+    learner.run(None, &mut observer)?;
+    bar.finish_and_clear();
+    let solved = learner.metrics().iter().skip(1).filter(|m| m.success).count();
+    println!(
+        "done: {} iterations, {} successful trials, {:.1} s wall time",
+        learner.metrics().len().saturating_sub(1),
+        solved,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn eval(
+    run: PathBuf,
+    episodes: usize,
+    action_noise: Option<f64>,
+    obs_noise: Option<f64>,
+    init_range: Option<Vec<f64>>,
+) -> Result<(), PilcoError> {
+    let dir = RunDir::open(&run)?;
+    let learner = Learner::resume(dir)?;
+    let mut config = learner.config().clone();
+    let d = &mut config.env.disturbances;
+    if let Some(a) = action_noise {
+        d.action_noise = a;
+    }
+    if let Some(o) = obs_noise {
+        d.observation_noise = o;
+    }
+    let mut env_probe = config.env.build()?;
+    if let Some(r) = init_range {
+        let state = env_probe.reset(0)?;
+        let _ = state;
+        let mut low = env_probe.state().to_vec();
+        let mut high = low.clone();
+        low[0] = r[0];
+        high[0] = r[1];
+        config.env.disturbances.initial_state = Some(envs::StateRange { low, high });
+    }
+    let mut env = config.env.build()?;
+    let mut returns = Vec::with_capacity(episodes);
+    let mut successes = 0;
+    for e in 0..episodes {
+        let trial = pilco::run_policy_on(
+            env.as_mut(),
+            learner.policy(),
+            learner.features(),
+            envs::derive_seed(config.seed, 900_000 + e as u64),
+            config.task.episode_steps,
+        )?;
+        successes += usize::from(pilco::succeeded(&config.task.success, &trial));
+        returns.push(trial.total_reward());
+    }
+    let n = returns.len().max(1) as f64;
+    let mean = returns.iter().sum::<f64>() / n;
+    let sd = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
+    println!("{episodes} episodes: return {mean:.3} +- {sd:.3} (sd), {successes} successful");
+    Ok(())
+}

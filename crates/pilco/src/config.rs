@@ -1,0 +1,443 @@
+//! The run configuration, read from TOML with every unknown key rejected.
+//!
+//! Each component's own crate owns its config struct (`envs::EnvConfig`,
+//! `gp::GpConfig`, `policies::PolicyConfig`, `ut::StepConfig`,
+//! `ut::RewardConfig`, `ad_core::optim::{AdamConfig, LbfgsConfig}`); this
+//! module puts them together and checks the pairings no single crate can
+//! see (moment matching needs an SE-GP and sine squashing, dimensions must
+//! agree, ...). [`RunConfig::default`] is DKL-PILCO's mountain-car setup
+//! without a deep kernel until the `dkl` crate lands (see the note in
+//! `docs/results.md`); `configs/` holds the shipped files.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PilcoError, Result};
+
+/// Everything a run needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Base seed: every random draw of the run derives from it and the
+    /// iteration number, so the same config and seed give the same numbers.
+    #[serde(default)]
+    pub seed: u64,
+    /// The system and its disturbances.
+    #[serde(default)]
+    pub env: envs::EnvConfig,
+    /// Episodes, iteration budget and the success test.
+    #[serde(default)]
+    pub task: TaskConfig,
+    /// How observations are fed to the policy and the model.
+    #[serde(default)]
+    pub features: FeatureConfig,
+    /// The dynamics model.
+    #[serde(default)]
+    pub model: ModelConfig,
+    /// How the belief is propagated through policy and model.
+    #[serde(default)]
+    pub propagation: PropagationConfig,
+    /// The controller.
+    #[serde(default = "default_policy")]
+    pub policy: policies::PolicyConfig,
+    /// The reward the policy maximises in prediction (not the environment's).
+    #[serde(default = "default_reward")]
+    pub reward: ut::RewardConfig,
+    /// Policy optimisation.
+    #[serde(default)]
+    pub planning: PlanningConfig,
+}
+
+fn default_policy() -> policies::PolicyConfig {
+    policies::PolicyConfig::Rbf(policies::RbfConfig {
+        num_basis: 25,
+        ..policies::RbfConfig::default()
+    })
+}
+
+/// The thesis's mountain-car reward (4-2): target `[0.5, 0]`, `W = diag(0.5, 0)`.
+fn default_reward() -> ut::RewardConfig {
+    ut::RewardConfig::Exponential {
+        target: vec![0.5, 0.0],
+        weight: vec![vec![0.5, 0.0], vec![0.0, 0.0]],
+    }
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            env: envs::EnvConfig::default(),
+            task: TaskConfig::default(),
+            features: FeatureConfig::default(),
+            model: ModelConfig::default(),
+            propagation: PropagationConfig::default(),
+            policy: default_policy(),
+            reward: default_reward(),
+            planning: PlanningConfig::default(),
+        }
+    }
+}
+
+/// Episodes and the iteration budget.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Random-action trials before the first model (`J`, default 1).
+    pub initial_rollouts: usize,
+    /// Steps of each random trial (default 50).
+    pub random_rollout_steps: usize,
+    /// Steps of each policy trial on the system (default 50).
+    pub episode_steps: usize,
+    /// Learning iterations after the random trials (default 4).
+    pub iterations: usize,
+    /// Stop as soon as a trial succeeds (default false: spend the budget).
+    pub stop_on_success: bool,
+    /// What counts as solving the task.
+    pub success: SuccessConfig,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        Self {
+            initial_rollouts: 1,
+            random_rollout_steps: 50,
+            episode_steps: 50,
+            iterations: 4,
+            stop_on_success: false,
+            success: SuccessConfig::Terminated,
+        }
+    }
+}
+
+/// What counts as solving the task, per environment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum SuccessConfig {
+    /// The episode terminated (mountain car: the goal was reached).
+    Terminated,
+    /// Cart-pole: the pole tip stays within `max_distance` of the upright
+    /// target `(0, l)` for the last `last_steps` steps. Observations are
+    /// `(x, dx, dth, th)`.
+    CartPoleUpright {
+        /// Pole length `l` (m).
+        pole_length: f64,
+        /// Largest tip distance (m).
+        max_distance: f64,
+        /// How many final steps must all satisfy it.
+        last_steps: usize,
+    },
+    /// Pendulum: `|angle| < max_angle` (upright is 0) for the last
+    /// `last_steps` steps. Observations are `(cos th, sin th, dth)`.
+    PendulumUpright {
+        /// Largest angle from upright (rad).
+        max_angle: f64,
+        /// How many final steps must all satisfy it.
+        last_steps: usize,
+    },
+}
+
+/// How observations become the inputs of policy and model.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeatureConfig {
+    /// Observation indices that are angles: the policy and the model see
+    /// `(sin, cos)` of each instead of the angle (SPEC 6.3), appended after
+    /// the other observations. The model still predicts the difference of
+    /// the raw observation. Default: none.
+    pub angles: Vec<usize>,
+}
+
+/// The dynamics model (`kind = "se_gp"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ModelConfig {
+    /// One SE-ARD GP per state dimension (classic PILCO).
+    SeGp(SeGpModelConfig),
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        ModelConfig::SeGp(SeGpModelConfig::default())
+    }
+}
+
+/// Settings of the SE-GP dynamics model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SeGpModelConfig {
+    /// The GP settings of every output (kernel must be `se_ard` for moment
+    /// matching).
+    pub gp: gp::GpConfig,
+    /// Keep at most this many of the most recent transitions (default
+    /// `None`: all).
+    pub max_points: Option<usize>,
+}
+
+impl Default for SeGpModelConfig {
+    fn default() -> Self {
+        Self {
+            gp: gp::GpConfig::default(),
+            max_points: None,
+        }
+    }
+}
+
+/// How beliefs are propagated (`kind = "ut"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PropagationConfig {
+    /// The unscented transform (SPEC 4.1); `step.scheme` picks two-stage
+    /// (default), single-stage, or the thesis's uncorrected Algorithm 3.
+    Ut(UtPropagationConfig),
+}
+
+impl Default for PropagationConfig {
+    fn default() -> Self {
+        PropagationConfig::Ut(UtPropagationConfig::default())
+    }
+}
+
+/// Settings of UT propagation.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UtPropagationConfig {
+    /// The step (scheme, UT parameters per stage, model variance).
+    pub step: ut::StepConfig,
+    /// The UT parameters for moving the belief into feature space (angles)
+    /// to evaluate the reward.
+    pub feature_ut: ut::UtParams,
+}
+
+/// Policy optimisation through the predicted trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlanningConfig {
+    /// Planning horizon `T` in (outer) steps (default 25).
+    pub horizon: usize,
+    /// Mean of the initial-state belief, in observation coordinates
+    /// (default mountain car: `[-0.5, 0]`).
+    pub initial_mean: Vec<f64>,
+    /// Its covariance, row by row (default `diag(0.2^2 / 12, 1e-6)`: the
+    /// spread of the uniform reset).
+    pub initial_cov: Vec<Vec<f64>>,
+    /// The optimiser of the policy parameters.
+    pub optimiser: OptimiserConfig,
+    /// Extra optimisations from random initial policies; the best is kept
+    /// (default 0).
+    pub restarts: usize,
+    /// Settings of the predicted rollout (PSD tolerance...).
+    pub rollout: ut::RolloutOptions,
+}
+
+impl Default for PlanningConfig {
+    fn default() -> Self {
+        Self {
+            horizon: 25,
+            initial_mean: vec![-0.5, 0.0],
+            initial_cov: vec![vec![0.2 * 0.2 / 12.0, 0.0], vec![0.0, 1e-6]],
+            optimiser: OptimiserConfig::default(),
+            restarts: 0,
+            rollout: ut::RolloutOptions::default(),
+        }
+    }
+}
+
+/// The optimiser of the policy (`kind = "adam" | "lbfgs"`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum OptimiserConfig {
+    /// Adam (the thesis's choice).
+    Adam(ad_core::optim::AdamConfig),
+    /// L-BFGS (PILCO's choice).
+    Lbfgs(ad_core::optim::LbfgsConfig),
+}
+
+impl Default for OptimiserConfig {
+    fn default() -> Self {
+        OptimiserConfig::Adam(ad_core::optim::AdamConfig {
+            learning_rate: 0.05,
+            max_iters: 200,
+            ..ad_core::optim::AdamConfig::default()
+        })
+    }
+}
+
+impl RunConfig {
+    /// Parses TOML; `origin` names the file in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let config: RunConfig = toml::from_str(text).map_err(|e| PilcoError::ConfigParse {
+            path: origin.to_string(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads and parses a TOML file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| PilcoError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The config as TOML (what a run directory records).
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string(self).map_err(|e| PilcoError::value("<config>", e.to_string()))
+    }
+
+    /// Checks every value and every pairing of components.
+    pub fn validate(&self) -> Result<()> {
+        self.env
+            .validate()
+            .map_err(|e| PilcoError::value("env", e.to_string()))?;
+        let t = &self.task;
+        if t.initial_rollouts == 0 {
+            return Err(PilcoError::value(
+                "task.initial_rollouts",
+                "must be at least 1 (the first model needs data)",
+            ));
+        }
+        if t.random_rollout_steps < 2 {
+            return Err(PilcoError::value("task.random_rollout_steps", "must be at least 2"));
+        }
+        if t.episode_steps == 0 {
+            return Err(PilcoError::value("task.episode_steps", "must be at least 1"));
+        }
+        match &t.success {
+            SuccessConfig::Terminated => {}
+            SuccessConfig::CartPoleUpright {
+                pole_length,
+                max_distance,
+                last_steps,
+            } => {
+                if !(*pole_length > 0.0) || !(*max_distance > 0.0) || *last_steps == 0 {
+                    return Err(PilcoError::value(
+                        "task.success",
+                        "pole_length and max_distance must be positive, last_steps at least 1",
+                    ));
+                }
+            }
+            SuccessConfig::PendulumUpright { max_angle, last_steps } => {
+                if !(*max_angle > 0.0) || *last_steps == 0 {
+                    return Err(PilcoError::value(
+                        "task.success",
+                        "max_angle must be positive, last_steps at least 1",
+                    ));
+                }
+            }
+        }
+        let p = &self.planning;
+        if p.horizon == 0 {
+            return Err(PilcoError::value("planning.horizon", "must be at least 1"));
+        }
+        let d = p.initial_mean.len();
+        if d == 0 || p.initial_cov.len() != d || p.initial_cov.iter().any(|r| r.len() != d) {
+            return Err(PilcoError::value(
+                "planning.initial_cov",
+                format!("must be {d} rows of {d} values, matching planning.initial_mean"),
+            ));
+        }
+        if let Some(&bad) = self.features.angles.iter().find(|&&a| a >= d) {
+            return Err(PilcoError::value(
+                "features.angles",
+                format!("index {bad} is outside the {d}-dimensional state"),
+            ));
+        }
+        match &p.optimiser {
+            OptimiserConfig::Adam(a) => a
+                .validate()
+                .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
+            OptimiserConfig::Lbfgs(l) => l
+                .validate()
+                .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
+        }
+        p.rollout
+            .validate()
+            .map_err(|e| PilcoError::value("planning.rollout", e.to_string()))?;
+        match &self.model {
+            ModelConfig::SeGp(m) => {
+                m.gp.validate()
+                    .map_err(|e| PilcoError::value("model.gp", e.to_string()))?;
+                if m.max_points == Some(0) {
+                    return Err(PilcoError::value("model.max_points", "must be at least 1 when set"));
+                }
+            }
+        }
+        match &self.propagation {
+            PropagationConfig::Ut(u) => {
+                u.step
+                    .validate()
+                    .map_err(|e| PilcoError::value("propagation.step", e.to_string()))?;
+                u.feature_ut
+                    .validate("feature")
+                    .map_err(|e| PilcoError::value("propagation.feature_ut", e.to_string()))?;
+            }
+        }
+        self.policy
+            .validate()
+            .map_err(|e| PilcoError::value("policy", e.to_string()))?;
+        let reward = self
+            .reward
+            .build()
+            .map_err(|e| PilcoError::value("reward", e.to_string()))?;
+        let feature_dim = d + self.features.angles.len();
+        if reward_dim(&reward) != Some(feature_dim) && reward_dim(&reward) != Some(d) {
+            return Err(PilcoError::value(
+                "reward",
+                format!(
+                    "acts on {} dimensions; the state has {d} (and {feature_dim} with the angle features)",
+                    reward_dim(&reward).map_or("an unknown number of".to_string(), |k| k.to_string())
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The dimension a reward acts on, when all its terms agree.
+pub(crate) fn reward_dim(r: &ut::Reward) -> Option<usize> {
+    match r {
+        ut::Reward::Exponential(e) => Some(e.dim()),
+        ut::Reward::Linear(l) => Some(l.dim()),
+        ut::Reward::Sum(terms) => {
+            let dims: Vec<Option<usize>> = terms.iter().map(|(_, t)| reward_dim(t)).collect();
+            match dims.first() {
+                Some(&first) if dims.iter().all(|&d| d == first) => first,
+                _ => None,
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_round_trips_through_toml() {
+        let c = RunConfig::default();
+        c.validate().unwrap();
+        let text = c.to_toml().unwrap();
+        let back = RunConfig::from_toml(&text, "<test>").unwrap();
+        assert_eq!(c, back);
+    }
+
+    #[test]
+    fn unknown_keys_are_rejected_with_their_name() {
+        let err = RunConfig::from_toml("seed = 1\nbogus = 2\n", "x.toml").unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("bogus") && msg.contains("x.toml"), "{msg}");
+        let err = RunConfig::from_toml("[planning]\nhorizonn = 3\n", "x.toml").unwrap_err();
+        assert!(err.to_string().contains("horizonn"), "{err}");
+    }
+
+    #[test]
+    fn bad_values_name_the_key() {
+        let err = RunConfig::from_toml("[planning]\nhorizon = 0\n", "x.toml").unwrap_err();
+        assert!(err.to_string().contains("planning.horizon"), "{err}");
+        let err = RunConfig::from_toml("[task]\ninitial_rollouts = 0\n", "x.toml").unwrap_err();
+        assert!(err.to_string().contains("task.initial_rollouts"), "{err}");
+    }
+}

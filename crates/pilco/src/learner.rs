@@ -1,0 +1,453 @@
+//! The outer loop (PILCO's Algorithm 2, thesis Algorithm 5):
+//!
+//! 1. `J` random-action trials on the system (iteration 0);
+//! 2. then, per iteration: train the dynamics model on every transition so
+//!    far, optimise the policy through the predicted belief, run it on the
+//!    system for one trial and append the data;
+//!
+//! until the iteration budget is spent (or, if asked, the task is solved).
+//! After every iteration the run directory (if any) receives the data, the
+//! policy, the model and the metrics, each written atomically, and a
+//! `state.json` saying which iteration comes next: [`Learner::resume`]
+//! continues from there and, because every random draw is derived from the
+//! base seed and the iteration number, reproduces the uninterrupted run.
+
+use std::time::Instant;
+
+use ad_core::Tape;
+use ad_core::optim::{Control, Progress};
+use envs::{Env, derive_seed};
+use policies::{AnyPolicy, Policy};
+use serde::{Deserialize, Serialize};
+
+use crate::config::RunConfig;
+use crate::error::{PilcoError, Result, Stage};
+use crate::features::Features;
+use crate::metrics::IterationMetrics;
+use crate::model::DynamicsModel;
+use crate::planner::{PlanReport, Planner, PredictedTrajectory};
+use crate::run_dir::RunDir;
+use crate::success::succeeded;
+
+/// Seed streams, so that no two uses of the base seed collide.
+mod stream {
+    pub const RANDOM_TRIAL: u64 = 1_000;
+    pub const EPISODE: u64 = 2_000;
+    pub const MODEL: u64 = 3_000;
+    pub const POLICY_INIT: u64 = 4_000;
+    pub const RESTART: u64 = 5_000;
+}
+
+/// What the loop reports while it runs (libraries do not print).
+#[derive(Debug)]
+pub enum Event<'a> {
+    /// A stage of an iteration begins.
+    Stage {
+        /// The iteration.
+        iteration: usize,
+        /// The stage.
+        stage: Stage,
+    },
+    /// One optimiser iteration of the policy (predicted `J` in `progress.value`).
+    PolicyProgress {
+        /// The learning iteration.
+        iteration: usize,
+        /// Which start (0 is the warm start).
+        start: usize,
+        /// Optimiser progress.
+        progress: &'a Progress,
+    },
+    /// An iteration finished; its files are written.
+    Iteration(&'a IterationMetrics),
+}
+
+/// `state.json`: where a resumed run picks up.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LoopState {
+    next_iteration: usize,
+}
+
+/// A learning run.
+pub struct Learner {
+    config: RunConfig,
+    env: Box<dyn Env>,
+    features: Features,
+    reward: ut::Reward,
+    policy: AnyPolicy,
+    trials: Vec<envs::Trajectory>,
+    metrics: Vec<IterationMetrics>,
+    model: Option<DynamicsModel>,
+    next_iteration: usize,
+    run_dir: Option<RunDir>,
+    tape: Tape,
+}
+
+impl std::fmt::Debug for Learner {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Learner")
+            .field("next_iteration", &self.next_iteration)
+            .field("trials", &self.trials.len())
+            .finish()
+    }
+}
+
+impl Learner {
+    /// A new run of `config`, writing to `run_dir` if given (the resolved
+    /// config is written there at once).
+    pub fn new(config: RunConfig, run_dir: Option<RunDir>) -> Result<Self> {
+        config.validate()?;
+        let env = config.env.build()?;
+        let d = env.obs_dim();
+        if config.planning.initial_mean.len() != d {
+            return Err(PilcoError::value(
+                "planning.initial_mean",
+                format!(
+                    "has {} values; the environment's observations have {d}",
+                    config.planning.initial_mean.len()
+                ),
+            ));
+        }
+        let features = Features::new(d, &config.features.angles);
+        let reward = config.reward.build()?;
+        let policy = initial_policy(
+            &config,
+            &features,
+            env.as_ref(),
+            derive_seed(config.seed, stream::POLICY_INIT),
+        )?;
+        if let Some(dir) = &run_dir {
+            dir.write_atomic("config.toml", config.to_toml()?.as_bytes())?;
+        }
+        Ok(Self {
+            config,
+            env,
+            features,
+            reward,
+            policy,
+            trials: Vec::new(),
+            metrics: Vec::new(),
+            model: None,
+            next_iteration: 0,
+            run_dir,
+            tape: Tape::new(),
+        })
+    }
+
+    /// Continues the run in `dir` from its last completed iteration.
+    pub fn resume(dir: RunDir) -> Result<Self> {
+        let text = dir.read_text("config.toml")?;
+        let config = RunConfig::from_toml(&text, &dir.file("config.toml").display().to_string())?;
+        let mut learner = Self::new(config, None)?;
+        if dir.file("state.json").exists() {
+            let state: LoopState = dir.read_json("state.json")?;
+            learner.next_iteration = state.next_iteration;
+            learner.trials = dir.read_json("data.json")?;
+            learner.metrics = dir.read_json("metrics.json")?;
+            let policy_text = dir.read_text("policy.json")?;
+            learner.policy = AnyPolicy::from_json(&policy_text).map_err(|e| PilcoError::CorruptFile {
+                path: dir.file("policy.json"),
+                message: e.to_string(),
+            })?;
+            if learner.metrics.len() != learner.next_iteration {
+                return Err(PilcoError::CorruptFile {
+                    path: dir.file("state.json"),
+                    message: format!(
+                        "says {} iterations are done but metrics.json holds {}",
+                        learner.next_iteration,
+                        learner.metrics.len()
+                    ),
+                });
+            }
+        }
+        learner.run_dir = Some(dir);
+        Ok(learner)
+    }
+
+    /// The config of the run.
+    pub fn config(&self) -> &RunConfig {
+        &self.config
+    }
+
+    /// The metrics of the iterations done so far.
+    pub fn metrics(&self) -> &[IterationMetrics] {
+        &self.metrics
+    }
+
+    /// The current policy.
+    pub fn policy(&self) -> &AnyPolicy {
+        &self.policy
+    }
+
+    /// Every trial so far, random ones first.
+    pub fn trials(&self) -> &[envs::Trajectory] {
+        &self.trials
+    }
+
+    /// The last trained model, if any iteration trained one in this process.
+    pub fn model(&self) -> Option<&DynamicsModel> {
+        self.model.as_ref()
+    }
+
+    /// The observation features.
+    pub fn features(&self) -> &Features {
+        &self.features
+    }
+
+    /// Whether the iteration budget is spent (or the task solved, when the
+    /// config stops on success).
+    pub fn finished(&self) -> bool {
+        let t = &self.config.task;
+        if self.next_iteration > t.iterations {
+            return true;
+        }
+        t.stop_on_success && self.metrics.iter().skip(1).any(|m| m.success)
+    }
+
+    /// Runs iterations until the run is finished, or until `stop_after`
+    /// iterations have been done in this call.
+    pub fn run(&mut self, stop_after: Option<usize>, observer: &mut dyn FnMut(Event<'_>) -> Control) -> Result<()> {
+        let mut done = 0;
+        while !self.finished() && stop_after.is_none_or(|n| done < n) {
+            self.iteration(observer)?;
+            done += 1;
+        }
+        Ok(())
+    }
+
+    /// One iteration: the random trials (iteration 0) or model, policy, trial.
+    pub fn iteration(&mut self, observer: &mut dyn FnMut(Event<'_>) -> Control) -> Result<&IterationMetrics> {
+        let k = self.next_iteration;
+        let start = Instant::now();
+        let seed = self.config.seed;
+        let mut model_seconds = 0.0;
+        let mut policy_seconds = 0.0;
+        let (trial, predicted, random) = if k == 0 {
+            observer(Event::Stage {
+                iteration: 0,
+                stage: Stage::Interaction,
+            });
+            let mut last = None;
+            for j in 0..self.config.task.initial_rollouts {
+                let t = envs::random_rollout(
+                    self.env.as_mut(),
+                    self.config.task.random_rollout_steps,
+                    derive_seed(seed, stream::RANDOM_TRIAL + j as u64),
+                )
+                .map_err(|e| PilcoError::at(0, Stage::Interaction, e))?;
+                self.trials.push(t.clone());
+                last = Some(t);
+            }
+            let trial = last.ok_or_else(|| PilcoError::value("task.initial_rollouts", "must be at least 1"))?;
+            (trial, f64::NAN, true)
+        } else {
+            observer(Event::Stage {
+                iteration: k,
+                stage: Stage::ModelTraining,
+            });
+            let t0 = Instant::now();
+            let (x, y) = self
+                .training_data()
+                .map_err(|e| PilcoError::at(k, Stage::ModelTraining, e))?;
+            let (model, _) =
+                DynamicsModel::train(&self.config.model, &x, &y, derive_seed(seed, stream::MODEL + k as u64))
+                    .map_err(|e| PilcoError::at(k, Stage::ModelTraining, e))?;
+            model_seconds = t0.elapsed().as_secs_f64();
+            observer(Event::Stage {
+                iteration: k,
+                stage: Stage::PolicyOptimisation,
+            });
+            let t1 = Instant::now();
+            let report = self.optimise_policy(&model, k, observer)?;
+            policy_seconds = t1.elapsed().as_secs_f64();
+            self.model = Some(model);
+            observer(Event::Stage {
+                iteration: k,
+                stage: Stage::Interaction,
+            });
+            let trial = self
+                .run_policy(
+                    derive_seed(seed, stream::EPISODE + k as u64),
+                    self.config.task.episode_steps,
+                )
+                .map_err(|e| PilcoError::at(k, Stage::Interaction, e))?;
+            self.trials.push(trial.clone());
+            (trial, report.predicted_return, false)
+        };
+        let steps: usize = self.trials.iter().map(|t| t.len()).sum();
+        let metrics = IterationMetrics {
+            iteration: k,
+            trials: self.trials.len(),
+            random_trials: self.config.task.initial_rollouts,
+            data_size: steps,
+            interaction_steps: steps,
+            interaction_seconds: steps as f64 * self.env.dt(),
+            real_return: trial.total_reward(),
+            predicted_return: predicted,
+            success: !random && succeeded(&self.config.task.success, &trial),
+            model_seconds,
+            policy_seconds,
+            seconds: start.elapsed().as_secs_f64(),
+        };
+        self.metrics.push(metrics);
+        self.next_iteration = k + 1;
+        self.save(k)?;
+        let last = self
+            .metrics
+            .last()
+            .ok_or_else(|| PilcoError::at(k, Stage::Interaction, "no metrics"))?;
+        observer(Event::Iteration(last));
+        Ok(last)
+    }
+
+    /// Model inputs `[z(x), u]` and targets `Delta` from every trial.
+    pub fn training_data(&self) -> Result<(ad_core::Mat<f64>, ad_core::Mat<f64>)> {
+        let set = envs::training_pairs(&self.trials)?;
+        let x = self.features.model_inputs(&set.inputs);
+        let y = ad_core::Mat::from_fn(set.targets.rows, set.targets.cols, |i, j| {
+            set.targets.data[i * set.targets.cols + j]
+        });
+        Ok((x, y))
+    }
+
+    /// The planner for a model.
+    pub fn planner<'a>(&'a self, model: &'a DynamicsModel) -> Planner<'a> {
+        Planner {
+            planning: &self.config.planning,
+            propagation: &self.config.propagation,
+            features: &self.features,
+            reward: &self.reward,
+            model,
+        }
+    }
+
+    /// The predicted trajectory of the current policy under `model`.
+    pub fn predict(&mut self, model: &DynamicsModel) -> Result<PredictedTrajectory> {
+        let mut tape = std::mem::take(&mut self.tape);
+        let out = self.planner(model).predict(&mut tape, &self.policy);
+        self.tape = tape;
+        out.map_err(|e| PilcoError::at(self.next_iteration, Stage::Evaluation, e))
+    }
+
+    fn optimise_policy(
+        &mut self,
+        model: &DynamicsModel,
+        k: usize,
+        observer: &mut dyn FnMut(Event<'_>) -> Control,
+    ) -> Result<PlanReport> {
+        let restarts: Vec<Vec<f64>> = (0..self.config.planning.restarts)
+            .map(|r| {
+                initial_policy(
+                    &self.config,
+                    &self.features,
+                    self.env.as_ref(),
+                    derive_seed(self.config.seed, stream::RESTART + (k * 100 + r) as u64),
+                )
+                .map(|p| p.params())
+            })
+            .collect::<Result<_>>()?;
+        let mut tape = std::mem::take(&mut self.tape);
+        let mut policy = self.policy.clone();
+        let result = self
+            .planner(model)
+            .optimise(&mut tape, &mut policy, &restarts, |start, progress| {
+                observer(Event::PolicyProgress {
+                    iteration: k,
+                    start,
+                    progress,
+                })
+            });
+        self.tape = tape;
+        let report = result.map_err(|e| PilcoError::at(k, Stage::PolicyOptimisation, e))?;
+        self.policy = policy;
+        Ok(report)
+    }
+
+    /// Runs the current policy on the system for one trial.
+    pub fn run_policy(&mut self, seed: u64, steps: usize) -> std::result::Result<envs::Trajectory, PilcoError> {
+        run_policy_on(self.env.as_mut(), &self.policy, &self.features, seed, steps)
+    }
+
+    fn save(&self, k: usize) -> Result<()> {
+        let Some(dir) = &self.run_dir else { return Ok(()) };
+        dir.write_json("data.json", &self.trials)?;
+        let policy = self.policy.to_json()?;
+        dir.write_atomic("policy.json", policy.as_bytes())?;
+        dir.write_atomic(&format!("policy_{k:03}.json"), policy.as_bytes())?;
+        if let Some(m) = &self.model {
+            if k > 0 {
+                dir.write_atomic(&format!("model_{k:03}.json"), m.to_json()?.as_bytes())?;
+            }
+        }
+        dir.write_json("metrics.json", &self.metrics)?;
+        dir.write_atomic("metrics.csv", IterationMetrics::to_csv(&self.metrics).as_bytes())?;
+        // Last, so that a crash before it re-runs the whole iteration.
+        dir.write_json(
+            "state.json",
+            &LoopState {
+                next_iteration: self.next_iteration,
+            },
+        )
+    }
+}
+
+/// Runs `policy` on `env` (a trial of `steps` steps from the reset of
+/// `seed`), feeding it the features of each observation.
+pub fn run_policy_on(
+    env: &mut dyn Env,
+    policy: &AnyPolicy,
+    features: &Features,
+    seed: u64,
+    steps: usize,
+) -> Result<envs::Trajectory> {
+    let mut z = Vec::with_capacity(features.dim());
+    let mut failure = None;
+    let mut act = |obs: &[f64], u: &mut [f64]| {
+        features.apply(obs, &mut z);
+        if let Err(e) = policy.act(&z, u) {
+            failure.get_or_insert(e);
+            u.fill(0.0);
+        }
+    };
+    let trial = envs::rollout(env, &mut act, steps, seed)?;
+    if let Some(e) = failure {
+        return Err(PilcoError::Policy(e));
+    }
+    Ok(trial)
+}
+
+/// A freshly initialised policy for this config (centres from the initial
+/// belief, mapped to feature space).
+fn initial_policy(config: &RunConfig, features: &Features, env: &dyn Env, seed: u64) -> Result<AnyPolicy> {
+    let (mean, cov) = feature_belief(config, features)?;
+    let dist = policies::StateDistribution::new(mean, cov.as_ref())?;
+    let bounds = env.action_bounds();
+    // Symmetric limits: the largest magnitude of each bound.
+    let a_max: Vec<f64> = bounds
+        .low
+        .iter()
+        .zip(bounds.high)
+        .map(|(l, h)| l.abs().max(h.abs()))
+        .collect();
+    Ok(config.policy.build(&a_max, &dist, seed)?)
+}
+
+/// The initial belief in feature coordinates (by the unscented transform
+/// when there are angles).
+fn feature_belief(config: &RunConfig, features: &Features) -> Result<(Vec<f64>, ad_core::Mat<f64>)> {
+    let p = &config.planning;
+    let d = p.initial_mean.len();
+    let m0 = ad_core::Mat::from_fn(1, d, |_, j| p.initial_mean[j]);
+    let s0 = ad_core::Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
+    if features.is_identity() {
+        return Ok((p.initial_mean.clone(), s0));
+    }
+    let mut tape = Tape::new();
+    let b = ut::Belief::constant(&mut tape, m0.as_ref(), s0.as_ref())?;
+    let tr = ut::unscented_transform(&mut tape, b.mean, b.cov, &ut::UtParams::default(), |t, pts| {
+        Ok(features.on_tape(t, pts)?)
+    })?;
+    let m = tape.value(tr.mean)?;
+    let mean = (0..m.ncols()).map(|j| m[(0, j)]).collect();
+    Ok((mean, tape.value(tr.cov)?.to_owned()))
+}

@@ -1,0 +1,89 @@
+//! The dynamics model of a run, chosen by config: a Gaussian belief over the
+//! state difference `Delta = x_{t+1} - x_t` given `[z(x), u]`.
+
+use ad_core::{Mat, Tape, Var};
+use gp::{Predictive, VarianceKind};
+use serde::{Deserialize, Serialize};
+
+use crate::config::ModelConfig;
+use crate::error::Result;
+
+/// A trained dynamics model.
+#[derive(Debug, Clone)]
+pub enum DynamicsModel {
+    /// One SE-ARD GP per state dimension.
+    SeGp(gp::MultiOutputGp),
+}
+
+/// A summary of one model training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelReport {
+    /// Final objective per output (negative log marginal likelihood or MAP).
+    pub objectives: Vec<f64>,
+    /// Optimiser iterations per output.
+    pub iterations: Vec<usize>,
+}
+
+impl DynamicsModel {
+    /// Trains a model of the configured kind on inputs `x` (`n x (Z + F)`)
+    /// and targets `y` (`n x D`); `seed` seeds the restarts.
+    pub fn train(config: &ModelConfig, x: &Mat<f64>, y: &Mat<f64>, seed: u64) -> Result<(Self, ModelReport)> {
+        match config {
+            ModelConfig::SeGp(c) => {
+                let (x, y) = most_recent(x, y, c.max_points);
+                let mut gpc = c.gp.clone();
+                gpc.training.seed = gpc.training.seed.wrapping_add(seed);
+                let mut model = gp::MultiOutputGp::new(gpc, x.as_ref(), y.as_ref())?;
+                let reports = model.fit()?;
+                let report = ModelReport {
+                    objectives: reports.iter().map(|r| r.objective).collect(),
+                    iterations: reports.iter().map(|r| r.iterations).collect(),
+                };
+                Ok((DynamicsModel::SeGp(model), report))
+            }
+        }
+    }
+
+    /// Predictive means and latent variances of `Delta` at the rows of `x`.
+    pub fn predict(&self, x: &Mat<f64>) -> Result<(Mat<f64>, Mat<f64>)> {
+        match self {
+            DynamicsModel::SeGp(m) => {
+                let p = m.predict(x.as_ref(), VarianceKind::Latent)?;
+                Ok((p.mean, p.variance))
+            }
+        }
+    }
+
+    /// The same on the tape, for propagation (gradients reach `x` only).
+    pub fn predict_on_tape(&self, tape: &mut Tape, x: Var) -> ut::Result<ut::Prediction> {
+        match self {
+            DynamicsModel::SeGp(m) => {
+                let p = m
+                    .predict_on_tape(tape, x, VarianceKind::Latent)
+                    .map_err(|e| ut::UtError::external("SE-GP model", e))?;
+                Ok(ut::Prediction {
+                    mean: p.mean,
+                    variance: Some(p.variance),
+                })
+            }
+        }
+    }
+
+    /// The model as JSON, for the run directory.
+    pub fn to_json(&self) -> Result<String> {
+        match self {
+            DynamicsModel::SeGp(m) => Ok(m.to_json()?),
+        }
+    }
+}
+
+/// The last `max` rows of `x` and `y` (all of them when `max` is `None`).
+fn most_recent(x: &Mat<f64>, y: &Mat<f64>, max: Option<usize>) -> (Mat<f64>, Mat<f64>) {
+    let n = x.nrows();
+    let keep = max.map_or(n, |m| m.min(n));
+    let start = n - keep;
+    (
+        x.as_ref().subrows(start, keep).to_owned(),
+        y.as_ref().subrows(start, keep).to_owned(),
+    )
+}
