@@ -41,6 +41,19 @@
 //! model per output). Both record their work on the tape, so gradients flow
 //! to every parameter they hold as tape variables.
 //!
+//! # Singular joint covariances
+//!
+//! The joint `S~` of the two-stage schemes is the weighted covariance of the
+//! `2D + 1` points `[chi_i, pi(chi_i)]`, whose weighted deviations sum to
+//! zero: its rank is at most `2D` (at most `2D - 1` with the default
+//! `alpha = 1, kappa = 0`, whose centre weight is 0). When `F >= D`
+//! (`F > D` with `kappa > 0`) `S~` is therefore singular and its Cholesky
+//! factor comes from the jitter ladder of SPEC section 2 (about `1e-8`
+//! relative); the step still works, but that point is where the jitter, a
+//! constant shift, makes the gradient approximate. Mountain car (`D = 2,
+//! F = 1`), cart-pole and the swimmer are not affected; for `F >= D` the
+//! single-stage scheme avoids the joint Gaussian altogether.
+//!
 //! # Parameters of the two stages
 //!
 //! `policy_ut` and `model_ut` are the thesis's `[alpha2, beta2, kappa2]`

@@ -1,4 +1,9 @@
 //! The test modules.
 
+mod gradients;
+mod monte_carlo;
+mod rewards;
+mod rollout;
 mod support;
 mod table_3_2;
+mod transform;

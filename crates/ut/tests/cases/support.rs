@@ -177,24 +177,29 @@ impl SeGp {
         }
     }
 
-    /// Means and latent variances at the rows of `xs`, off the tape.
+    /// Means and latent variances at the rows of `xs`, evaluated with the
+    /// same ad-core ops on a tape of constants (compiled optimised, so Monte
+    /// Carlo over many samples stays fast), in chunks of 20,000 rows.
     pub fn predict_values(&self, xs: MatRef<'_, f64>) -> (Mat<f64>, Mat<f64>) {
         let d = self.outputs.len();
-        let mut mean = Mat::<f64>::zeros(xs.nrows(), d);
-        let mut var = Mat::<f64>::zeros(xs.nrows(), d);
-        for (a, o) in self.outputs.iter().enumerate() {
-            let k = se_kernel(xs, self.x.as_ref(), o.inv_l2.as_ref(), o.sf2);
-            let m = &k * &o.beta;
-            let mut v = k.transpose().to_owned();
-            faer::linalg::triangular_solve::solve_lower_triangular_in_place(
-                o.chol.as_ref(),
-                v.as_mut(),
-                faer::Par::Seq,
-            );
-            for i in 0..xs.nrows() {
-                mean[(i, a)] = m[(i, 0)];
-                var[(i, a)] = o.sf2 - (0..v.nrows()).map(|j| v[(j, i)] * v[(j, i)]).sum::<f64>();
-            }
+        let n = xs.nrows();
+        let mut mean = Mat::<f64>::zeros(n, d);
+        let mut var = Mat::<f64>::zeros(n, d);
+        let mut tape = Tape::new();
+        let mut start = 0;
+        while start < n {
+            let rows = (n - start).min(20_000);
+            tape.clear();
+            let gpv = self.vars(&mut tape);
+            let x = tape.constant_ref(xs.subrows(start, rows));
+            let p = gpv.predict(&mut tape, x, true).expect("prediction");
+            mean.as_mut()
+                .subrows_mut(start, rows)
+                .copy_from(tape.value(p.mean).unwrap());
+            var.as_mut()
+                .subrows_mut(start, rows)
+                .copy_from(tape.value(p.variance.unwrap()).unwrap());
+            start += rows;
         }
         (mean, var)
     }
@@ -289,7 +294,7 @@ impl RbfPolicy {
 
 /// The policy closure over parameter variables `[centres, weights, log_ls]`
 /// and the `1 x F` constant `a_max`.
-pub fn rbf_policy(params: [Var; 3], a_max: Var) -> impl Fn(&mut Tape, Var) -> ut::Result<Var> + Clone {
+pub fn rbf_policy(params: [Var; 3], a_max: Var) -> impl Fn(&mut Tape, Var) -> ut::Result<Var> + Clone + use<> {
     let [centres, weights, log_ls] = params;
     move |t: &mut Tape, x: Var| {
         let s = t.scale(log_ls, -2.0)?;
@@ -325,7 +330,7 @@ pub fn rbf_on_tape(
     tape: &mut Tape,
     p: &RbfPolicy,
     trainable: bool,
-) -> ([Var; 3], impl Fn(&mut Tape, Var) -> ut::Result<Var> + Clone) {
+) -> ([Var; 3], impl Fn(&mut Tape, Var) -> ut::Result<Var> + Clone + use<>) {
     let put = |t: &mut Tape, m: &Mat<f64>| {
         if trainable {
             t.param_ref(m.as_ref())
