@@ -3,13 +3,15 @@
 use serde::{Deserialize, Serialize};
 
 use crate::{
-    ActionNoise, ActionRepeat, CartPole, CartPoleConfig, Env, EnvError, InitialStateRange, MountainCar,
-    MountainCarConfig, ObservationNoise, Pendulum, PendulumConfig, Swimmer, SwimmerConfig, TimeLimit,
+    ActionNoise, ActionRepeat, CartPole, CartPoleConfig, Env, EnvError, GymnasiumConfig, GymnasiumEnv,
+    InitialStateRange, MountainCar, MountainCarConfig, ObservationNoise, Pendulum, PendulumConfig, Swimmer,
+    SwimmerConfig, TimeLimit,
 };
 
 /// Which system, with its settings; tagged by `kind`
-/// (`"mountain_car"`, `"pendulum"`, `"cart_pole"`, `"swimmer"`). Each variant's struct
-/// rejects unknown fields and defaults every missing one.
+/// (`"mountain_car"`, `"pendulum"`, `"cart_pole"`, `"swimmer"`,
+/// `"gymnasium"`). Each variant's struct rejects unknown fields and
+/// defaults every missing one (except the Gymnasium `id`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 #[non_exhaustive]
@@ -22,6 +24,10 @@ pub enum SystemConfig {
     CartPole(CartPoleConfig),
     /// [`Swimmer`].
     Swimmer(SwimmerConfig),
+    /// A Python Gymnasium environment through [`GymnasiumEnv`]
+    /// (`{ kind = "gymnasium", id = "Swimmer-v5" }`). Building it starts
+    /// the Python child, so `validate` does too.
+    Gymnasium(GymnasiumConfig),
 }
 
 impl Default for SystemConfig {
@@ -122,6 +128,7 @@ impl EnvConfig {
             }
             SystemConfig::CartPole(c) => Box::new(CartPole::with_config(*c)?),
             SystemConfig::Swimmer(c) => Box::new(Swimmer::with_config(*c)?),
+            SystemConfig::Gymnasium(c) => Box::new(GymnasiumEnv::with_config(c.clone())?),
         };
         let d = &self.disturbances;
         let env: Box<dyn Env> = match &d.initial_state {
@@ -193,6 +200,22 @@ mod tests {
             c.system,
             SystemConfig::CartPole(CartPoleConfig { substeps: 10, .. })
         ));
+    }
+
+    #[test]
+    fn gymnasium_and_swimmer_configs_parse() {
+        let c = parse(r#"{"system": {"kind": "gymnasium", "id": "Swimmer-v5"}}"#).unwrap();
+        assert_eq!(c.system, SystemConfig::Gymnasium(GymnasiumConfig::new("Swimmer-v5")));
+        let text = serde_json::to_string(&c).unwrap();
+        assert_eq!(parse(&text).unwrap(), c);
+        assert!(parse(r#"{"system": {"kind": "gymnasium"}}"#).is_err());
+        assert!(parse(r#"{"system": {"kind": "gymnasium", "id": "x", "seed": 1}}"#).is_err());
+        let c = parse(r#"{"system": {"kind": "swimmer", "frame_skip": 2}}"#).unwrap();
+        let env = c.build().unwrap();
+        assert!((env.dt() - 0.02).abs() < 1e-15);
+        assert!(parse(r#"{"system": {"kind": "swimmer", "gear": 1}}"#).is_err());
+        let c = parse(r#"{"system": {"kind": "gymnasium", "id": "Swimmer-v5", "python": "/nonexistent/py"}}"#).unwrap();
+        assert!(matches!(c.build(), Err(EnvError::PythonNotFound { .. })));
     }
 
     #[test]

@@ -8,6 +8,15 @@
 //!   (SPEC 8.1, with the `f32` rounding of the stored state).
 //! - [`Pendulum`]: Gymnasium's `Pendulum-v1`.
 //! - [`CartPole`]: the PILCO cart-pole swing-up (SPEC 8.2), RK4-integrated.
+//! - [`Swimmer`]: Gymnasium's MuJoCo `Swimmer-v5`, re-implemented from the
+//!   compiled model (tree dynamics, MuJoCo's inertia-box fluid model and
+//!   soft joint limits, MuJoCo's RK4); one step agrees with MuJoCo to ~1e-14.
+//!
+//! [`GymnasiumEnv`] runs any Python Gymnasium environment with `Box` spaces
+//! in a child process (interpreter: `PILCO_PYTHON`, default `python3`) and
+//! drives it through the same trait; failures (Python or a module missing,
+//! an unknown id, the child dying or hanging, a malformed reply) are named
+//! [`EnvError`]s.
 //!
 //! [`wrappers`] disturb or reshape any of them: uniform action and
 //! observation noise, a changed initial-state range, action repeat and an
@@ -54,16 +63,20 @@
 //!   versions, unlike `StdRng`).
 //! - `serde`: the environment configs (`deny_unknown_fields`) and the
 //!   recorded trajectories and training sets can be read and written.
+//! - `serde_json`: the Gymnasium bridge's line protocol (and the `kwargs`
+//!   of `gymnasium.make`), with `float_roundtrip` so that every `f64`
+//!   crosses exactly; the tests read Gymnasium's reference trajectories
+//!   with it.
 //! - `thiserror`: the [`EnvError`] enum.
-//! - `serde_json` (dev): reading Gymnasium's reference trajectories in the
-//!   tests, with `float_roundtrip` so that every number parses exactly.
 //! - `proptest` (dev): the property tests of the wrappers.
-//! - `criterion` (dev): the mountain-car steps-per-second benchmark.
+//! - `criterion` (dev): the mountain-car and swimmer steps-per-second
+//!   benchmarks.
 
 mod cartpole;
 mod config;
 mod env;
 mod error;
+pub mod gymnasium;
 mod mountain_car;
 pub mod ode;
 mod pendulum;
@@ -77,6 +90,7 @@ pub use cartpole::{CartPole, CartPoleConfig, tip_reward};
 pub use config::{Disturbances, EnvConfig, StateRange, SystemConfig};
 pub use env::{Bounds, Env, Step, StepOutcome};
 pub use error::EnvError;
+pub use gymnasium::{GymnasiumConfig, GymnasiumEnv, PythonVersions, StateKind};
 pub use mountain_car::{MountainCar, MountainCarConfig};
 pub use pendulum::{Pendulum, PendulumConfig, angle_normalize};
 pub use rollout::{Trajectory, random_rollout, rollout};

@@ -4,5 +4,6 @@ mod cartpole;
 mod common;
 mod episodes;
 mod generality;
+mod gymnasium;
 mod properties;
 mod reference;

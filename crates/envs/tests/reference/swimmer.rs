@@ -9,6 +9,7 @@ use crate::common::{files, matrix, numbers};
 /// A recorded swimmer trajectory.
 pub struct SwimmerRecord {
     pub name: String,
+    pub seed: u64,
     pub actions: Vec<Vec<f64>>,
     pub observations: Vec<Vec<f64>>,
     pub rewards: Vec<f64>,
@@ -21,6 +22,7 @@ fn record(name: String, v: &Value) -> SwimmerRecord {
     let qvel = matrix(v, "qvel");
     SwimmerRecord {
         name,
+        seed: v["seed"].as_u64().expect("seed"),
         actions: matrix(v, "actions"),
         observations: matrix(v, "observations"),
         rewards: numbers(v, "rewards"),
