@@ -179,7 +179,11 @@ def main():
     sys.stdout = sys.stderr
 
     def send(reply):
-        channel.write(json.dumps(reply, allow_nan=False) + "\n")
+        try:
+            line = json.dumps(reply, allow_nan=False)
+        except (TypeError, ValueError) as e:
+            line = json.dumps({"ok": False, "error": "exception", "message": "unencodable reply: %s" % e})
+        channel.write(line + "\n")
         channel.flush()
 
     try:
