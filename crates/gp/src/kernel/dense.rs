@@ -1,0 +1,104 @@
+//! Off-tape kernel matrices: cross-covariances and the lower triangle of a
+//! Gram matrix, in column-major loops over contiguous columns.
+
+use faer::{Mat, MatMut, MatRef};
+
+use super::Kernel;
+use crate::util::{col, owned_if_strided};
+
+/// `1 / l_k^2` for every lengthscale.
+pub(crate) fn inverse_squares(lengthscales: &[f64]) -> Vec<f64> {
+    lengthscales.iter().map(|l| 1.0 / (l * l)).collect()
+}
+
+/// Scaled squared distances `t_ij = sum_k s_k (a_ik - b_jk)^2` into the
+/// column `out_j` for the row `b_j` (given as its `d` coordinates).
+#[inline]
+pub(crate) fn scaled_sqdist_col(out: &mut [f64], a_cols: &[&[f64]], b_row: &[f64], inv: &[f64]) {
+    out.fill(0.0);
+    for (k, ak) in a_cols.iter().enumerate() {
+        let (bk, sk) = (b_row[k], inv[k]);
+        for (o, &x) in out.iter_mut().zip(ak.iter()) {
+            let d = x - bk;
+            *o += sk * d * d;
+        }
+    }
+}
+
+/// The columns of a column-major matrix as slices.
+pub(crate) fn columns(m: MatRef<'_, f64>) -> Vec<&[f64]> {
+    (0..m.ncols()).map(|k| col(m, k)).collect()
+}
+
+/// Row `i` of `m` into `buf`.
+#[inline]
+pub(crate) fn row_into(buf: &mut [f64], m: MatRef<'_, f64>, i: usize) {
+    for (k, b) in buf.iter_mut().enumerate() {
+        *b = m[(i, k)];
+    }
+}
+
+/// `out = k(A, B)`, `out` is `n x m`.
+pub(crate) fn cross_into<K: Kernel>(
+    kernel: &K,
+    mut out: MatMut<'_, f64>,
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    inv: &[f64],
+    sf2: f64,
+) {
+    let (n, m, d) = (a.nrows(), b.nrows(), a.ncols());
+    assert!(
+        out.nrows() == n && out.ncols() == m && b.ncols() == d && inv.len() == d,
+        "cross_into: shapes out {:?}, a {:?}, b {:?}, {} lengthscales",
+        (out.nrows(), out.ncols()),
+        (n, d),
+        (m, b.ncols()),
+        inv.len()
+    );
+    let a_own = owned_if_strided(a);
+    let a = a_own.as_ref().map_or(a, |m| m.as_ref());
+    let a_cols = columns(a);
+    let mut brow = vec![0.0; d];
+    let mut t = vec![0.0; n];
+    for j in 0..m {
+        row_into(&mut brow, b, j);
+        scaled_sqdist_col(&mut t, &a_cols, &brow, inv);
+        let mut oj = out.as_mut().col_mut(j);
+        for i in 0..n {
+            oj[i] = sf2 * kernel.correlation(t[i]);
+        }
+    }
+}
+
+/// The lower triangle (with the diagonal) of `k(X, X) + diag_add I` into
+/// `out` (`n x n`, column-major, resized if needed). The strict upper
+/// triangle is not written.
+pub(crate) fn gram_lower_into<K: Kernel>(
+    kernel: &K,
+    out: &mut Mat<f64>,
+    x: MatRef<'_, f64>,
+    inv: &[f64],
+    sf2: f64,
+    diag_add: f64,
+) {
+    let n = x.nrows();
+    if out.nrows() != n || out.ncols() != n {
+        *out = Mat::zeros(n, n);
+    }
+    let x_own = owned_if_strided(x);
+    let x = x_own.as_ref().map_or(x, |m| m.as_ref());
+    let x_cols = columns(x);
+    let mut xj = vec![0.0; x.ncols()];
+    let diag = sf2 * kernel.correlation(0.0) + diag_add;
+    for j in 0..n {
+        row_into(&mut xj, x, j);
+        let oj = &mut out.col_as_slice_mut(j)[j..];
+        let tails: Vec<&[f64]> = x_cols.iter().map(|c| &c[j..]).collect();
+        scaled_sqdist_col(oj, &tails, &xj, inv);
+        for v in oj.iter_mut() {
+            *v = sf2 * kernel.correlation(*v);
+        }
+        oj[0] = diag;
+    }
+}
