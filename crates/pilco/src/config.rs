@@ -137,7 +137,7 @@ pub enum SuccessConfig {
 }
 
 /// How observations become the inputs of policy and model.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FeatureConfig {
     /// Observation indices that are angles: the policy and the model see
@@ -145,6 +145,24 @@ pub struct FeatureConfig {
     /// the other observations. The model still predicts the difference of
     /// the raw observation. Default: none.
     pub angles: Vec<usize>,
+    /// Typical magnitude of each non-angle observation (default: all 1):
+    /// the policy and the model see `x_i / scale_i`, so that lengthscales
+    /// of order one fit every coordinate (mountain car: position ~0.5,
+    /// velocity ~0.03). Empty means all ones.
+    pub scale: Vec<f64>,
+    /// Spread of the RBF centres at initialisation, in scaled feature units:
+    /// centres are drawn from `N(z(m0), centre_spread^2 I)` (default 1).
+    pub centre_spread: f64,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        Self {
+            angles: Vec::new(),
+            scale: Vec::new(),
+            centre_spread: 1.0,
+        }
+    }
 }
 
 /// The dynamics model (`kind = "se_gp"`).
@@ -337,6 +355,25 @@ impl RunConfig {
             return Err(PilcoError::value(
                 "planning.initial_cov",
                 format!("must be {d} rows of {d} values, matching planning.initial_mean"),
+            ));
+        }
+        let f = &self.features;
+        if !f.scale.is_empty() && f.scale.len() != d {
+            return Err(PilcoError::value(
+                "features.scale",
+                format!("has {} values; give one per observation ({d}) or none", f.scale.len()),
+            ));
+        }
+        if f.scale.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
+            return Err(PilcoError::value(
+                "features.scale",
+                "every scale must be positive and finite",
+            ));
+        }
+        if !(f.centre_spread > 0.0 && f.centre_spread.is_finite()) {
+            return Err(PilcoError::value(
+                "features.centre_spread",
+                "must be positive and finite",
             ));
         }
         if let Some(&bad) = self.features.angles.iter().find(|&&a| a >= d) {

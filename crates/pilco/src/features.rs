@@ -1,5 +1,6 @@
 //! Observations as the policy and the model see them: angles replaced by
-//! their `(sin, cos)` (SPEC 6.3), the other coordinates unchanged.
+//! their `(sin, cos)` (SPEC 6.3), the other coordinates divided by their
+//! typical scale.
 
 use ad_core::{Tape, Var};
 
@@ -10,17 +11,21 @@ pub struct Features {
     state_dim: usize,
     others: Vec<usize>,
     angles: Vec<usize>,
+    /// `1 / scale` of each of `others`.
+    inv_scale: Vec<f64>,
 }
 
 impl Features {
     /// The map for a `state_dim`-dimensional state with these angle indices
     /// (checked by the config).
-    pub fn new(state_dim: usize, angles: &[usize]) -> Self {
-        let others = (0..state_dim).filter(|i| !angles.contains(i)).collect();
+    pub fn new(state_dim: usize, angles: &[usize], scale: &[f64]) -> Self {
+        let others: Vec<usize> = (0..state_dim).filter(|i| !angles.contains(i)).collect();
+        let inv_scale = others.iter().map(|&i| scale.get(i).map_or(1.0, |s| 1.0 / s)).collect();
         Self {
             state_dim,
             others,
             angles: angles.to_vec(),
+            inv_scale,
         }
     }
 
@@ -36,13 +41,13 @@ impl Features {
 
     /// Whether the map is the identity.
     pub fn is_identity(&self) -> bool {
-        self.angles.is_empty()
+        self.angles.is_empty() && self.inv_scale.iter().all(|&s| s == 1.0)
     }
 
     /// `z` of one state, written into `out` (resized).
     pub fn apply(&self, x: &[f64], out: &mut Vec<f64>) {
         out.clear();
-        out.extend(self.others.iter().map(|&i| x[i]));
+        out.extend(self.others.iter().zip(&self.inv_scale).map(|(&i, &s)| x[i] * s));
         for &a in &self.angles {
             out.push(x[a].sin());
             out.push(x[a].cos());
@@ -55,8 +60,9 @@ impl Features {
             return Ok(x);
         }
         let mut parts = Vec::with_capacity(self.others.len() + 2 * self.angles.len());
-        for &i in &self.others {
-            parts.push(tape.cols(x, i, 1)?);
+        for (&i, &s) in self.others.iter().zip(&self.inv_scale) {
+            let c = tape.cols(x, i, 1)?;
+            parts.push(if s == 1.0 { c } else { tape.scale(c, s)? });
         }
         for &a in &self.angles {
             let th = tape.cols(x, a, 1)?;
@@ -89,7 +95,7 @@ mod tests {
 
     #[test]
     fn angles_become_sin_cos_after_the_others() {
-        let f = Features::new(4, &[3]);
+        let f = Features::new(4, &[3], &[]);
         let mut z = Vec::new();
         f.apply(&[1.0, 2.0, 3.0, 0.5], &mut z);
         assert_eq!(z, vec![1.0, 2.0, 3.0, 0.5f64.sin(), 0.5f64.cos()]);

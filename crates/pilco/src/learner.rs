@@ -108,7 +108,7 @@ impl Learner {
                 ),
             ));
         }
-        let features = Features::new(d, &config.features.angles);
+        let features = Features::new(d, &config.features.angles, &config.features.scale);
         let reward = config.reward.build()?;
         let policy = initial_policy(
             &config,
@@ -419,8 +419,9 @@ pub fn run_policy_on(
 /// A freshly initialised policy for this config (centres from the initial
 /// belief, mapped to feature space).
 fn initial_policy(config: &RunConfig, features: &Features, env: &dyn Env, seed: u64) -> Result<AnyPolicy> {
-    let (mean, cov) = feature_belief(config, features)?;
-    let dist = policies::StateDistribution::new(mean, cov.as_ref())?;
+    let (mean, _) = feature_belief(config, features)?;
+    let spread = config.features.centre_spread;
+    let dist = policies::StateDistribution::diagonal(mean.clone(), &vec![spread * spread; mean.len()])?;
     let bounds = env.action_bounds();
     // Symmetric limits: the largest magnitude of each bound.
     let a_max: Vec<f64> = bounds

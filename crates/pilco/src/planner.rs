@@ -76,7 +76,8 @@ impl Planner<'_> {
 
     /// Whether the reward acts on the features rather than the state.
     fn reward_on_features(&self) -> bool {
-        !self.features.is_identity() && crate::config::reward_dim(self.reward) == Some(self.features.dim())
+        self.features.dim() != self.features.state_dim()
+            && crate::config::reward_dim(self.reward) == Some(self.features.dim())
     }
 
     fn expected_reward(&self, tape: &mut Tape, b: &Belief) -> ut::Result<Var> {
