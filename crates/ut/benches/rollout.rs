@@ -7,14 +7,19 @@
 //! ad-core ops, built in `tests/cases/support.rs` and below.
 //!
 //! Run: `CARGO_TARGET_DIR=/work/target-ut cargo bench -p ut --bench rollout`;
-//! results are recorded in `docs/performance.md`, section `ut`.
+//! results are recorded in `docs/performance.md`, section `ut`. With
+//! `UT_BENCH_CLOCK=cpu` the time measured is the benchmark thread's CPU time
+//! (`utime + stime` of `/proc/thread-self/stat`, 10 ms ticks, so every
+//! sample is made to last about a second) instead of the wall clock: on a
+//! machine shared with other jobs that is the time the rollout itself needs.
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use ad_core::testing::{random_matrix, rng};
 use ad_core::{Mat, Tape, Var};
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, BenchmarkId, Criterion, SamplingMode, criterion_group, criterion_main};
 use rand::RngExt;
 use ut::{
     Belief, ExponentialReward, Prediction, Reward, RolloutOptions, StepConfig, UtPropagator, rollout, rollout_values,
@@ -26,6 +31,50 @@ mod support;
 use support::{RbfPolicy, SeGp, rbf_on_tape};
 
 const N_TRAIN: usize = 400;
+
+/// Whether to measure thread CPU time (`UT_BENCH_CLOCK=cpu`).
+fn cpu_clock() -> bool {
+    std::env::var("UT_BENCH_CLOCK").is_ok_and(|v| v == "cpu")
+}
+
+/// CPU time of this thread so far, from `/proc/thread-self/stat` (fields 14
+/// and 15, in clock ticks of 10 ms).
+fn thread_cpu_time() -> Duration {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
+    let after = &stat[stat.rfind(')').expect("stat format") + 2..];
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks: u64 = f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap();
+    Duration::from_millis(ticks * 10)
+}
+
+/// Benchmarks `f` with the wall clock, or with thread CPU time.
+fn run<R>(g: &mut BenchmarkGroup<'_, WallTime>, id: BenchmarkId, mut f: impl FnMut() -> R) {
+    if cpu_clock() {
+        g.bench_function(id, |b| {
+            b.iter_custom(|iters| {
+                let t0 = thread_cpu_time();
+                for _ in 0..iters {
+                    black_box(f());
+                }
+                thread_cpu_time() - t0
+            })
+        });
+    } else {
+        g.bench_function(id, |b| b.iter(|| black_box(f())));
+    }
+}
+
+/// Sampling settings: in CPU-clock mode flat samples of about a second each.
+fn configure(g: &mut BenchmarkGroup<'_, WallTime>, samples: usize, seconds: u64) {
+    g.warm_up_time(Duration::from_secs(1));
+    if cpu_clock() {
+        g.sampling_mode(SamplingMode::Flat)
+            .sample_size(10)
+            .measurement_time(Duration::from_secs(10));
+    } else {
+        g.sample_size(samples).measurement_time(Duration::from_secs(seconds));
+    }
+}
 const N_BASIS: usize = 25;
 
 fn reward(d: usize) -> Reward {
@@ -75,18 +124,18 @@ fn bench_gp(c: &mut Criterion) {
     let gp = SeGp::random(1, N_TRAIN, 3, 2, 0.05);
     let policy = RbfPolicy::random(2, N_BASIS, 2, 1, 1.0, 0.5, 1.0);
     let mut g = c.benchmark_group("ut_se_gp");
-    g.sample_size(20)
-        .warm_up_time(Duration::from_secs(1))
-        .measurement_time(Duration::from_secs(4));
+    configure(&mut g, 20, 4);
     let mut tape = Tape::new();
     for horizon in [25usize, 100] {
         for (label, variance) in [("var", true), ("mean_only", false)] {
-            g.bench_function(BenchmarkId::new(format!("forward_{label}"), horizon), |b| {
-                b.iter(|| black_box(pass(&mut tape, &gp, &policy, horizon, variance, false)))
+            run(&mut g, BenchmarkId::new(format!("forward_{label}"), horizon), || {
+                pass(&mut tape, &gp, &policy, horizon, variance, false)
             });
-            g.bench_function(BenchmarkId::new(format!("forward_backward_{label}"), horizon), |b| {
-                b.iter(|| black_box(pass(&mut tape, &gp, &policy, horizon, variance, true)))
-            });
+            run(
+                &mut g,
+                BenchmarkId::new(format!("forward_backward_{label}"), horizon),
+                || pass(&mut tape, &gp, &policy, horizon, variance, true),
+            );
         }
     }
     g.finish();
@@ -203,33 +252,29 @@ fn bench_dkl_like(c: &mut Criterion) {
     let dkl = DklLike::random(3, N_TRAIN, 3, 2);
     let policy = RbfPolicy::random(2, N_BASIS, 2, 1, 1.0, 0.5, 1.0);
     let mut g = c.benchmark_group("ut_dkl_like");
-    g.sample_size(20)
-        .warm_up_time(Duration::from_secs(1))
-        .measurement_time(Duration::from_secs(4));
+    configure(&mut g, 20, 4);
     let mut tape = Tape::new();
     for horizon in [10usize, 25, 100] {
         for (label, variance) in [("var", true), ("mean_only", false)] {
             for backward in [false, true] {
                 let name = format!("{}_{label}", if backward { "forward_backward" } else { "forward" });
-                g.bench_function(BenchmarkId::new(name, horizon), |b| {
-                    b.iter(|| {
-                        tape.clear();
-                        let model = dkl.model(&mut tape);
-                        let (vars, pol) = rbf_on_tape(&mut tape, &policy, true);
-                        let step = UtPropagator::new(config(variance), pol, model);
-                        let (m0, s0) = init(2);
-                        let b0 = Belief::constant(&mut tape, m0.as_ref(), s0.as_ref()).unwrap();
-                        let opts = RolloutOptions {
-                            reward_variance: false,
-                            ..RolloutOptions::default()
-                        };
-                        let out = rollout(&mut tape, &step, &b0, horizon, &reward(2), &opts).unwrap();
-                        if backward {
-                            tape.backward(out.total).unwrap();
-                            black_box(tape.grad(vars[1]).unwrap()[(0, 0)]);
-                        }
-                        black_box(tape.scalar_value(out.total).unwrap())
-                    })
+                run(&mut g, BenchmarkId::new(name, horizon), || {
+                    tape.clear();
+                    let model = dkl.model(&mut tape);
+                    let (vars, pol) = rbf_on_tape(&mut tape, &policy, true);
+                    let step = UtPropagator::new(config(variance), pol, model);
+                    let (m0, s0) = init(2);
+                    let b0 = Belief::constant(&mut tape, m0.as_ref(), s0.as_ref()).unwrap();
+                    let opts = RolloutOptions {
+                        reward_variance: false,
+                        ..RolloutOptions::default()
+                    };
+                    let out = rollout(&mut tape, &step, &b0, horizon, &reward(2), &opts).unwrap();
+                    if backward {
+                        tape.backward(out.total).unwrap();
+                        black_box(tape.grad(vars[1]).unwrap()[(0, 0)]);
+                    }
+                    black_box(tape.scalar_value(out.total).unwrap())
                 });
             }
         }
@@ -243,32 +288,28 @@ fn bench_horizon(c: &mut Criterion) {
     let gp = SeGp::random(1, N_TRAIN, 3, 2, 0.05);
     let policy = RbfPolicy::random(2, N_BASIS, 2, 1, 1.0, 0.5, 1.0);
     let mut g = c.benchmark_group("ut_horizon");
-    g.sample_size(10)
-        .warm_up_time(Duration::from_secs(1))
-        .measurement_time(Duration::from_secs(3));
+    configure(&mut g, 10, 3);
     let mut tape = Tape::new();
     let (m0, s0) = init(2);
     for horizon in [10usize, 100, 1000, 10_000] {
-        g.bench_function(BenchmarkId::new("values_var", horizon), |b| {
-            b.iter(|| {
-                let build = |t: &mut Tape| {
-                    let gpv = gp.vars(t);
-                    let (_, pol) = rbf_on_tape(t, &policy, false);
-                    let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
-                    Ok(UtPropagator::new(config(true), pol, model))
-                };
-                let traj = rollout_values(
-                    &mut tape,
-                    build,
-                    m0.as_ref(),
-                    s0.as_ref(),
-                    horizon,
-                    &reward(2),
-                    &RolloutOptions::default(),
-                )
-                .unwrap();
-                black_box(traj.total_reward())
-            })
+        run(&mut g, BenchmarkId::new("values_var", horizon), || {
+            let build = |t: &mut Tape| {
+                let gpv = gp.vars(t);
+                let (_, pol) = rbf_on_tape(t, &policy, false);
+                let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
+                Ok(UtPropagator::new(config(true), pol, model))
+            };
+            let traj = rollout_values(
+                &mut tape,
+                build,
+                m0.as_ref(),
+                s0.as_ref(),
+                horizon,
+                &reward(2),
+                &RolloutOptions::default(),
+            )
+            .unwrap();
+            black_box(traj.total_reward())
         });
     }
     g.finish();
@@ -345,9 +386,7 @@ impl SharedGp {
 
 fn bench_dimension(c: &mut Criterion) {
     let mut g = c.benchmark_group("ut_dimension");
-    g.sample_size(10)
-        .warm_up_time(Duration::from_secs(1))
-        .measurement_time(Duration::from_secs(3));
+    configure(&mut g, 10, 3);
     let mut tape = Tape::new();
     for d in [2usize, 10, 50, 100] {
         let gp = SharedGp::random(5, N_TRAIN, d + 1, d);
@@ -360,24 +399,22 @@ fn bench_dimension(c: &mut Criterion) {
             } else {
                 "forward_var"
             };
-            g.bench_function(BenchmarkId::new(name, d), |b| {
-                b.iter(|| {
-                    tape.clear();
-                    let model = gp.model(&mut tape);
-                    let (vars, pol) = rbf_on_tape(&mut tape, &policy, true);
-                    let step = UtPropagator::new(config(true), pol, model);
-                    let b0 = Belief::constant(&mut tape, m0.as_ref(), s0.as_ref()).unwrap();
-                    let opts = RolloutOptions {
-                        reward_variance: false,
-                        ..RolloutOptions::default()
-                    };
-                    let out = rollout(&mut tape, &step, &b0, 25, &r, &opts).unwrap();
-                    if backward {
-                        tape.backward(out.total).unwrap();
-                        black_box(tape.grad(vars[1]).unwrap()[(0, 0)]);
-                    }
-                    black_box(tape.scalar_value(out.total).unwrap())
-                })
+            run(&mut g, BenchmarkId::new(name, d), || {
+                tape.clear();
+                let model = gp.model(&mut tape);
+                let (vars, pol) = rbf_on_tape(&mut tape, &policy, true);
+                let step = UtPropagator::new(config(true), pol, model);
+                let b0 = Belief::constant(&mut tape, m0.as_ref(), s0.as_ref()).unwrap();
+                let opts = RolloutOptions {
+                    reward_variance: false,
+                    ..RolloutOptions::default()
+                };
+                let out = rollout(&mut tape, &step, &b0, 25, &r, &opts).unwrap();
+                if backward {
+                    tape.backward(out.total).unwrap();
+                    black_box(tape.grad(vars[1]).unwrap()[(0, 0)]);
+                }
+                black_box(tape.scalar_value(out.total).unwrap())
             });
         }
     }

@@ -86,6 +86,20 @@ pub trait Propagate {
     fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief>;
 }
 
+/// A closure `Fn(&mut Tape, &Belief) -> Result<Belief>` as a [`Propagate`]
+/// (for tests, wrappers and quick experiments).
+#[derive(Debug, Clone, Copy)]
+pub struct PropagateFn<F>(pub F);
+
+impl<F> Propagate for PropagateFn<F>
+where
+    F: Fn(&mut Tape, &Belief) -> Result<Belief>,
+{
+    fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief> {
+        (self.0)(tape, belief)
+    }
+}
+
 impl<P: Propagate + ?Sized> Propagate for &P {
     fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief> {
         (**self).propagate(tape, belief)

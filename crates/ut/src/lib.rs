@@ -120,7 +120,7 @@ pub mod spectrum;
 mod step;
 mod transform;
 
-pub use belief::{Belief, Propagate};
+pub use belief::{Belief, Propagate, PropagateFn};
 pub use error::{Result, UtError};
 pub use ops::{sym_sum, symmetrize};
 pub use rewards::{ExponentialReward, LinearReward, Reward, RewardConfig, RewardMoments, WeightedRewardConfig};
