@@ -1,0 +1,4 @@
+//! The test modules.
+
+mod parity;
+mod support;
