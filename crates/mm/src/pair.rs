@@ -602,4 +602,105 @@ mod tests {
         let want = naive(&a, &a, &ka, &ka, &ms, &wa, &wa, Some(&kin));
         assert!((tape.scalar_value(s).unwrap() - want).abs() <= 1e-13 * want.abs().max(1.0));
     }
+
+    use ad_core::testing::{CheckOptions, check_vjp};
+
+    fn ad<T>(r: Result<T>) -> ad_core::Result<T> {
+        r.map_err(|e| match e {
+            MmError::Ad(a) => a,
+            other => panic!("unexpected error {other}"),
+        })
+    }
+
+    fn inputs(na: usize, nb: usize, e: usize, seed: u64) -> Vec<Mat<f64>> {
+        vec![
+            mat(na, e, seed, 0.8),
+            mat(nb, e, seed + 1, 0.8),
+            mat(na, 1, seed + 2, 1.0),
+            mat(nb, 1, seed + 3, 1.0),
+            mat(e, e, seed + 4, 0.4),
+            mat(na, 1, seed + 5, 1.0),
+            mat(nb, 1, seed + 6, 1.0),
+        ]
+    }
+
+    #[test]
+    fn general_pair_gradient_matches_finite_differences() {
+        for (seed, (na, nb, e)) in [(10, (6, 4, 3)), (20, (9, 9, 2)), (30, (5, 7, 1)), (40, (13, 3, 5))] {
+            let x = inputs(na, nb, e, seed);
+            for s in 0..3 {
+                let r = check_vjp(
+                    |t, v| ad(pair_sum(t, v[0], v[1], v[2], v[3], v[4], v[5], v[6])),
+                    &x,
+                    CheckOptions {
+                        seed: s,
+                        ..CheckOptions::default()
+                    },
+                )
+                .unwrap();
+                assert!(r.rel_error < 1e-8, "seed {seed}/{s}: {r:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn general_pair_accumulates_a_variable_used_twice() {
+        // A_a = A_b, k_a = k_b, beta_a = beta_b as the same variables.
+        let x = inputs(6, 6, 3, 50);
+        let pick = [x[0].clone(), x[2].clone(), x[4].clone(), x[5].clone()];
+        let r = check_vjp(
+            |t, v| ad(pair_sum(t, v[0], v[0], v[1], v[1], v[2], v[3], v[3])),
+            &pick,
+            CheckOptions::default(),
+        )
+        .unwrap();
+        assert!(r.rel_error < 1e-8, "{r:?}");
+        // And it equals the symmetric form on the same inputs.
+        let mut tape = Tape::new();
+        let v: Vec<Var> = pick.iter().map(|m| tape.constant(m.clone())).collect();
+        let g = pair_sum(&mut tape, v[0], v[0], v[1], v[1], v[2], v[3], v[3]).unwrap();
+        let s = pair_sum_sym(&mut tape, v[0], v[1], v[2], v[3], None).unwrap();
+        let (g, s) = (tape.scalar_value(g).unwrap(), tape.scalar_value(s).unwrap());
+        assert!((g - s).abs() <= 1e-13 * g.abs().max(1.0), "{g} vs {s}");
+    }
+
+    #[test]
+    fn symmetric_pair_gradient_matches_finite_differences() {
+        for (seed, (n, e)) in [(60, (7, 3)), (70, (12, 2)), (80, (5, 1)), (90, (9, 4))] {
+            let x = inputs(n, n, e, seed);
+            let pick = vec![x[0].clone(), x[2].clone(), x[4].clone(), x[5].clone()];
+            let kinv = {
+                let r = mat(n, n, seed + 9, 0.3);
+                Arc::new(Mat::from_fn(n, n, |i, j| r[(i, j)] + r[(j, i)]))
+            };
+            for kinv in [None, Some(kinv)] {
+                for s in 0..3 {
+                    let r = check_vjp(
+                        |t, v| ad(pair_sum_sym(t, v[0], v[1], v[2], v[3], kinv.clone())),
+                        &pick,
+                        CheckOptions {
+                            seed: s,
+                            ..CheckOptions::default()
+                        },
+                    )
+                    .unwrap();
+                    assert!(r.rel_error < 1e-8, "seed {seed}/{s}: {r:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn symmetric_pair_accumulates_a_variable_used_twice() {
+        // The weights are also the log-kernel column.
+        let x = inputs(6, 6, 2, 100);
+        let pick = [x[0].clone(), x[4].clone(), x[5].clone()];
+        let r = check_vjp(
+            |t, v| ad(pair_sum_sym(t, v[0], v[2], v[1], v[2], None)),
+            &pick,
+            CheckOptions::default(),
+        )
+        .unwrap();
+        assert!(r.rel_error < 1e-8, "{r:?}");
+    }
 }

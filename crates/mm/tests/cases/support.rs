@@ -139,3 +139,51 @@ pub fn mvn_samples(r: &mut impl Rng, m: MatRef<'_, f64>, s: MatRef<'_, f64>, n: 
     }
     out
 }
+
+/// A random SE-GP model of `d` outputs on `e` inputs from `n` points of a
+/// smooth function with a little noise; hyperparameters drawn in
+/// moderate ranges.
+pub fn random_model(r: &mut impl Rng, n: usize, e: usize, d: usize) -> mm::SeGpModel {
+    let x = Mat::from_fn(n, e, |_, _| uniform(r, -2.0, 2.0));
+    let w = Mat::from_fn(e, d, |_, _| uniform(r, -1.0, 1.0));
+    let y = Mat::from_fn(n, d, |i, a| {
+        let s: f64 = (0..e).map(|k| x[(i, k)] * w[(k, a)]).sum();
+        0.5 * s.sin() + 0.05 * normal(r)
+    });
+    let ls = Mat::from_fn(d, e, |_, _| uniform(r, 0.6, 2.0));
+    let sf2: Vec<f64> = (0..d).map(|_| uniform(r, 0.1, 1.0)).collect();
+    let sn2: Vec<f64> = (0..d).map(|_| uniform(r, 1e-3, 1e-2)).collect();
+    mm::SeGpModel::new(x.as_ref(), y.as_ref(), ls.as_ref(), &sf2, &sn2).expect("a valid random model")
+}
+
+/// A random RBF policy (`nb` centres in `d` dimensions, `f` controls) with
+/// the given squashing and pseudo-targets.
+pub fn random_rbf(r: &mut impl Rng, nb: usize, d: usize, f: usize, squash: policies::Squash) -> policies::RbfPolicy {
+    let centres = Mat::from_fn(nb, d, |_, _| uniform(r, -1.5, 1.5));
+    let targets = Mat::from_fn(nb, f, |_, _| 0.5 * normal(r));
+    let ls = Mat::from_fn(f, d, |_, _| uniform(r, 0.7, 2.0));
+    let options = policies::RbfOptions {
+        squash,
+        ..policies::RbfOptions::default()
+    };
+    policies::RbfPolicy::new(centres, targets, ls.as_ref(), vec![1.0; f], options).expect("a valid random policy")
+}
+
+/// A random covariance `B B^T / k + load I` scaled by `scale`.
+pub fn random_cov(r: &mut impl Rng, k: usize, scale: f64, load: f64) -> Mat<f64> {
+    let b = Mat::from_fn(k, k, |_, _| uniform(r, -1.0, 1.0));
+    let mut s = &b * b.transpose() * (scale / k as f64);
+    for i in 0..k {
+        s[(i, i)] += load;
+    }
+    ad_core::linalg::symmetrize_in_place(s.as_mut());
+    s
+}
+
+/// Maps an `mm` result into the `ad-core` result `check_vjp` wants.
+pub fn ad<T>(r: mm::Result<T>) -> ad_core::Result<T> {
+    r.map_err(|e| match e {
+        mm::MmError::Ad(a) => a,
+        other => panic!("unexpected mm error in a gradient check: {other}"),
+    })
+}
