@@ -21,8 +21,8 @@ pub struct RunConfig {
     /// iteration number, so the same config and seed give the same numbers.
     #[serde(default)]
     pub seed: u64,
-    /// The system and its disturbances.
-    #[serde(default)]
+    /// The system and its disturbances (default: mountain car, action repeat 5).
+    #[serde(default = "default_env")]
     pub env: envs::EnvConfig,
     /// Episodes, iteration budget and the success test.
     #[serde(default)]
@@ -54,11 +54,28 @@ fn default_policy() -> policies::PolicyConfig {
     })
 }
 
-/// The thesis's mountain-car reward (4-2): target `[0.5, 0]`, `W = diag(0.5, 0)`.
+/// The thesis's mountain-car reward (4-2): target `[0.5, 0]` with decay
+/// rate `a = 0.5` on the position and none on the velocity, i.e.
+/// `W = diag(1/a^2, 0) = diag(4, 0)`. (Read literally as `W = diag(0.5, 0)`
+/// the reward is nearly flat over the track, `exp(-0.25) = 0.78` at the
+/// start, and the policy settles for rocking in the valley: measured 2 of
+/// 10 seeds solved against 7 of 10 with `diag(4, 0)`; see docs/results.md.)
 fn default_reward() -> ut::RewardConfig {
     ut::RewardConfig::Exponential {
         target: vec![0.5, 0.0],
-        weight: vec![vec![0.5, 0.0], vec![0.0, 0.0]],
+        weight: vec![vec![4.0, 0.0], vec![0.0, 0.0]],
+    }
+}
+
+/// Mountain car with each action held for 5 steps (so 40 decisions span
+/// 200 steps of the system, enough to swing out and up).
+fn default_env() -> envs::EnvConfig {
+    envs::EnvConfig {
+        system: envs::SystemConfig::default(),
+        disturbances: envs::Disturbances {
+            action_repeat: 5,
+            ..envs::Disturbances::default()
+        },
     }
 }
 
@@ -66,7 +83,7 @@ impl Default for RunConfig {
     fn default() -> Self {
         Self {
             seed: 0,
-            env: envs::EnvConfig::default(),
+            env: default_env(),
             task: TaskConfig::default(),
             features: FeatureConfig::default(),
             model: ModelConfig::default(),
@@ -84,9 +101,9 @@ impl Default for RunConfig {
 pub struct TaskConfig {
     /// Random-action trials before the first model (`J`, default 1).
     pub initial_rollouts: usize,
-    /// Steps of each random trial (default 50).
+    /// Steps of each random trial (default 30).
     pub random_rollout_steps: usize,
-    /// Steps of each policy trial on the system (default 50).
+    /// Steps of each policy trial on the system (default 40).
     pub episode_steps: usize,
     /// Learning iterations after the random trials (default 4).
     pub iterations: usize,
@@ -100,8 +117,8 @@ impl Default for TaskConfig {
     fn default() -> Self {
         Self {
             initial_rollouts: 1,
-            random_rollout_steps: 50,
-            episode_steps: 50,
+            random_rollout_steps: 30,
+            episode_steps: 40,
             iterations: 4,
             stop_on_success: false,
             success: SuccessConfig::Terminated,
@@ -148,7 +165,7 @@ pub struct FeatureConfig {
     /// Typical magnitude of each non-angle observation (default: all 1):
     /// the policy and the model see `x_i / scale_i`, so that lengthscales
     /// of order one fit every coordinate (mountain car: position ~0.5,
-    /// velocity ~0.03). Empty means all ones.
+    /// velocity ~0.03, the default). Empty means all ones.
     pub scale: Vec<f64>,
     /// Spread of the RBF centres at initialisation, in scaled feature units:
     /// centres are drawn from `N(z(m0), centre_spread^2 I)` (default 1).
@@ -156,10 +173,11 @@ pub struct FeatureConfig {
 }
 
 impl Default for FeatureConfig {
+    /// Mountain car's scales: position 0.5, velocity 0.03.
     fn default() -> Self {
         Self {
             angles: Vec::new(),
-            scale: Vec::new(),
+            scale: vec![0.5, 0.03],
             centre_spread: 1.0,
         }
     }
@@ -193,10 +211,11 @@ pub struct SeGpModelConfig {
 
 impl Default for SeGpModelConfig {
     fn default() -> Self {
-        Self {
-            gp: gp::GpConfig::default(),
-            max_points: None,
-        }
+        let mut gp = gp::GpConfig::default();
+        // Mountain-car differences are O(1e-3) in velocity: standardise.
+        gp.standardize.inputs = true;
+        gp.standardize.targets = true;
+        Self { gp, max_points: None }
     }
 }
 
@@ -230,7 +249,7 @@ pub struct UtPropagationConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlanningConfig {
-    /// Planning horizon `T` in (outer) steps (default 25).
+    /// Planning horizon `T` in (outer) steps (default 40).
     pub horizon: usize,
     /// Mean of the initial-state belief, in observation coordinates
     /// (default mountain car: `[-0.5, 0]`).
@@ -250,7 +269,7 @@ pub struct PlanningConfig {
 impl Default for PlanningConfig {
     fn default() -> Self {
         Self {
-            horizon: 25,
+            horizon: 40,
             initial_mean: vec![-0.5, 0.0],
             initial_cov: vec![vec![0.2 * 0.2 / 12.0, 0.0], vec![0.0, 1e-6]],
             optimiser: OptimiserConfig::default(),
@@ -274,7 +293,7 @@ impl Default for OptimiserConfig {
     fn default() -> Self {
         OptimiserConfig::Adam(ad_core::optim::AdamConfig {
             learning_rate: 0.05,
-            max_iters: 200,
+            max_iters: 150,
             ..ad_core::optim::AdamConfig::default()
         })
     }

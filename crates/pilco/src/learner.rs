@@ -239,7 +239,7 @@ impl Learner {
                 last = Some(t);
             }
             let trial = last.ok_or_else(|| PilcoError::value("task.initial_rollouts", "must be at least 1"))?;
-            (trial, f64::NAN, true)
+            (trial, None, true)
         } else {
             observer(Event::Stage {
                 iteration: k,
@@ -272,7 +272,7 @@ impl Learner {
                 )
                 .map_err(|e| PilcoError::at(k, Stage::Interaction, e))?;
             self.trials.push(trial.clone());
-            (trial, report.predicted_return, false)
+            (trial, Some(report.predicted_return), false)
         };
         let steps: usize = self.trials.iter().map(|t| t.len()).sum();
         let metrics = IterationMetrics {

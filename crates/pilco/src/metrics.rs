@@ -21,8 +21,8 @@ pub struct IterationMetrics {
     /// The environment's own return of this iteration's trial.
     pub real_return: f64,
     /// The predicted objective `J = sum_{t=1..T} E[r(x_t)]` of the policy
-    /// that was run (NaN for the random trials).
-    pub predicted_return: f64,
+    /// that was run (`None` for the random trials).
+    pub predicted_return: Option<f64>,
     /// Whether this iteration's trial solved the task.
     pub success: bool,
     /// Seconds spent training the model.
@@ -48,7 +48,7 @@ impl IterationMetrics {
             self.interaction_steps,
             self.interaction_seconds,
             self.real_return,
-            self.predicted_return,
+            self.predicted_return.map_or(String::new(), |p| p.to_string()),
             self.success,
             self.model_seconds,
             self.policy_seconds,

@@ -88,8 +88,13 @@ fn main() -> ExitCode {
 
 fn summary(m: &IterationMetrics) -> String {
     format!(
-        "iteration {:>2}: real return {:>9.3}  predicted {:>8.3}  success {:<5}  data {:>5}  {:>7.2} s",
-        m.iteration, m.real_return, m.predicted_return, m.success, m.data_size, m.seconds
+        "iteration {:>2}: real return {:>9.3}  predicted {:>8}  success {:<5}  data {:>5}  {:>7.2} s",
+        m.iteration,
+        m.real_return,
+        m.predicted_return.map_or("-".to_string(), |p| format!("{p:.3}")),
+        m.success,
+        m.data_size,
+        m.seconds
     )
 }
 
@@ -98,7 +103,7 @@ fn run(config: Option<PathBuf>, seed: Option<u64>, out: Option<PathBuf>, resume:
     let name = config
         .as_ref()
         .and_then(|p| p.file_stem())
-        .map_or("mountain_car_dkl".to_string(), |s| s.to_string_lossy().into_owned());
+        .map_or("default".to_string(), |s| s.to_string_lossy().into_owned());
     let mut learner = if resume {
         let out = out.ok_or_else(|| PilcoError::value("--resume", "needs --out naming the run directory"))?;
         Learner::resume(RunDir::open(&out)?)?

@@ -1,0 +1,49 @@
+//! Bad input gives one clear error naming what is wrong.
+
+use pilco::{PilcoError, RunConfig, RunDir};
+
+#[test]
+fn unknown_key_in_a_nested_section_is_named() {
+    let err = RunConfig::from_toml("[task]\nepisode_stepz = 3\n", "bad.toml").unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("bad.toml") && msg.contains("episode_stepz"), "{msg}");
+}
+
+#[test]
+fn missing_config_file_names_the_path() {
+    let err = RunConfig::from_file(std::path::Path::new("/nonexistent/run.toml")).unwrap_err();
+    assert!(matches!(err, PilcoError::Io { .. }));
+    assert!(err.to_string().contains("/nonexistent/run.toml"));
+}
+
+#[test]
+fn a_run_directory_is_not_overwritten_and_other_versions_are_refused() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let p = tmp.path().join("r");
+    RunDir::create(&p).expect("first");
+    let err = RunDir::create(&p).unwrap_err();
+    assert!(err.to_string().contains("--resume"), "{err}");
+    std::fs::write(
+        p.join("run.json"),
+        r#"{"format": "pilco.run", "version": 99, "crate_version": "9.9.9"}"#,
+    )
+    .expect("write");
+    let err = RunDir::open(&p).unwrap_err();
+    assert!(err.to_string().contains("version 99"), "{err}");
+    std::fs::write(p.join("run.json"), "{ not json").expect("write");
+    assert!(matches!(RunDir::open(&p).unwrap_err(), PilcoError::CorruptFile { .. }));
+}
+
+#[test]
+fn mismatched_dimensions_are_config_errors() {
+    let mut c = RunConfig::default();
+    c.planning.initial_mean = vec![0.0, 0.0, 0.0];
+    c.features.scale = Vec::new();
+    c.planning.initial_cov = vec![vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]];
+    c.reward = ut::RewardConfig::Exponential {
+        target: vec![0.0; 3],
+        weight: vec![vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]],
+    };
+    let err = pilco::Learner::new(c, None).unwrap_err();
+    assert!(err.to_string().contains("planning.initial_mean"), "{err}");
+}

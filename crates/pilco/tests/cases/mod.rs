@@ -1,0 +1,4 @@
+//! The test modules.
+
+mod bad_input;
+mod resume;

@@ -1,0 +1,3 @@
+//! Integration tests of `pilco`, in one binary (modules in `cases/`).
+
+mod cases;
