@@ -1,0 +1,3 @@
+//! The integration tests of `dkl`, in one binary (modules in `cases/`).
+
+mod cases;
