@@ -12,6 +12,11 @@
 //!   and variance of 2 outputs at 7 sigma points on the tape, and the
 //!   backward pass to the sigma points.
 //!
+//! Every benchmark runs twice: with criterion's wall clock (`wall/...`) and
+//! with the CPU time of the benchmark thread (`cpu/...`, read from
+//! `/proc/thread-self/schedstat`, so time taken by other processes on a
+//! shared machine is not counted; single-threaded code only).
+//!
 //! Run: `CARGO_TARGET_DIR=/work/target-gp cargo bench -p gp`.
 
 use std::hint::black_box;
@@ -19,7 +24,8 @@ use std::time::Duration;
 
 use ad_core::Tape;
 use ad_core::linalg::Scratch;
-use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{BatchSize, BenchmarkGroup, BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use faer::linalg::cholesky::llt;
 use faer::{Mat, Par};
 use gp::{
@@ -45,7 +51,80 @@ fn hypers() -> Hyperparameters {
     Hyperparameters::new(vec![0.9, 1.4, 2.1], 1.2, 0.05)
 }
 
-fn tune(c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>, n: usize) {
+/// CPU time of the calling thread in nanoseconds (Linux).
+fn thread_cpu_ns() -> u64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .expect("/proc/thread-self/schedstat is readable (Linux)")
+}
+
+/// Criterion measurement: CPU time of the benchmark thread.
+struct ThreadCpu;
+
+struct NanosFormatter;
+
+impl NanosFormatter {
+    fn unit(typical: f64) -> (f64, &'static str) {
+        if typical < 1e3 {
+            (1.0, "ns")
+        } else if typical < 1e6 {
+            (1e-3, "µs")
+        } else if typical < 1e9 {
+            (1e-6, "ms")
+        } else {
+            (1e-9, "s")
+        }
+    }
+}
+
+impl ValueFormatter for NanosFormatter {
+    fn scale_values(&self, typical: f64, values: &mut [f64]) -> &'static str {
+        let (f, unit) = Self::unit(typical);
+        values.iter_mut().for_each(|v| *v *= f);
+        unit
+    }
+
+    fn scale_throughputs(&self, _: f64, _: &Throughput, values: &mut [f64]) -> &'static str {
+        values.iter_mut().for_each(|v| *v = 1e9 / *v);
+        "elem/s"
+    }
+
+    fn scale_for_machines(&self, _values: &mut [f64]) -> &'static str {
+        "ns"
+    }
+}
+
+impl Measurement for ThreadCpu {
+    type Intermediate = u64;
+    type Value = u64;
+
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+
+    fn end(&self, i: u64) -> u64 {
+        thread_cpu_ns().saturating_sub(i)
+    }
+
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+
+    fn zero(&self) -> u64 {
+        0
+    }
+
+    fn to_f64(&self, v: &u64) -> f64 {
+        *v as f64
+    }
+
+    fn formatter(&self) -> &dyn ValueFormatter {
+        &NanosFormatter
+    }
+}
+
+fn tune<M: Measurement>(c: &mut BenchmarkGroup<'_, M>, n: usize) {
     if n >= 2000 {
         c.sample_size(10);
         c.warm_up_time(Duration::from_millis(if n >= 5000 { 100 } else { 500 }));
@@ -57,8 +136,8 @@ fn tune(c: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
     }
 }
 
-fn objective_gradient(c: &mut Criterion) {
-    let mut g = c.benchmark_group("objective_gradient");
+fn objective_gradient<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
+    let mut g = c.benchmark_group(format!("{clock}/objective_gradient"));
     for n in SIZES {
         tune(&mut g, n);
         let (x, y) = data(n, n as u64);
@@ -87,8 +166,8 @@ fn objective_gradient(c: &mut Criterion) {
     g.finish();
 }
 
-fn cholesky(c: &mut Criterion) {
-    let mut g = c.benchmark_group("cholesky");
+fn cholesky<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
+    let mut g = c.benchmark_group(format!("{clock}/cholesky"));
     for n in SIZES {
         tune(&mut g, n);
         let (x, _) = data(n, n as u64);
@@ -127,8 +206,8 @@ fn cholesky(c: &mut Criterion) {
     g.finish();
 }
 
-fn predict(c: &mut Criterion) {
-    let mut g = c.benchmark_group("predict_1000");
+fn predict<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
+    let mut g = c.benchmark_group(format!("{clock}/predict_1000"));
     for n in SIZES {
         tune(&mut g, n);
         let (x, y) = data(n, n as u64);
@@ -143,8 +222,8 @@ fn predict(c: &mut Criterion) {
     g.finish();
 }
 
-fn predict_tape(c: &mut Criterion) {
-    let mut g = c.benchmark_group("predict_tape_7x2");
+fn predict_tape<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
+    let mut g = c.benchmark_group(format!("{clock}/predict_tape_7x2"));
     let n = 400;
     let (x, y1) = data(n, 1);
     let y = Mat::from_fn(n, 2, |i, a| if a == 0 { y1[(i, 0)] } else { x[(i, 0)].cos() });
@@ -169,5 +248,25 @@ fn predict_tape(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, cholesky, objective_gradient, predict, predict_tape);
-criterion_main!(benches);
+fn all<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
+    cholesky(c, clock);
+    objective_gradient(c, clock);
+    predict(c, clock);
+    predict_tape(c, clock);
+}
+
+fn wall(c: &mut Criterion<WallTime>) {
+    all(c, "wall");
+}
+
+fn cpu(c: &mut Criterion<ThreadCpu>) {
+    all(c, "cpu");
+}
+
+criterion_group!(wall_clock, wall);
+criterion_group! {
+    name = thread_cpu;
+    config = Criterion::default().with_measurement(ThreadCpu);
+    targets = cpu
+}
+criterion_main!(wall_clock, thread_cpu);

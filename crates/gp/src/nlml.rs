@@ -41,7 +41,7 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 
 use crate::chol::cholesky_lower_in_place;
 use crate::error::{GpError, Result};
-use crate::kernel::dense::{columns, inverse_squares, row_into, scaled_sqdist_col};
+use crate::kernel::dense::{apply_profile, columns, inverse_squares, row_into, scaled_sqdist_col};
 use crate::kernel::op::read_kernel_vars;
 use crate::kernel::{Kernel, KernelVars, with_profile};
 
@@ -328,9 +328,7 @@ fn fill_gram<K: Kernel>(
         tails.extend(x_cols.iter().map(|c| &c[j..]));
         let kj = &mut k.col_as_slice_mut(j)[j..];
         scaled_sqdist_col(kj, &tails, &xj, inv);
-        for v in kj.iter_mut() {
-            *v = sf2 * kernel.correlation(*v);
-        }
+        apply_profile(kernel, kj, sf2);
         kj[0] = diag;
         let fj = &mut ky.col_as_slice_mut(j)[j..];
         fj.copy_from_slice(kj);

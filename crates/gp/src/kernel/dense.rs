@@ -3,7 +3,7 @@
 
 use faer::{Mat, MatMut, MatRef};
 
-use super::Kernel;
+use super::{Kernel, with_profile};
 use crate::util::{col, owned_if_strided};
 
 /// `1 / l_k^2` for every lengthscale.
@@ -64,10 +64,19 @@ pub(crate) fn cross_into<K: Kernel>(
     for j in 0..m {
         row_into(&mut brow, b, j);
         scaled_sqdist_col(&mut t, &a_cols, &brow, inv);
+        with_profile!(*kernel, |k| apply_profile(k, &mut t, sf2));
         let mut oj = out.as_mut().col_mut(j);
         for i in 0..n {
-            oj[i] = sf2 * kernel.correlation(t[i]);
+            oj[i] = t[i];
         }
+    }
+}
+
+/// `v <- sf2 r(v)` over a slice (a SIMD loop for the built-in profiles).
+#[inline]
+pub(crate) fn apply_profile<K: Kernel>(kernel: &K, v: &mut [f64], sf2: f64) {
+    for x in v.iter_mut() {
+        *x = sf2 * kernel.correlation(*x);
     }
 }
 
@@ -96,9 +105,7 @@ pub(crate) fn gram_lower_into<K: Kernel>(
         let oj = &mut out.col_as_slice_mut(j)[j..];
         let tails: Vec<&[f64]> = x_cols.iter().map(|c| &c[j..]).collect();
         scaled_sqdist_col(oj, &tails, &xj, inv);
-        for v in oj.iter_mut() {
-            *v = sf2 * kernel.correlation(*v);
-        }
+        with_profile!(*kernel, |k| apply_profile(k, oj, sf2));
         oj[0] = diag;
     }
 }

@@ -10,11 +10,15 @@
 //! The Matérn slopes with respect to `t` are finite at `t = 0` (their slopes
 //! with respect to the distance `sqrt(t)` vanish there), which is why the
 //! kernels are differentiated through `t` and never through a square root.
+//!
+//! The exponential is the vectorisable one of [`super::exp`].
+
+use super::exp::exp;
 
 /// SE: `exp(-t/2)`.
 #[inline]
 pub(crate) fn se(t: f64) -> f64 {
-    (-0.5 * t).exp()
+    exp(-0.5 * t)
 }
 
 /// SE slope given the value.
@@ -27,7 +31,7 @@ pub(crate) fn se_slope(_t: f64, r: f64) -> f64 {
 #[inline]
 pub(crate) fn matern32(t: f64) -> f64 {
     let s = (3.0 * t).sqrt();
-    (1.0 + s) * (-s).exp()
+    (1.0 + s) * exp(-s)
 }
 
 /// Matérn 3/2 slope given the value: `exp(-s) = r / (1 + s)`.
@@ -41,7 +45,7 @@ pub(crate) fn matern32_slope(t: f64, r: f64) -> f64 {
 #[inline]
 pub(crate) fn matern52(t: f64) -> f64 {
     let s = (5.0 * t).sqrt();
-    (1.0 + s + s * s / 3.0) * (-s).exp()
+    (1.0 + s + s * s / 3.0) * exp(-s)
 }
 
 /// Matérn 5/2 slope given the value: `exp(-s) = r / (1 + s + s^2/3)`.
