@@ -374,10 +374,8 @@ impl Learner {
         let policy = self.policy.to_json()?;
         dir.write_atomic("policy.json", policy.as_bytes())?;
         dir.write_atomic(&format!("policy_{k:03}.json"), policy.as_bytes())?;
-        if let Some(m) = &self.model {
-            if k > 0 {
-                dir.write_atomic(&format!("model_{k:03}.json"), m.to_json()?.as_bytes())?;
-            }
+        if let Some(m) = self.model.as_ref().filter(|_| k > 0) {
+            dir.write_atomic(&format!("model_{k:03}.json"), m.to_json()?.as_bytes())?;
         }
         dir.write_json("metrics.json", &self.metrics)?;
         dir.write_atomic("metrics.csv", IterationMetrics::to_csv(&self.metrics).as_bytes())?;

@@ -5,8 +5,10 @@ use ad_core::optim::Control;
 use pilco::{IterationMetrics, Learner, OptimiserConfig, RunConfig, RunDir};
 
 fn small_config() -> RunConfig {
-    let mut c = RunConfig::default();
-    c.seed = 7;
+    let mut c = RunConfig {
+        seed: 7,
+        ..RunConfig::default()
+    };
     c.task.iterations = 3;
     c.task.random_rollout_steps = 20;
     c.task.episode_steps = 20;
