@@ -273,7 +273,12 @@ impl ExactGp {
         self.cache.get().is_some()
     }
 
-    /// Trains the hyperparameters (see [`crate::train`]).
+    /// Trains the hyperparameters: minimises the negative log marginal
+    /// likelihood (minus the log prior with priors) over the free
+    /// hyperparameters with the optimiser of [`crate::TrainingConfig`], from
+    /// the current values and from its seeded random restarts, and keeps the
+    /// best. A point where even the jitter ladder cannot factorise `Ky` is
+    /// reported to the optimiser as `+inf` so that a line search backs off.
     pub fn fit(&mut self) -> Result<TrainReport> {
         self.fit_observed(|_| Control::Continue)
     }
