@@ -1,9 +1,10 @@
 //! Benchmarks of the `gp` crate (results and ratios in `docs/performance.md`).
 //!
-//! - `objective_gradient/n`: one training-objective evaluation, negative log
-//!   marginal likelihood plus its gradient with respect to the 5
-//!   hyperparameters of an SE-ARD GP with 3 inputs, exactly as the
-//!   optimiser runs it (one reused tape, one reused fused node);
+//! - `objective_gradient/{seq,two_threads}/n`: one training-objective
+//!   evaluation, negative log marginal likelihood plus its gradient with
+//!   respect to the 5 hyperparameters of an SE-ARD GP with 3 inputs, exactly
+//!   as the optimiser runs it (one reused tape, one reused fused node), on
+//!   one thread or with the backward's inverse split over two;
 //! - `cholesky/n`: a plain faer Cholesky of the same `n x n` kernel matrix
 //!   (`cholesky_in_place`, the copy of the input not timed), the yardstick;
 //! - `predict_1000/n`: mean and latent variance at 1000 test points from a
@@ -138,30 +139,38 @@ fn tune<M: Measurement>(c: &mut BenchmarkGroup<'_, M>, n: usize) {
 
 fn objective_gradient<M: Measurement>(c: &mut Criterion<M>, clock: &str) {
     let mut g = c.benchmark_group(format!("{clock}/objective_gradient"));
+    // The thread-CPU clock cannot see a second thread: there, one thread only.
+    let variants: &[(&str, bool)] = if clock == "cpu" {
+        &[("seq", false)]
+    } else {
+        &[("seq", false), ("two_threads", true)]
+    };
     for n in SIZES {
         tune(&mut g, n);
         let (x, y) = data(n, n as u64);
         let h = hypers();
         let kernel = KernelKind::SquaredExponential;
-        let mut tape = Tape::new();
-        let mll = MarginalLikelihood::new();
-        g.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
-            b.iter(|| {
-                tape.clear();
-                let xv = tape.constant_ref(x.as_ref());
-                let yv = tape.constant_ref(y.as_ref());
-                let vars = GpVars {
-                    lengthscales: tape.param_slice(1, D, &h.lengthscales).unwrap(),
-                    signal_variance: tape.param_scalar(h.signal_variance),
-                    noise_variance: tape.param_scalar(h.noise_variance),
-                };
-                let v = mll
-                    .neg_log_marginal_likelihood(&mut tape, &kernel, xv, yv, &vars)
-                    .unwrap();
-                tape.backward(v).unwrap();
-                black_box(tape.grad(vars.lengthscales).unwrap()[(0, 0)])
+        for &(name, two) in variants {
+            let mut tape = Tape::new();
+            let mll = MarginalLikelihood::new().with_two_threads(two);
+            g.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
+                b.iter(|| {
+                    tape.clear();
+                    let xv = tape.constant_ref(x.as_ref());
+                    let yv = tape.constant_ref(y.as_ref());
+                    let vars = GpVars {
+                        lengthscales: tape.param_slice(1, D, &h.lengthscales).unwrap(),
+                        signal_variance: tape.param_scalar(h.signal_variance),
+                        noise_variance: tape.param_scalar(h.noise_variance),
+                    };
+                    let v = mll
+                        .neg_log_marginal_likelihood(&mut tape, &kernel, xv, yv, &vars)
+                        .unwrap();
+                    tape.backward(v).unwrap();
+                    black_box(tape.grad(vars.lengthscales).unwrap()[(0, 0)])
+                });
             });
-        });
+        }
     }
     g.finish();
 }

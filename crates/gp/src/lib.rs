@@ -84,7 +84,8 @@
 //! - `faer`: dense Cholesky, triangular inverse, solves and products.
 //! - `rand`, `rand_xoshiro`: the seeded random restarts (a portable
 //!   generator, so a seed gives the same starts everywhere).
-//! - `rayon`: training the outputs of a [`MultiOutputGp`] in parallel.
+//! - `rayon`: training the outputs of a [`MultiOutputGp`] in parallel, and
+//!   the two halves of the marginal likelihood's inverse on two threads.
 //! - `serde`: configs (`deny_unknown_fields`) and model files.
 //! - `serde_json` (with `float_roundtrip`): model files that reload bit for bit.
 //! - `thiserror`: the [`GpError`] enum.
@@ -98,6 +99,7 @@ mod data;
 mod error;
 mod exact;
 mod hyper;
+mod inverse;
 mod io;
 pub mod kernel;
 mod multi;

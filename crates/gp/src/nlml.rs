@@ -27,6 +27,9 @@
 //!
 //! One Cholesky (`n^3/3` flops) forward, one triangular inverse and one
 //! triangular product (`2 n^3/3`) backward, plus `O(n^2 d)` for the kernel.
+//! From `n = 512` the backward's inverse is split over two threads of the
+//! rayon pool when it has them (two independent halves of equal work, see
+//! `inverse.rs`); [`MarginalLikelihood::with_two_threads`] turns that off.
 //! The node keeps three `n x n` buffers (`K`, the factor that becomes `W`,
 //! and `L^-1`) in a workspace owned by the [`MarginalLikelihood`] value:
 //! reusing that value across the iterations of an optimiser keeps the
@@ -36,8 +39,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 use ad_core::linalg::{Scratch, cholesky_solve_in_place};
 use ad_core::{AdError, CustomOp, JitterPolicy, Tape, Var};
-use faer::linalg::matmul::triangular::BlockStructure;
-use faer::{Accum, Mat, MatMut, MatRef, Par};
+use faer::{Mat, MatMut, MatRef, Par};
 
 use crate::chol::cholesky_lower_in_place;
 use crate::error::{GpError, Result};
@@ -126,9 +128,19 @@ impl Default for Workspace {
 /// assert!(tape.grad(vars.noise_variance).is_some());
 /// # Ok::<(), gp::GpError>(())
 /// ```
-#[derive(Clone, Default)]
+#[derive(Clone)]
 pub struct MarginalLikelihood {
     workspace: Arc<Mutex<Workspace>>,
+    two_threads: bool,
+}
+
+impl Default for MarginalLikelihood {
+    fn default() -> Self {
+        Self {
+            workspace: Arc::default(),
+            two_threads: true,
+        }
+    }
 }
 
 impl std::fmt::Debug for MarginalLikelihood {
@@ -159,6 +171,15 @@ impl MarginalLikelihood {
     /// A fresh operation with empty buffers.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Whether the backward pass may split `W = Ky^-1` over two threads of
+    /// the rayon pool (from `n = 512`, when the pool has two threads or
+    /// more; see [`crate::MarginalLikelihood`] docs). Default: yes. The
+    /// result is the same either way up to rounding.
+    pub fn with_two_threads(mut self, allow: bool) -> Self {
+        self.two_threads = allow;
+        self
     }
 
     /// The absolute jitter added to the diagonal by the last forward pass
@@ -224,6 +245,7 @@ impl MarginalLikelihood {
             workspace: Arc::clone(&self.workspace),
             generation,
             policy,
+            two_threads: self.two_threads,
         };
         let out = Mat::from_fn(1, 1, |_, _| value);
         Ok(tape.custom(
@@ -353,22 +375,14 @@ fn factorize(ws: &mut Workspace, sn2: f64, policy: &JitterPolicy) -> std::result
     cholesky_lower_in_place(factor, z, rebuild, policy, scratch, "gp marginal likelihood")
 }
 
-/// Replaces the factor `L` by the lower triangle of `W = L^-T L^-1`.
-fn invert(ws: &mut Workspace) {
+/// Replaces the factor `L` by the lower triangle of `W = L^-T L^-1`
+/// (split over two threads from `n = 512` when allowed).
+fn invert(ws: &mut Workspace, allow_two: bool) {
     let n = ws.factor.nrows();
     resize(&mut ws.z, n, n);
-    faer::linalg::triangular_inverse::invert_lower_triangular(ws.z.as_mut(), ws.factor.as_ref(), Par::Seq);
-    faer::linalg::matmul::triangular::matmul(
-        ws.factor.as_mut(),
-        BlockStructure::TriangularLower,
-        Accum::Replace,
-        ws.z.as_ref().transpose(),
-        BlockStructure::TriangularUpper,
-        ws.z.as_ref(),
-        BlockStructure::TriangularLower,
-        1.0,
-        Par::Seq,
-    );
+    let two = allow_two && crate::inverse::use_two_threads(n);
+    crate::inverse::invert_lower(ws.z.as_mut(), ws.factor.as_ref(), two);
+    crate::inverse::lauum_lower(ws.factor.as_mut(), ws.z.as_ref(), two);
     ws.inverted = true;
 }
 
@@ -378,6 +392,7 @@ struct FusedNlml<K> {
     workspace: Arc<Mutex<Workspace>>,
     generation: u64,
     policy: JitterPolicy,
+    two_threads: bool,
 }
 
 /// Gradients of the contraction, in natural units.
@@ -534,7 +549,7 @@ impl<K: Kernel> CustomOp for FusedNlml<K> {
             ws.generation = self.generation;
         }
         if !ws.inverted {
-            invert(&mut ws);
+            invert(&mut ws, self.two_threads);
         }
         let inv = inverse_squares(&ls);
         let mut gx = grads[0].is_some().then(|| Mat::<f64>::zeros(x.nrows(), d));
