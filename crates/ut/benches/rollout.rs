@@ -292,25 +292,23 @@ fn bench_horizon(c: &mut Criterion) {
     let mut tape = Tape::new();
     let (m0, s0) = init(2);
     for horizon in [10usize, 100, 1000, 10_000] {
-        run(&mut g, BenchmarkId::new("values_var", horizon), || {
-            let build = |t: &mut Tape| {
-                let gpv = gp.vars(t);
-                let (_, pol) = rbf_on_tape(t, &policy, false);
-                let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
-                Ok(UtPropagator::new(config(true), pol, model))
-            };
-            let traj = rollout_values(
-                &mut tape,
-                build,
-                m0.as_ref(),
-                s0.as_ref(),
-                horizon,
-                &reward(2),
-                &RolloutOptions::default(),
-            )
-            .unwrap();
-            black_box(traj.total_reward())
-        });
+        for (label, variance) in [("values_var", true), ("values_mean_only", false)] {
+            run(&mut g, BenchmarkId::new(label, horizon), || {
+                let build = |t: &mut Tape| {
+                    let gpv = gp.vars(t);
+                    let (_, pol) = rbf_on_tape(t, &policy, false);
+                    let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
+                    Ok(UtPropagator::new(config(variance), pol, model))
+                };
+                let opts = RolloutOptions {
+                    reward_variance: false,
+                    ..RolloutOptions::default()
+                };
+                let traj =
+                    rollout_values(&mut tape, build, m0.as_ref(), s0.as_ref(), horizon, &reward(2), &opts).unwrap();
+                black_box(traj.total_reward())
+            });
+        }
     }
     g.finish();
 }

@@ -73,7 +73,7 @@ impl Belief {
 ///
 /// Implemented by [`UtPropagator`](crate::UtPropagator) here and by the
 /// moment-matching propagator of crate `mm`, so that a rollout
-/// ([`rollout`](crate::rollout)) and the `pilco` crate can switch between
+/// ([`rollout`](fn@crate::rollout)) and the `pilco` crate can switch between
 /// them by configuration. An implementation records its computation on
 /// `tape` (so gradients flow back to the input belief and to whatever
 /// parameters it holds as tape variables), must return an exactly symmetric

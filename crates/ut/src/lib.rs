@@ -21,7 +21,7 @@
 //!    [`Propagate`]): a Gaussian of tape variables, and "belief in, belief
 //!    out" one step. Both this crate's [`UtPropagator`] and the
 //!    moment-matching propagator of crate `mm` implement it, so `pilco`
-//!    switches between them by configuration, and [`rollout`] and the
+//!    switches between them by configuration, and [`rollout`](fn@rollout) and the
 //!    rewards work with either.
 //! 4. **The DKL-PILCO step** ([`ut_step`], [`UtPropagator`],
 //!    [`StepConfig`]): two-stage and corrected (the default, with the model
@@ -36,7 +36,7 @@
 //!    expected exponential reward and its variance (one fused node each,
 //!    value and gradient together), a linear reward, and weighted sums with
 //!    exact cross-covariances.
-//! 6. **Rollouts** ([`rollout`], [`rollout_values`], [`Trajectory`]): `T`
+//! 6. **Rollouts** ([`rollout`](fn@rollout), [`rollout_values`], [`Trajectory`]): `T`
 //!    steps over any [`Propagate`], with per-step means, covariances,
 //!    expected rewards and their variances, and the condition number of each
 //!    `S_t`. The total is `J = sum_{t=1..T} E[r(x_t)]` (SPEC 7; the
@@ -49,7 +49,7 @@
 //!
 //! `mm` implements [`Propagate`] for its PILCO step (returning an exactly
 //! symmetric covariance, e.g. through [`sym_sum`]) and reuses [`Belief`],
-//! the rewards, [`rollout`], [`rollout_values`] and [`UtError`] (wrapping
+//! the rewards, [`rollout`](fn@rollout), [`rollout_values`] and [`UtError`] (wrapping
 //! its own errors with [`UtError::external`] if it has any beyond
 //! [`ad_core::AdError`]).
 //!
@@ -97,7 +97,7 @@
 //! - `step`: [`ut_step`], [`UtPropagator`], [`StepConfig`], [`Scheme`].
 //! - `rewards`: [`Reward`] and the fused Gaussian-exponential expectation.
 //! - [`spectrum`](mod@spectrum): the off-tape PSD check and condition number.
-//! - [`rollout`](mod@rollout): [`rollout`], [`rollout_values`].
+//! - [`rollout`](mod@rollout): [`rollout`](fn@rollout), [`rollout_values`].
 //! - `error`: [`UtError`].
 //!
 //! # Dependencies
