@@ -231,3 +231,32 @@ proptest! {
         prop_assert!(c.rel_error < TOL, "{c:?}");
     }
 }
+
+/// The largest relative errors over a fixed set of seeds, printed for the
+/// record (`cargo test -p dkl -- --nocapture gradient_check_summary`).
+#[test]
+fn gradient_check_summary() {
+    for (name, group) in [
+        ("network weights", Group::Weights),
+        ("batch-norm parameters", Group::BatchNorm),
+        ("kernel hyperparameters", Group::Hyperparameters),
+    ] {
+        let mut worst: f64 = 0.0;
+        for seed in 0..6 {
+            for act in 0..3 {
+                worst = worst.max(check_nlml(seed, act, KernelKind::SquaredExponential, group));
+            }
+        }
+        println!("mini-batch NLML gradient w.r.t. {name}: max relative error {worst:.2e} (18 checks)");
+        assert!(worst < TOL);
+    }
+    let mut worst: f64 = 0.0;
+    for seed in 0..4 {
+        let model = trained_small(30, 3, seed);
+        for kind in [VarianceKind::Latent, VarianceKind::Noisy] {
+            worst = worst.max(check_prediction(&model, seed, kind));
+        }
+    }
+    println!("eval-mode predictive mean and variance w.r.t. the input: max relative error {worst:.2e} (8 checks)");
+    assert!(worst < TOL);
+}
