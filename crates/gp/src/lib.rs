@@ -85,7 +85,7 @@
 //! - `rand`, `rand_xoshiro`: the seeded random restarts (a portable
 //!   generator, so a seed gives the same starts everywhere).
 //! - `rayon`: training the outputs of a [`MultiOutputGp`] in parallel, and
-//!   the two halves of the marginal likelihood's inverse on two threads.
+//!   optionally the two halves of the marginal likelihood's inverse.
 //! - `serde`: configs (`deny_unknown_fields`) and model files.
 //! - `serde_json` (with `float_roundtrip`): model files that reload bit for bit.
 //! - `thiserror`: the [`GpError`] enum.

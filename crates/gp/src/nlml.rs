@@ -27,9 +27,9 @@
 //!
 //! One Cholesky (`n^3/3` flops) forward, one triangular inverse and one
 //! triangular product (`2 n^3/3`) backward, plus `O(n^2 d)` for the kernel.
-//! From `n = 512` the backward's inverse is split over two threads of the
-//! rayon pool when it has them (two independent halves of equal work, see
-//! `inverse.rs`); [`MarginalLikelihood::with_two_threads`] turns that off.
+//! [`MarginalLikelihood::with_two_threads`] splits the backward's inverse
+//! over two threads of the rayon pool from `n = 512` (two independent halves
+//! of equal work, see `inverse.rs`); off by default.
 //! The node keeps three `n x n` buffers (`K`, the factor that becomes `W`,
 //! and `L^-1`) in a workspace owned by the [`MarginalLikelihood`] value:
 //! reusing that value across the iterations of an optimiser keeps the
@@ -128,19 +128,10 @@ impl Default for Workspace {
 /// assert!(tape.grad(vars.noise_variance).is_some());
 /// # Ok::<(), gp::GpError>(())
 /// ```
-#[derive(Clone)]
+#[derive(Clone, Default)]
 pub struct MarginalLikelihood {
     workspace: Arc<Mutex<Workspace>>,
     two_threads: bool,
-}
-
-impl Default for MarginalLikelihood {
-    fn default() -> Self {
-        Self {
-            workspace: Arc::default(),
-            two_threads: true,
-        }
-    }
 }
 
 impl std::fmt::Debug for MarginalLikelihood {
@@ -175,8 +166,11 @@ impl MarginalLikelihood {
 
     /// Whether the backward pass may split `W = Ky^-1` over two threads of
     /// the rayon pool (from `n = 512`, when the pool has two threads or
-    /// more; see [`crate::MarginalLikelihood`] docs). Default: yes. The
-    /// result is the same either way up to rounding.
+    /// more). Default: no — the models train their outputs in parallel
+    /// already, and on the shared 2-core machine of the benchmarks the split
+    /// was not faster (`docs/performance.md`); it is for one large GP on an
+    /// otherwise idle machine. The result is the same either way up to
+    /// rounding.
     pub fn with_two_threads(mut self, allow: bool) -> Self {
         self.two_threads = allow;
         self

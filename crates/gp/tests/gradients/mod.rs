@@ -303,3 +303,37 @@ fn likelihood_gradient_in_data_units_with_standardisation() {
     probe(&|h, e| h.signal_variance += e, g.signal_variance);
     probe(&|h, e| h.noise_variance += e, g.noise_variance);
 }
+
+#[test]
+fn two_thread_inverse_gives_the_same_gradient() {
+    let mut r = rng(77);
+    let x = random_matrix(&mut r, 600, 3) * 2.0;
+    let y = random_matrix(&mut r, 600, 1);
+    let grad = |two: bool| {
+        let mut tape = Tape::new();
+        let (xv, yv) = (tape.param(x.clone()), tape.constant(y.clone()));
+        let vars = GpVars {
+            lengthscales: tape.param(faer::mat![[0.8, 1.3, 2.0]]),
+            signal_variance: tape.param_scalar(1.1),
+            noise_variance: tape.param_scalar(0.05),
+        };
+        let mll = MarginalLikelihood::new().with_two_threads(two);
+        let v = mll
+            .neg_log_marginal_likelihood(&mut tape, &KernelKind::Matern52, xv, yv, &vars)
+            .unwrap();
+        tape.backward(v).unwrap();
+        (
+            tape.grad(vars.lengthscales).unwrap().to_owned(),
+            tape.grad(xv).unwrap().to_owned(),
+        )
+    };
+    let ((l1, x1), (l2, x2)) = (grad(false), grad(true));
+    for k in 0..3 {
+        assert!((l1[(0, k)] - l2[(0, k)]).abs() <= 1e-9 * l1[(0, k)].abs().max(1.0));
+    }
+    for i in 0..600 {
+        for k in 0..3 {
+            assert!((x1[(i, k)] - x2[(i, k)]).abs() <= 1e-9 * x1[(i, k)].abs().max(1.0));
+        }
+    }
+}
