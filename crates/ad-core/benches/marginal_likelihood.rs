@@ -2,7 +2,9 @@
 //! (SE-ARD kernel, 3 inputs) on the tape, through the generic ops and
 //! through the fused op, beside a plain faer Cholesky of the same size.
 //!
-//! `cargo bench -p ad-core --bench marginal_likelihood`
+//! `cargo bench -p ad-core --bench marginal_likelihood`; with
+//! `AD_BENCH_CLOCK=cpu` the benchmark thread's CPU time is measured instead
+//! of the wall clock (for machines shared with other jobs).
 
 use std::hint::black_box;
 
@@ -71,11 +73,35 @@ fn fused(t: &mut Tape, d: &Data, backward: bool) -> f64 {
     t.scalar_value(s).unwrap()
 }
 
+fn cpu_clock() -> bool {
+    std::env::var("AD_BENCH_CLOCK").is_ok_and(|v| v == "cpu")
+}
+
+/// Times `f` by the wall clock or, with `AD_BENCH_CLOCK=cpu`, by thread CPU time.
+fn timed<R>(b: &mut criterion::Bencher<'_>, mut f: impl FnMut() -> R) {
+    if cpu_clock() {
+        b.iter_custom(|iters| {
+            let t0 = ad_core::testing::thread_cpu_time().unwrap_or_default();
+            for _ in 0..iters {
+                black_box(f());
+            }
+            ad_core::testing::thread_cpu_time().unwrap_or_default() - t0
+        });
+    } else {
+        b.iter(|| black_box(f()));
+    }
+}
+
 fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("nlml");
     for n in [100usize, 400, 1000, 2000] {
         let d = data(n);
-        if n >= 1000 {
+        if cpu_clock() {
+            group
+                .sampling_mode(criterion::SamplingMode::Flat)
+                .sample_size(10)
+                .measurement_time(std::time::Duration::from_secs(if n >= 1000 { 20 } else { 8 }));
+        } else if n >= 1000 {
             group.sample_size(10);
         } else {
             group.sample_size(30);
@@ -88,35 +114,35 @@ fn bench(c: &mut Criterion) {
             Par::Seq,
             Default::default(),
         ));
+        // The copy of the matrix is timed too (cost O(n^2) against O(n^3)),
+        // so that the CPU-clock mode can time it like the others.
+        let mut a = kym.clone();
         group.bench_with_input(BenchmarkId::new("faer_cholesky", n), &n, |b, _| {
-            b.iter_batched_ref(
-                || kym.clone(),
-                |a| {
-                    llt::factor::cholesky_in_place(
-                        a.as_mut(),
-                        Default::default(),
-                        Par::Seq,
-                        MemStack::new(&mut mem),
-                        Default::default(),
-                    )
-                    .unwrap();
-                    black_box(a[(n - 1, n - 1)])
-                },
-                BatchSize::LargeInput,
-            )
+            timed(b, || {
+                a.copy_from(&kym);
+                llt::factor::cholesky_in_place(
+                    a.as_mut(),
+                    Default::default(),
+                    Par::Seq,
+                    MemStack::new(&mut mem),
+                    Default::default(),
+                )
+                .unwrap();
+                a[(n - 1, n - 1)]
+            })
         });
         let mut t = Tape::new();
         group.bench_with_input(BenchmarkId::new("composed_forward", n), &n, |b, _| {
-            b.iter(|| black_box(composed(&mut t, &d, false)))
+            timed(b, || composed(&mut t, &d, false))
         });
         group.bench_with_input(BenchmarkId::new("composed_forward_backward", n), &n, |b, _| {
-            b.iter(|| black_box(composed(&mut t, &d, true)))
+            timed(b, || composed(&mut t, &d, true))
         });
         group.bench_with_input(BenchmarkId::new("fused_forward", n), &n, |b, _| {
-            b.iter(|| black_box(fused(&mut t, &d, false)))
+            timed(b, || fused(&mut t, &d, false))
         });
         group.bench_with_input(BenchmarkId::new("fused_forward_backward", n), &n, |b, _| {
-            b.iter(|| black_box(fused(&mut t, &d, true)))
+            timed(b, || fused(&mut t, &d, true))
         });
     }
     group.finish();

@@ -32,6 +32,18 @@ pub fn proptest_config(cases: u32) -> proptest::test_runner::Config {
     }
 }
 
+/// CPU time consumed by the calling thread so far (Linux:
+/// `utime + stime` of `/proc/thread-self/stat`, in 10 ms ticks; `None`
+/// elsewhere). Benchmarks on a machine shared with other jobs measure this
+/// instead of the wall clock (with samples long enough for the tick).
+pub fn thread_cpu_time() -> Option<std::time::Duration> {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").ok()?;
+    let after = stat.get(stat.rfind(')')? + 2..)?;
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?;
+    Some(std::time::Duration::from_millis(ticks * 10))
+}
+
 /// A seeded, portable generator for tests.
 pub fn rng(seed: u64) -> Xoshiro256PlusPlus {
     Xoshiro256PlusPlus::seed_from_u64(seed)
