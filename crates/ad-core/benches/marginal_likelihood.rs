@@ -10,7 +10,7 @@ use std::hint::black_box;
 
 use ad_core::testing::{random_matrix, rng};
 use ad_core::{Mat, Tape, Var};
-use criterion::{BatchSize, BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use faer::Par;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt;
