@@ -4,7 +4,9 @@
 //! `n = 2000`, with the peer's network `3-32-64-16-3` (batch norm, ReLU) and
 //! an SE-ARD kernel on `E = 3` inputs. For reference: `gp`'s fused marginal
 //! likelihood alone (forward and backward) at the same sizes, the floor of a
-//! full-batch step, and eval-mode predictions at 1000 points.
+//! full-batch step, and eval-mode predictions at 1000 points. Without the
+//! CPU clock, also the full-batch step at `n = 2000` with the backward's
+//! inverse split over two threads (`TrainConfig::two_threads`).
 //!
 //! `cargo bench -p dkl --bench dkl`. With `DKL_BENCH_CLOCK=cpu` the time
 //! measured is the benchmark thread's CPU time (`utime + stime` of
@@ -67,9 +69,14 @@ fn data(n: usize) -> (Mat<f64>, Mat<f64>) {
 
 /// A model and a trainer a few steps into training (warm buffers).
 fn model(n: usize, full_batch: bool) -> (DklGp, DklTrainer) {
+    model_threads(n, full_batch, false)
+}
+
+fn model_threads(n: usize, full_batch: bool, two_threads: bool) -> (DklGp, DklTrainer) {
     let (x, y) = data(n);
     let mut c = DklConfig::default();
     c.training.full_batch = full_batch;
+    c.training.two_threads = two_threads;
     let mut m = DklGp::new(c, x.as_ref(), y.as_ref()).unwrap();
     let mut t = DklTrainer::new(&mut m).unwrap();
     let rows: Vec<usize> = (0..n).collect();
@@ -96,6 +103,15 @@ fn bench(c: &mut Criterion) {
         let (mut m, mut t) = model(n, true);
         let rows: Vec<usize> = (0..n).collect();
         run(&mut g, BenchmarkId::from_parameter(n), || {
+            t.step(&mut m, &rows).unwrap()
+        });
+    }
+    // The thread-CPU clock cannot see a second thread: wall clock only.
+    if !cpu_clock() {
+        let n = 2000;
+        let (mut m, mut t) = model_threads(n, true, true);
+        let rows: Vec<usize> = (0..n).collect();
+        run(&mut g, BenchmarkId::new("two_threads", n), || {
             t.step(&mut m, &rows).unwrap()
         });
     }

@@ -201,6 +201,12 @@ pub struct TrainConfig {
     pub early_stopping: Option<EarlyStopping>,
     /// Seed of the validation split and of the shuffling; default 0.
     pub seed: u64,
+    /// Let the backward pass of the marginal likelihood split `Ky^-1` over
+    /// two threads of the rayon pool (from `n = 512`; `gp`'s
+    /// `MarginalLikelihood::with_two_threads`); default false, because a
+    /// [`crate::MultiDkl`] already trains its networks in parallel. For one
+    /// large full-batch model on an otherwise idle machine.
+    pub two_threads: bool,
 }
 
 impl Default for TrainConfig {
@@ -218,6 +224,7 @@ impl Default for TrainConfig {
             validation_fraction: 0.0,
             early_stopping: None,
             seed: 0,
+            two_threads: false,
         }
     }
 }

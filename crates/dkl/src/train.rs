@@ -198,6 +198,7 @@ pub(crate) struct Engine {
     policy: JitterPolicy,
     weight_decay: f64,
     full_batch: bool,
+    two_threads: bool,
     n_net: usize,
     n_hyp: usize,
     heads: usize,
@@ -272,6 +273,7 @@ impl Engine {
             policy: policy.clone(),
             weight_decay: cfg.weight_decay,
             full_batch: cfg.full_batch,
+            two_threads: cfg.two_threads,
             n_net,
             n_hyp,
             heads,
@@ -305,8 +307,13 @@ impl Engine {
         if let Some(k) = self.mlls.iter().position(|(s, _)| *s == m) {
             return k;
         }
-        self.mlls
-            .push((m, (0..self.heads).map(|_| MarginalLikelihood::new()).collect()));
+        let two = self.two_threads;
+        self.mlls.push((
+            m,
+            (0..self.heads)
+                .map(|_| MarginalLikelihood::new().with_two_threads(two))
+                .collect(),
+        ));
         self.mlls.len() - 1
     }
 

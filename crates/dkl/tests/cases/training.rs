@@ -201,3 +201,32 @@ fn new_data_is_used_by_the_posterior() {
         .unwrap();
     assert_eq!(mm.len(), 30);
 }
+
+#[test]
+fn two_threads_give_the_same_step_up_to_rounding() {
+    let (x, y) = toy_data(600, 3, 11);
+    let mut c = small_config();
+    c.training.full_batch = true;
+    c.training.epochs = 2;
+    let mut a = DklGp::new(c.clone(), x.as_ref(), y.as_ref()).unwrap();
+    c.training.two_threads = true;
+    let mut b = DklGp::new(c, x.as_ref(), y.as_ref()).unwrap();
+    let (ra, rb) = (a.fit().unwrap(), b.fit().unwrap());
+    for (ea, eb) in ra.epochs.iter().zip(&rb.epochs) {
+        assert!((ea.train_loss - eb.train_loss).abs() < 1e-10 * ea.train_loss.abs().max(1.0));
+    }
+    // Not bit for bit: Adam turns rounding into steps of size ~lr for
+    // parameters whose gradient is zero up to rounding (the biases of the
+    // linear layers before batch norm, which subtracts them again; the
+    // output bias, which a stationary kernel ignores), and the running means
+    // follow those biases. The losses agree to 1e-10, predictions closely.
+    let (xt, _) = toy_data(20, 3, 12);
+    let (pa, pb) = (
+        a.predict(xt.as_ref(), VarianceKind::Noisy).unwrap(),
+        b.predict(xt.as_ref(), VarianceKind::Noisy).unwrap(),
+    );
+    let dm = super::common::max_abs_diff(pa.mean.as_ref(), pb.mean.as_ref());
+    let dv = super::common::max_abs_diff(pa.variance.as_ref(), pb.variance.as_ref());
+    println!("two threads vs one: mean diff {dm:e}, variance diff {dv:e}");
+    assert!(dm < 1e-4 && dv < 1e-4, "{dm:e} {dv:e}");
+}
