@@ -183,17 +183,31 @@ impl Default for FeatureConfig {
     }
 }
 
-/// The dynamics model (`kind = "se_gp"`).
+/// The dynamics model (`kind = "se_gp" | "dkl"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum ModelConfig {
     /// One SE-ARD GP per state dimension (classic PILCO).
     SeGp(SeGpModelConfig),
+    /// One deep-kernel GP per state dimension (DKL-PILCO, SPEC 3).
+    Dkl(DklModelConfig),
 }
 
+/// Settings of the deep-kernel dynamics model.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DklModelConfig {
+    /// The deep-kernel settings (network, kernel, training; `dkl::DklConfig`).
+    pub dkl: dkl::DklConfig,
+    /// Keep at most this many of the most recent transitions (default all).
+    pub max_points: Option<usize>,
+}
+
+
 impl Default for ModelConfig {
+    /// The deep kernel of DKL-PILCO with the thesis's network.
     fn default() -> Self {
-        ModelConfig::SeGp(SeGpModelConfig::default())
+        ModelConfig::Dkl(DklModelConfig::default())
     }
 }
 
@@ -420,6 +434,14 @@ impl RunConfig {
                     return Err(PilcoError::value("model.max_points", "must be at least 1 when set"));
                 }
             }
+            ModelConfig::Dkl(m) => {
+                m.dkl
+                    .validate()
+                    .map_err(|e| PilcoError::value("model.dkl", e.to_string()))?;
+                if m.max_points == Some(0) {
+                    return Err(PilcoError::value("model.max_points", "must be at least 1 when set"));
+                }
+            }
         }
         match &self.propagation {
             PropagationConfig::Ut(u) => {
@@ -495,5 +517,25 @@ mod tests {
         assert!(err.to_string().contains("planning.horizon"), "{err}");
         let err = RunConfig::from_toml("[task]\ninitial_rollouts = 0\n", "x.toml").unwrap_err();
         assert!(err.to_string().contains("task.initial_rollouts"), "{err}");
+    }
+}
+
+#[cfg(test)]
+mod shipped {
+    use super::RunConfig;
+
+    /// Every shipped config parses and validates.
+    #[test]
+    fn shipped_configs_parse() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(dir).expect("configs directory") {
+            let path = entry.expect("entry").path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                RunConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                seen += 1;
+            }
+        }
+        assert!(seen >= 1);
     }
 }

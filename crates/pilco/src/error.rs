@@ -90,6 +90,9 @@ pub enum PilcoError {
     /// A GP error outside an iteration.
     #[error(transparent)]
     Gp(#[from] gp::GpError),
+    /// A deep-kernel error outside an iteration.
+    #[error(transparent)]
+    Dkl(#[from] dkl::DklError),
     /// A propagation error outside an iteration.
     #[error(transparent)]
     Ut(#[from] ut::UtError),

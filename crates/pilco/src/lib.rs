@@ -28,7 +28,7 @@
 //! ```
 //!
 //! Dependencies:
-//! - `ad-core`, `gp`, `ut`, `policies`, `envs`: the parts being tied together.
+//! - `ad-core`, `gp`, `dkl`, `ut`, `policies`, `envs`: the parts being tied together.
 //! - `faer`: the matrices they exchange.
 //! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
 //! - `thiserror`: the [`PilcoError`] type.
@@ -46,8 +46,8 @@ mod run_dir;
 mod success;
 
 pub use config::{
-    FeatureConfig, ModelConfig, OptimiserConfig, PlanningConfig, PropagationConfig, RunConfig, SeGpModelConfig,
-    SuccessConfig, TaskConfig, UtPropagationConfig,
+    DklModelConfig, FeatureConfig, ModelConfig, OptimiserConfig, PlanningConfig, PropagationConfig, RunConfig,
+    SeGpModelConfig, SuccessConfig, TaskConfig, UtPropagationConfig,
 };
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;

@@ -13,6 +13,8 @@ use crate::error::Result;
 pub enum DynamicsModel {
     /// One SE-ARD GP per state dimension.
     SeGp(gp::MultiOutputGp),
+    /// One deep-kernel GP per state dimension.
+    Dkl(dkl::MultiDkl),
 }
 
 /// A summary of one model training.
@@ -41,6 +43,22 @@ impl DynamicsModel {
                 };
                 Ok((DynamicsModel::SeGp(model), report))
             }
+            ModelConfig::Dkl(c) => {
+                let (x, y) = most_recent(x, y, c.max_points);
+                let mut dc = c.dkl.clone();
+                dc.network.seed = dc.network.seed.wrapping_add(seed);
+                dc.training.seed = dc.training.seed.wrapping_add(seed);
+                let mut model = dkl::MultiDkl::new(dc, x.as_ref(), y.as_ref())?;
+                let reports = model.fit()?;
+                let report = ModelReport {
+                    objectives: reports
+                        .iter()
+                        .map(|r| r.epochs.last().map_or(f64::NAN, |e| e.train_loss))
+                        .collect(),
+                    iterations: reports.iter().map(|r| r.steps).collect(),
+                };
+                Ok((DynamicsModel::Dkl(model), report))
+            }
         }
     }
 
@@ -48,6 +66,10 @@ impl DynamicsModel {
     pub fn predict(&self, x: &Mat<f64>) -> Result<(Mat<f64>, Mat<f64>)> {
         match self {
             DynamicsModel::SeGp(m) => {
+                let p = m.predict(x.as_ref(), VarianceKind::Latent)?;
+                Ok((p.mean, p.variance))
+            }
+            DynamicsModel::Dkl(m) => {
                 let p = m.predict(x.as_ref(), VarianceKind::Latent)?;
                 Ok((p.mean, p.variance))
             }
@@ -66,6 +88,15 @@ impl DynamicsModel {
                     variance: Some(p.variance),
                 })
             }
+            DynamicsModel::Dkl(m) => {
+                let p = m
+                    .predict_on_tape(tape, x, VarianceKind::Latent)
+                    .map_err(|e| ut::UtError::external("DKL model", e))?;
+                Ok(ut::Prediction {
+                    mean: p.mean,
+                    variance: Some(p.variance),
+                })
+            }
         }
     }
 
@@ -73,6 +104,7 @@ impl DynamicsModel {
     pub fn to_json(&self) -> Result<String> {
         match self {
             DynamicsModel::SeGp(m) => Ok(m.to_json()?),
+            DynamicsModel::Dkl(m) => Ok(m.to_json()?),
         }
     }
 }
