@@ -203,7 +203,6 @@ pub struct DklModelConfig {
     pub max_points: Option<usize>,
 }
 
-
 impl Default for ModelConfig {
     /// The deep kernel of DKL-PILCO with the thesis's network.
     fn default() -> Self {
