@@ -9,10 +9,11 @@
 //! inverse split over two threads (`TrainConfig::two_threads`).
 //!
 //! `cargo bench -p dkl --bench dkl`. With `DKL_BENCH_CLOCK=cpu` the time
-//! measured is the benchmark thread's CPU time (`utime + stime` of
-//! `/proc/thread-self/stat`, 10 ms ticks, so each sample is made to last
-//! about a second) instead of the wall clock: on a machine shared with
-//! other jobs that is the time the work itself needs.
+//! measured is the benchmark thread's CPU time (the scheduler's run time of
+//! `/proc/thread-self/schedstat`, in nanoseconds) instead of the wall
+//! clock: on a machine shared with other jobs that is closer to the time
+//! the work itself needs (it still includes slowdowns from jobs on the
+//! other core: shared caches, memory bandwidth).
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -29,14 +30,17 @@ fn cpu_clock() -> bool {
     std::env::var("DKL_BENCH_CLOCK").is_ok_and(|v| v == "cpu")
 }
 
-/// CPU time of this thread so far (fields 14 and 15 of
-/// `/proc/thread-self/stat`, clock ticks of 10 ms).
+/// CPU time of this thread so far: the scheduler's run time in
+/// nanoseconds (first field of `/proc/thread-self/schedstat`).
 fn thread_cpu_time() -> Duration {
-    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
-    let after = &stat[stat.rfind(')').expect("stat format") + 2..];
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let ticks: u64 = f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap();
-    Duration::from_millis(ticks * 10)
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").expect("/proc/thread-self/schedstat");
+    let ns: u64 = s
+        .split_whitespace()
+        .next()
+        .expect("schedstat format")
+        .parse()
+        .expect("schedstat run time");
+    Duration::from_nanos(ns)
 }
 
 /// Benchmarks `f` with the wall clock or the thread's CPU time.
@@ -87,10 +91,7 @@ fn model_threads(n: usize, full_batch: bool, two_threads: bool) -> (DklGp, DklTr
 }
 
 fn configure(g: &mut BenchmarkGroup<'_, WallTime>, n: usize) {
-    if cpu_clock() {
-        g.sample_size(10).measurement_time(Duration::from_secs(12));
-        g.warm_up_time(Duration::from_secs(2));
-    } else if n >= 2000 {
+    if n >= 2000 {
         g.sample_size(10).measurement_time(Duration::from_secs(8));
         g.warm_up_time(Duration::from_secs(2));
     }
