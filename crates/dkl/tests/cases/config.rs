@@ -28,6 +28,10 @@ fn defaults_are_the_thesis_setting() {
     assert!(c.standardize.inputs && c.standardize.targets);
     assert!(!c.shared_network);
     c.validate().unwrap();
+    // 3-32-64-16-3 with batch norm: PyTorch's parameter count for the same network.
+    let net = dkl::Mlp::new(3, &c.network).unwrap();
+    assert_eq!(net.num_parameters(), 3555);
+    assert_eq!(net.parameter_shapes().len(), 14);
 }
 
 #[test]
