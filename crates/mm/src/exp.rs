@@ -15,12 +15,12 @@
 //! `[-700, 700]`). Inputs below `-708` give 0 (the true value is below
 //! `3.3e-308`), above `709` give `+inf`, NaN gives NaN.
 //!
-//! The slice loops are run through `pulp`'s runtime dispatch (re-exported
-//! by faer as `faer::traits::pulp`), so on a machine with AVX2 or AVX-512
-//! they are compiled for it while the crate itself stays baseline x86-64
-//! and free of `unsafe`.
+//! The loops that call it run through [`crate::simd::dispatch`], so on a
+//! machine with AVX2 and FMA they are compiled for it (and the polynomial's
+//! multiply-adds fuse) while the crate itself stays baseline x86-64 and free
+//! of `unsafe`.
 
-use faer::traits::pulp;
+use crate::simd::{Kernel, dispatch, madd};
 
 const LOG2E: f64 = std::f64::consts::LOG2_E;
 /// High part of `ln 2` (its last 32 bits are zero, so `k * LN2_HI` is exact
@@ -46,30 +46,31 @@ const C11: f64 = 1.0 / 39_916_800.0;
 const C12: f64 = 1.0 / 479_001_600.0;
 const C13: f64 = 1.0 / 6_227_020_800.0;
 
-/// `exp(x)` without branches (module docs).
+/// `exp(x)` without branches (module docs); `FMA` fuses the multiply-adds
+/// ([`crate::simd::madd`]).
 #[inline(always)]
-pub(crate) fn exp(x: f64) -> f64 {
+pub(crate) fn exp<const FMA: bool>(x: f64) -> f64 {
     // `clamp` compares and selects (unlike `max`/`min`), so a NaN passes through.
     let xc = x.clamp(-708.0, 709.0);
-    let t = xc * LOG2E + SHIFT;
+    let t = madd::<FMA>(xc, LOG2E, SHIFT);
     let k = t - SHIFT;
-    let r = (xc - k * LN2_HI) - k * LN2_LO;
+    let r = madd::<FMA>(-k, LN2_LO, madd::<FMA>(-k, LN2_HI, xc));
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
     let p01 = 1.0 + r;
-    let p23 = C2 + C3 * r;
-    let p45 = C4 + C5 * r;
-    let p67 = C6 + C7 * r;
-    let p89 = C8 + C9 * r;
-    let p1011 = C10 + C11 * r;
-    let p1213 = C12 + C13 * r;
-    let q0 = p01 + p23 * r2;
-    let q1 = p45 + p67 * r2;
-    let q2 = p89 + p1011 * r2;
-    let s0 = q0 + q1 * r4;
-    let s1 = q2 + p1213 * r4;
-    let p = s0 + s1 * r8;
+    let p23 = madd::<FMA>(C3, r, C2);
+    let p45 = madd::<FMA>(C5, r, C4);
+    let p67 = madd::<FMA>(C7, r, C6);
+    let p89 = madd::<FMA>(C9, r, C8);
+    let p1011 = madd::<FMA>(C11, r, C10);
+    let p1213 = madd::<FMA>(C13, r, C12);
+    let q0 = madd::<FMA>(p23, r2, p01);
+    let q1 = madd::<FMA>(p67, r2, p45);
+    let q2 = madd::<FMA>(p1011, r2, p89);
+    let s0 = madd::<FMA>(q1, r4, q0);
+    let s1 = madd::<FMA>(p1213, r4, q2);
+    let p = madd::<FMA>(s1, r8, s0);
     // t = SHIFT + k exactly, so the low 12 bits of its pattern plus the bias
     // are the biased exponent of 2^k.
     let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
@@ -83,19 +84,22 @@ pub(crate) fn exp(x: f64) -> f64 {
     }
 }
 
-#[inline(always)]
-fn exp_slice(v: &mut [f64]) {
-    for x in v.iter_mut() {
-        *x = exp(*x);
+struct ExpSlice<'a>(&'a mut [f64]);
+
+impl Kernel for ExpSlice<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<const FMA: bool>(self) {
+        for x in self.0.iter_mut() {
+            *x = exp::<FMA>(*x);
+        }
     }
 }
 
 /// Replaces every entry of `v` by its exponential (vectorised, module docs).
 pub fn exp_in_place(v: &mut [f64]) {
-    pulp::Arch::new().dispatch(
-        #[inline(always)]
-        || exp_slice(v),
-    )
+    dispatch(ExpSlice(v));
 }
 
 #[cfg(test)]

@@ -103,6 +103,7 @@ mod moments;
 mod pair;
 mod policy;
 mod rbf_moments;
+mod simd;
 mod squash;
 mod step;
 mod trig;

@@ -56,11 +56,16 @@ use std::sync::Arc;
 
 use ad_core::{CustomOp, Mat, Tape, Var};
 use faer::linalg::matmul::matmul;
-use faer::traits::pulp;
 use faer::{Accum, MatMut, MatRef, Par};
 
 use crate::error::{MmError, Result};
 use crate::exp::exp;
+use crate::simd::{Kernel, dispatch, dot, madd};
+
+/// Columns of `Q` computed at a time: an `n x BLOCK` block of exponentials
+/// (200 kB for `n = 400`) stays in the L2 cache while the dense products
+/// contract it.
+const BLOCK: usize = 64;
 
 /// `Ms = (M + M^T) / 2`.
 fn sym_part(m: MatRef<'_, f64>) -> Mat<f64> {
@@ -74,8 +79,8 @@ struct Prep {
     am: Mat<f64>,
     /// `u_i = k_ai + 1/2 a_i^T Ms a_i`.
     u: Vec<f64>,
-    /// `B` row-major (`n_b x E`), so row `j` is a slice.
-    b_rows: Vec<f64>,
+    /// `B` (`n_b x E`; `A` for the symmetric form).
+    b: Mat<f64>,
     /// `v_j = k_bj + 1/2 b_j^T Ms b_j` (the same as `u` for the symmetric form).
     v: Vec<f64>,
 }
@@ -111,67 +116,116 @@ impl Prep {
         let (b, v) = match b {
             Some((b, k_b)) => {
                 let bm = times(b, &ms);
-                (b, quad_rows(b, &bm, k_b))
+                (b.to_owned(), quad_rows(b, &bm, k_b))
             }
-            None => (a, u.clone()),
+            None => (a.to_owned(), u.clone()),
         };
-        let e = b.ncols();
-        let mut b_rows = vec![0.0; b.nrows() * e];
-        for j in 0..b.nrows() {
-            for c in 0..e {
-                b_rows[j * e + c] = b[(j, c)];
+        Self { ms, am, u, b, v }
+    }
+
+    /// `buf[i, c] = exp(l_{r0 + i, j0 + c})` for `i < n_a - r0`, `c < w`:
+    /// `u_i + v_j + (A Ms)_i . b_j`, then the exponentials. For small `E` the
+    /// cross term is `E` vectorised passes per column; for larger `E` one
+    /// dense product per block.
+    fn block(&self, r0: usize, j0: usize, w: usize, buf: &mut Mat<f64>) {
+        let m = self.u.len() - r0;
+        let e = self.am.ncols();
+        if e <= SMALL_E {
+            dispatch(FillColumns {
+                prep: self,
+                buf: &mut *buf,
+                r0,
+                j0,
+                cols: w,
+            });
+        } else {
+            for c in 0..w {
+                let vj = self.v[j0 + c];
+                for (x, &ui) in buf.col_as_slice_mut(c)[..m].iter_mut().zip(&self.u[r0..]) {
+                    *x = ui + vj;
+                }
             }
+            matmul(
+                buf.as_mut().submatrix_mut(0, 0, m, w),
+                Accum::Add,
+                self.am.as_ref().subrows(r0, m),
+                self.b.as_ref().subrows(j0, w).transpose(),
+                1.0,
+                Par::Seq,
+            );
+            dispatch(ExpColumns { buf, rows: m, cols: w });
         }
-        Self { ms, am, u, b_rows, v }
     }
+}
 
-    fn dim(&self) -> usize {
-        self.ms.nrows()
-    }
+/// Input dimensions up to which [`Prep::block`] forms the cross term with
+/// vectorised passes instead of a dense product.
+const SMALL_E: usize = 8;
 
-    /// Fills `col[i - i0] = exp(l_ij)` for `i = i0..n_a`.
+/// The small-`E` path of [`Prep::block`], exponentials included.
+struct FillColumns<'a> {
+    prep: &'a Prep,
+    buf: &'a mut Mat<f64>,
+    r0: usize,
+    j0: usize,
+    cols: usize,
+}
+
+impl Kernel for FillColumns<'_> {
+    type Output = ();
+
     #[inline(always)]
-    fn column(&self, j: usize, i0: usize, col: &mut [f64]) {
-        let e = self.dim();
-        let vj = self.v[j];
-        let bj = &self.b_rows[j * e..(j + 1) * e];
-        for (c, &ui) in col.iter_mut().zip(&self.u[i0..]) {
-            *c = ui + vj;
-        }
-        for (k, &bjk) in bj.iter().enumerate() {
-            let amk = &self.am.col_as_slice(k)[i0..];
-            for (c, &x) in col.iter_mut().zip(amk) {
-                *c += x * bjk;
+    fn run<const FMA: bool>(self) {
+        let p = self.prep;
+        let (m, e) = (p.u.len() - self.r0, p.am.ncols());
+        for c in 0..self.cols {
+            let j = self.j0 + c;
+            let col = &mut self.buf.col_as_slice_mut(c)[..m];
+            let vj = p.v[j];
+            for (x, &ui) in col.iter_mut().zip(&p.u[self.r0..]) {
+                *x = ui + vj;
+            }
+            for k in 0..e {
+                let bjk = p.b[(j, k)];
+                for (x, &a) in col.iter_mut().zip(&p.am.col_as_slice(k)[self.r0..]) {
+                    *x = madd::<FMA>(a, bjk, *x);
+                }
+            }
+            for x in col.iter_mut() {
+                *x = exp::<FMA>(*x);
             }
         }
-        for c in col.iter_mut() {
-            *c = exp(*c);
+    }
+}
+
+/// The exponentials of the leading `rows x cols` block of `buf`, in place.
+struct ExpColumns<'a> {
+    buf: &'a mut Mat<f64>,
+    rows: usize,
+    cols: usize,
+}
+
+impl Kernel for ExpColumns<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<const FMA: bool>(self) {
+        for c in 0..self.cols {
+            for x in self.buf.col_as_slice_mut(c)[..self.rows].iter_mut() {
+                *x = exp::<FMA>(*x);
+            }
         }
     }
 }
 
-#[inline(always)]
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    // Four partial sums: vectorises and shortens the dependency chain.
-    let mut acc = [0.0f64; 4];
-    let (ca, ra) = a.as_chunks::<4>();
-    let (cb, rb) = b.as_chunks::<4>();
-    for (x, y) in ca.iter().zip(cb) {
-        for l in 0..4 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
-    }
-    s
-}
-
-#[inline(always)]
-fn axpy(y: &mut [f64], alpha: f64, x: &[f64]) {
-    for (yi, &xi) in y.iter_mut().zip(x) {
-        *yi += alpha * xi;
+/// For the symmetric form: zero the entries above the diagonal of the
+/// block's leading `w x w` square (rows `i < c`) and halve its diagonal, so
+/// that `2 sum` over the block is the sum with weights `c_ij`.
+fn mask_lower(buf: &mut Mat<f64>, w: usize) {
+    for c in 0..w {
+        let col = buf.col_as_slice_mut(c);
+        col[..c].fill(0.0);
+        col[c] *= 0.5;
     }
 }
 
@@ -179,8 +233,20 @@ fn col_vec(m: MatRef<'_, f64>) -> Vec<f64> {
     (0..m.nrows()).map(|i| m[(i, 0)]).collect()
 }
 
-fn owned(m: MatRef<'_, f64>) -> Mat<f64> {
-    m.to_owned()
+/// `[1 | X]` (`n x (1 + E)`), or `[x | X]` with a first column `x`.
+fn with_first(first: Option<&[f64]>, x: MatRef<'_, f64>) -> Mat<f64> {
+    Mat::from_fn(x.nrows(), 1 + x.ncols(), |i, c| {
+        if c == 0 {
+            first.map_or(1.0, |f| f[i])
+        } else {
+            x[(i, c - 1)]
+        }
+    })
+}
+
+/// `dst (rows x cols) = alpha lhs^T rhs`-style product into a leading block.
+fn gemm(dst: MatMut<'_, f64>, accum: Accum, lhs: MatRef<'_, f64>, rhs: MatRef<'_, f64>, alpha: f64) {
+    matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
 }
 
 /// Adds `X Ms` to `dst`.
@@ -197,13 +263,12 @@ fn add_sym(dst: &mut MatMut<'_, f64>, y: &Mat<f64>) {
     }
 }
 
-/// `diag(w) X + G`, in place of `g`.
-fn scale_rows_add(g: &mut Mat<f64>, w: &[f64], x: &Mat<f64>) {
+/// `g <- diag(s) g + diag(w) X`, column by column.
+fn rows_combine(g: &mut Mat<f64>, s: &[f64], w: &[f64], x: MatRef<'_, f64>) {
     for c in 0..x.ncols() {
         let gc = g.col_as_slice_mut(c);
-        let xc = x.col_as_slice(c);
-        for i in 0..xc.len() {
-            gc[i] += w[i] * xc[i];
+        for i in 0..gc.len() {
+            gc[i] = s[i] * gc[i] + w[i] * x[(i, c)];
         }
     }
 }
@@ -212,20 +277,27 @@ fn scale_rows_add(g: &mut Mat<f64>, w: &[f64], x: &Mat<f64>) {
 
 struct PairOp;
 
-fn forward_pair(prep: &Prep, beta_a: &[f64], beta_b: &[f64]) -> f64 {
+/// `s = sum_j beta_bj (E^T beta_a)_j`, block by block.
+fn forward_pair(prep: &Prep, beta_a: MatRef<'_, f64>, beta_b: &[f64]) -> f64 {
     let (na, nb) = (prep.u.len(), prep.v.len());
-    pulp::Arch::new().dispatch(
-        #[inline(always)]
-        || {
-            let mut col = vec![0.0; na];
-            let mut s = 0.0;
-            for j in 0..nb {
-                prep.column(j, 0, &mut col);
-                s += beta_b[j] * dot(&col, beta_a);
-            }
-            s
-        },
-    )
+    let mut buf = Mat::<f64>::zeros(na, BLOCK);
+    let mut t = Mat::<f64>::zeros(BLOCK, 1);
+    let mut s = 0.0;
+    for j0 in (0..nb).step_by(BLOCK) {
+        let w = BLOCK.min(nb - j0);
+        prep.block(0, j0, w, &mut buf);
+        gemm(
+            t.as_mut().subrows_mut(0, w),
+            Accum::Replace,
+            buf.as_ref().submatrix(0, 0, na, w).transpose(),
+            beta_a,
+            1.0,
+        );
+        for c in 0..w {
+            s += beta_b[j0 + c] * t[(c, 0)];
+        }
+    }
+    s
 }
 
 impl CustomOp for PairOp {
@@ -233,6 +305,10 @@ impl CustomOp for PairOp {
         "mm_pair_sum"
     }
 
+    /// Block by block, with `E` the block of exponentials, `w_j = g beta_bj`:
+    /// `E^T [beta_a | diag(beta_a) A]` gives `dbeta_b = g E^T beta_a` and
+    /// `G^T A = diag(w) E^T diag(beta_a) A`; `E [w | diag(w) B]` accumulates
+    /// `dbeta_a = g E beta_b` and `P`, with `G B = diag(beta_a) P`.
     fn backward(
         &self,
         inputs: &[MatRef<'_, f64>],
@@ -247,40 +323,47 @@ impl CustomOp for PairOp {
         let prep = Prep::new(*a, *k_a, Some((*b, *k_b)), *m);
         let (na, nb, e) = (a.nrows(), b.nrows(), a.ncols());
         let (beta_a, beta_b) = (col_vec(*beta_a), col_vec(*beta_b));
-        let (a, b) = (owned(*a), owned(*b));
-        let mut r = vec![0.0; na];
-        let mut c = vec![0.0; nb];
-        let mut gb = Mat::<f64>::zeros(na, e);
-        let mut gta = Mat::<f64>::zeros(nb, e);
-        let mut dbeta_a = vec![0.0; na];
+        let ab = Mat::from_fn(na, e, |i, k| beta_a[i] * a[(i, k)]);
+        let rhs = with_first(Some(&beta_a), ab.as_ref());
+        let mut buf = Mat::<f64>::zeros(na, BLOCK);
+        let mut tg = Mat::<f64>::zeros(BLOCK, 1 + e);
+        let mut wm = Mat::<f64>::zeros(BLOCK, 1 + e);
+        let mut acc = Mat::<f64>::zeros(na, 1 + e);
         let mut dbeta_b = vec![0.0; nb];
-        pulp::Arch::new().dispatch(
-            #[inline(always)]
-            || {
-                let mut col = vec![0.0; na];
-                let mut h = vec![0.0; na];
-                for j in 0..nb {
-                    prep.column(j, 0, &mut col);
-                    let gbj = g * beta_b[j];
-                    for i in 0..na {
-                        h[i] = gbj * beta_a[i] * col[i];
-                    }
-                    axpy(&mut r, 1.0, &h);
-                    c[j] = h.iter().sum();
-                    for k in 0..e {
-                        axpy(gb.col_as_slice_mut(k), b[(j, k)], &h);
-                        gta[(j, k)] = dot(&h, a.col_as_slice(k));
-                    }
-                    axpy(&mut dbeta_a, gbj, &col);
-                    dbeta_b[j] = g * dot(&col, &beta_a);
+        let mut gta = Mat::<f64>::zeros(nb, e);
+        for j0 in (0..nb).step_by(BLOCK) {
+            let w = BLOCK.min(nb - j0);
+            prep.block(0, j0, w, &mut buf);
+            let blk = buf.as_ref().submatrix(0, 0, na, w);
+            gemm(
+                tg.as_mut().subrows_mut(0, w),
+                Accum::Replace,
+                blk.transpose(),
+                rhs.as_ref(),
+                1.0,
+            );
+            for c in 0..w {
+                let j = j0 + c;
+                let wj = g * beta_b[j];
+                dbeta_b[j] = g * tg[(c, 0)];
+                wm[(c, 0)] = wj;
+                for k in 0..e {
+                    gta[(j, k)] = wj * tg[(c, 1 + k)];
+                    wm[(c, 1 + k)] = wj * b[(j, k)];
                 }
-            },
-        );
-        // X = diag(r) A + G B, Y = diag(c) B + G^T A.
-        let mut x = gb;
-        scale_rows_add(&mut x, &r, &a);
+            }
+            gemm(acc.as_mut(), Accum::Add, blk, wm.as_ref().subrows(0, w), 1.0);
+        }
+        let dbeta_a = col_vec(acc.as_ref().subcols(0, 1));
+        let p = acc.as_ref().subcols(1, e).to_owned();
+        // r = G 1 = beta_a * dbeta_a, c = G^T 1 = beta_b * dbeta_b.
+        let r: Vec<f64> = (0..na).map(|i| beta_a[i] * dbeta_a[i]).collect();
+        let c: Vec<f64> = (0..nb).map(|j| beta_b[j] * dbeta_b[j]).collect();
+        // X = diag(r) A + G B = diag(r) A + diag(beta_a) P,  Y = diag(c) B + G^T A.
+        let mut x = p;
+        rows_combine(&mut x, &beta_a, &r, *a);
         let mut y = gta;
-        scale_rows_add(&mut y, &c, &b);
+        rows_combine(&mut y, &vec![1.0; nb], &c, *b);
         if let Some(ga) = grads[0].as_mut() {
             add_times(ga, &x, &prep.ms);
         }
@@ -300,22 +383,8 @@ impl CustomOp for PairOp {
         if let Some(gm) = grads[4].as_mut() {
             // dMs = 1/2 (A^T X + B^T Y); symmetrised for Ms = sym(M).
             let mut dms = Mat::<f64>::zeros(e, e);
-            matmul(
-                dms.as_mut(),
-                Accum::Replace,
-                a.as_ref().transpose(),
-                x.as_ref(),
-                0.5,
-                Par::Seq,
-            );
-            matmul(
-                dms.as_mut(),
-                Accum::Add,
-                b.as_ref().transpose(),
-                y.as_ref(),
-                0.5,
-                Par::Seq,
-            );
+            gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
+            gemm(dms.as_mut(), Accum::Add, b.transpose(), y.as_ref(), 0.5);
             add_sym(gm, &dms);
         }
         if let Some(gba) = grads[5].as_mut() {
@@ -367,7 +436,7 @@ pub(crate) fn pair_sum(
         Some((tape.value(b)?, tape.value(k_b)?)),
         tape.value(m)?,
     );
-    let s = forward_pair(&prep, &col_vec(tape.value(beta_a)?), &col_vec(tape.value(beta_b)?));
+    let s = forward_pair(&prep, tape.value(beta_a)?, &col_vec(tape.value(beta_b)?));
     let out = Mat::from_fn(1, 1, |_, _| s);
     Ok(tape.custom(&[a, b, k_a, k_b, m, beta_a, beta_b], out, Box::new(PairOp))?)
 }
@@ -378,39 +447,140 @@ struct PairSymOp {
     ky_inv: Option<Arc<Mat<f64>>>,
 }
 
-/// `w_i = beta_i beta_j - K_ij` for `i = j..n` into `w`.
-#[inline(always)]
-fn sym_weights(w: &mut [f64], beta: &[f64], j: usize, k: Option<&Mat<f64>>) {
-    let bj = beta[j];
-    for (wi, &bi) in w.iter_mut().zip(&beta[j..]) {
-        *wi = bi * bj;
+/// `s = 2 sum over the masked blocks of (beta_i beta_j - K_ij) E_ij`.
+fn forward_sym(prep: &Prep, beta: &[f64], k: Option<&Mat<f64>>) -> f64 {
+    let n = prep.u.len();
+    let mut buf = Mat::<f64>::zeros(n, BLOCK);
+    let mut s = Neumaier::default();
+    for j0 in (0..n).step_by(BLOCK) {
+        let (w, m) = (BLOCK.min(n - j0), n - j0);
+        prep.block(j0, j0, w, &mut buf);
+        mask_lower(&mut buf, w);
+        dispatch(SymContract {
+            buf: &buf,
+            beta,
+            k,
+            r0: j0,
+            rows: m,
+            cols: w,
+            sum: &mut s,
+        });
     }
-    if let Some(k) = k {
-        for (wi, &kij) in w.iter_mut().zip(&k.col_as_slice(j)[j..]) {
-            *wi -= kij;
+    2.0 * s.total()
+}
+
+/// A compensated (Neumaier) running sum: the per-column terms of the
+/// symmetric contraction cancel (`beta beta^T` against `Ky^-1`, both large
+/// when `Ky` is ill-conditioned), so they are added without losing their
+/// low-order bits.
+#[derive(Default)]
+struct Neumaier {
+    sum: f64,
+    comp: f64,
+}
+
+impl Neumaier {
+    #[inline(always)]
+    fn add(&mut self, x: f64) {
+        let t = self.sum + x;
+        if self.sum.abs() >= x.abs() {
+            self.comp += (self.sum - t) + x;
+        } else {
+            self.comp += (x - t) + self.sum;
+        }
+        self.sum = t;
+    }
+
+    fn total(&self) -> f64 {
+        self.sum + self.comp
+    }
+}
+
+/// Adds `sum_i (beta_{r0+i} beta_{r0+c} - K_{r0+i, r0+c}) buf[i, c]` for each
+/// column `c` of the leading `rows x cols` block, the weights formed entry
+/// by entry (so `beta beta^T` and `K` cancel before the sum).
+struct SymContract<'a> {
+    buf: &'a Mat<f64>,
+    beta: &'a [f64],
+    k: Option<&'a Mat<f64>>,
+    r0: usize,
+    rows: usize,
+    cols: usize,
+    sum: &'a mut Neumaier,
+}
+
+impl Kernel for SymContract<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<const FMA: bool>(self) {
+        let rows = &self.beta[self.r0..self.r0 + self.rows];
+        for c in 0..self.cols {
+            let bj = self.beta[self.r0 + c];
+            let e = &self.buf.col_as_slice(c)[..self.rows];
+            let t = match self.k {
+                Some(k) => {
+                    let kc = &k.col_as_slice(self.r0 + c)[self.r0..self.r0 + self.rows];
+                    let mut acc = [0.0f64; 4];
+                    let (ce, re) = e.as_chunks::<4>();
+                    let (cb, rb) = rows.as_chunks::<4>();
+                    let (ck, rk) = kc.as_chunks::<4>();
+                    for ((x, b), kk) in ce.iter().zip(cb).zip(ck) {
+                        for l in 0..4 {
+                            acc[l] = madd::<FMA>(madd::<FMA>(b[l], bj, -kk[l]), x[l], acc[l]);
+                        }
+                    }
+                    let mut t = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+                    for ((x, b), kk) in re.iter().zip(rb).zip(rk) {
+                        t = madd::<FMA>(madd::<FMA>(*b, bj, -kk), *x, t);
+                    }
+                    t
+                }
+                None => bj * dot::<FMA>(e, rows),
+            };
+            self.sum.add(t);
         }
     }
 }
 
-fn forward_sym(prep: &Prep, beta: &[f64], k: Option<&Mat<f64>>) -> f64 {
-    let n = prep.u.len();
-    pulp::Arch::new().dispatch(
-        #[inline(always)]
-        || {
-            let mut col = vec![0.0; n];
-            let mut w = vec![0.0; n];
-            let mut s = 0.0;
-            for j in 0..n {
-                let len = n - j;
-                prep.column(j, j, &mut col[..len]);
-                sym_weights(&mut w[..len], beta, j, k);
-                let diag = w[0] * col[0];
-                let off = dot(&col[1..len], &w[1..len]);
-                s += diag + 2.0 * off;
+/// `h[i, c] = 2 g (beta_{r0+i} beta_{r0+c} - K_{r0+i, r0+c}) buf[i, c]`.
+struct SymCotangent<'a> {
+    buf: &'a Mat<f64>,
+    h: &'a mut Mat<f64>,
+    beta: &'a [f64],
+    k: Option<&'a Mat<f64>>,
+    g: f64,
+    r0: usize,
+    rows: usize,
+    cols: usize,
+}
+
+impl Kernel for SymCotangent<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn run<const FMA: bool>(self) {
+        let rows = &self.beta[self.r0..self.r0 + self.rows];
+        for c in 0..self.cols {
+            let bj = self.beta[self.r0 + c];
+            let e = &self.buf.col_as_slice(c)[..self.rows];
+            let h = &mut self.h.col_as_slice_mut(c)[..self.rows];
+            let g2 = 2.0 * self.g;
+            match self.k {
+                Some(k) => {
+                    let kc = &k.col_as_slice(self.r0 + c)[self.r0..self.r0 + self.rows];
+                    for i in 0..self.rows {
+                        h[i] = g2 * madd::<FMA>(rows[i], bj, -kc[i]) * e[i];
+                    }
+                }
+                None => {
+                    for i in 0..self.rows {
+                        h[i] = g2 * bj * rows[i] * e[i];
+                    }
+                }
             }
-            s
-        },
-    )
+        }
+    }
 }
 
 impl CustomOp for PairSymOp {
@@ -418,6 +588,10 @@ impl CustomOp for PairSymOp {
         "mm_pair_sum_sym"
     }
 
+    /// Block by block, with the masked exponentials `E'` (`2 E' = C`) and
+    /// `H = 2 g (beta beta^T - K) o E'`: `H [1 | A_blk]` and `H^T [1 | A_rows]`
+    /// give `q = (H + H^T) 1` and `S A = (H + H^T) A`; `E' beta_blk` and
+    /// `E'^T beta_rows` give `dbeta = g (C + C^T) beta`.
     fn backward(
         &self,
         inputs: &[MatRef<'_, f64>],
@@ -431,46 +605,74 @@ impl CustomOp for PairSymOp {
         let g = grad_output[(0, 0)];
         let prep = Prep::new(*a, *k, None, *m);
         let (n, e) = (a.nrows(), a.ncols());
-        let beta = col_vec(*beta);
-        let a = owned(*a);
+        let beta_v = col_vec(*beta);
+        let one_a = with_first(None, *a);
         let kinv = self.ky_inv.as_deref();
-        let mut q = vec![0.0; n];
-        let mut sa = Mat::<f64>::zeros(n, e);
-        let mut dbeta = vec![0.0; n];
-        pulp::Arch::new().dispatch(
-            #[inline(always)]
-            || {
-                let mut col = vec![0.0; n];
-                let mut w = vec![0.0; n];
-                let mut h = vec![0.0; n];
-                for j in 0..n {
-                    let len = n - j;
-                    let (col, w, h) = (&mut col[..len], &mut w[..len], &mut h[..len]);
-                    prep.column(j, j, col);
-                    sym_weights(w, &beta, j, kinv);
-                    // c_ij = 2 below the diagonal, 1 on it.
-                    for i in 0..len {
-                        h[i] = 2.0 * g * w[i] * col[i];
-                        col[i] *= 2.0;
-                    }
-                    h[0] *= 0.5;
-                    col[0] *= 0.5;
-                    axpy(&mut q[j..], 1.0, h);
-                    q[j] += h.iter().sum::<f64>();
-                    for c in 0..e {
-                        let ac = a.col_as_slice(c);
-                        let s = dot(h, &ac[j..]);
-                        axpy(&mut sa.col_as_slice_mut(c)[j..], ac[j], h);
-                        sa[(j, c)] += s;
-                    }
-                    let bj = beta[j];
-                    axpy(&mut dbeta[j..], g * bj, col);
-                    dbeta[j] += g * dot(col, &beta[j..]);
+        let mut buf = Mat::<f64>::zeros(n, BLOCK);
+        let mut h = Mat::<f64>::zeros(n, BLOCK);
+        let mut t = Mat::<f64>::zeros(BLOCK, 1 + e);
+        let mut tb = Mat::<f64>::zeros(BLOCK, 1);
+        // Columns: [q | S A] (n x (1 + E)), and dbeta.
+        let mut acc = Mat::<f64>::zeros(n, 1 + e);
+        let mut dbeta = Mat::<f64>::zeros(n, 1);
+        for j0 in (0..n).step_by(BLOCK) {
+            let (w, rows) = (BLOCK.min(n - j0), n - j0);
+            prep.block(j0, j0, w, &mut buf);
+            mask_lower(&mut buf, w);
+            dispatch(SymCotangent {
+                buf: &buf,
+                h: &mut h,
+                beta: &beta_v,
+                k: kinv,
+                g,
+                r0: j0,
+                rows,
+                cols: w,
+            });
+            let hb = h.as_ref().submatrix(0, 0, rows, w);
+            let eb = buf.as_ref().submatrix(0, 0, rows, w);
+            // Rows r0..: H [1 | A_blk];  columns of the block: H^T [1 | A_rows].
+            gemm(
+                acc.as_mut().subrows_mut(j0, rows),
+                Accum::Add,
+                hb,
+                one_a.as_ref().subrows(j0, w),
+                1.0,
+            );
+            gemm(
+                t.as_mut().subrows_mut(0, w),
+                Accum::Replace,
+                hb.transpose(),
+                one_a.as_ref().subrows(j0, rows),
+                1.0,
+            );
+            for c in 0..w {
+                for q in 0..=e {
+                    acc[(j0 + c, q)] += t[(c, q)];
                 }
-            },
-        );
-        let mut x = sa;
-        scale_rows_add(&mut x, &q, &a);
+            }
+            // dbeta_i += 2 g (E' beta_blk)_i,  dbeta_j += 2 g (E'^T beta_rows)_j.
+            gemm(
+                dbeta.as_mut().subrows_mut(j0, rows),
+                Accum::Add,
+                eb,
+                beta.subrows(j0, w),
+                2.0 * g,
+            );
+            gemm(
+                tb.as_mut().subrows_mut(0, w),
+                Accum::Replace,
+                eb.transpose(),
+                beta.subrows(j0, rows),
+                2.0 * g,
+            );
+            for c in 0..w {
+                dbeta[(j0 + c, 0)] += tb[(c, 0)];
+            }
+        }
+        let q = col_vec(acc.as_ref().subcols(0, 1));
+        let mut x = acc.as_ref().subcols(1, e).to_owned();
+        rows_combine(&mut x, &vec![1.0; n], &q, *a);
         if let Some(ga) = grads[0].as_mut() {
             add_times(ga, &x, &prep.ms);
         }
@@ -481,19 +683,12 @@ impl CustomOp for PairSymOp {
         }
         if let Some(gm) = grads[2].as_mut() {
             let mut dms = Mat::<f64>::zeros(e, e);
-            matmul(
-                dms.as_mut(),
-                Accum::Replace,
-                a.as_ref().transpose(),
-                x.as_ref(),
-                0.5,
-                Par::Seq,
-            );
+            gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
             add_sym(gm, &dms);
         }
         if let Some(gb) = grads[3].as_mut() {
             for i in 0..n {
-                gb[(i, 0)] += dbeta[i];
+                gb[(i, 0)] += dbeta[(i, 0)];
             }
         }
         Ok(())
@@ -575,7 +770,13 @@ mod tests {
 
     #[test]
     fn forward_matches_the_direct_sum() {
-        let (na, nb, e) = (7, 5, 3);
+        // Small, and larger than a block of columns (several blocks, a short last one).
+        for (na, nb, e) in [(7, 5, 3), (150, 133, 2), (70, 90, 11)] {
+            forward_case(na, nb, e);
+        }
+    }
+
+    fn forward_case(na: usize, nb: usize, e: usize) {
         let (a, b) = (mat(na, e, 1, 1.0), mat(nb, e, 2, 1.0));
         let (ka, kb) = (mat(na, 1, 3, 1.0), mat(nb, 1, 4, 1.0));
         let m = mat(e, e, 5, 0.5);
@@ -590,7 +791,7 @@ mod tests {
         assert!((tape.scalar_value(s).unwrap() - want).abs() <= 1e-13 * want.abs().max(1.0));
 
         let kin = {
-            let r = mat(na, na, 8, 1.0);
+            let r = mat(na, na, 8, 1.0 / na as f64);
             Mat::from_fn(na, na, |i, j| r[(i, j)] + r[(j, i)])
         };
         let ms = sym_part(m.as_ref());
@@ -626,7 +827,13 @@ mod tests {
 
     #[test]
     fn general_pair_gradient_matches_finite_differences() {
-        for (seed, (na, nb, e)) in [(10, (6, 4, 3)), (20, (9, 9, 2)), (30, (5, 7, 1)), (40, (13, 3, 5))] {
+        for (seed, (na, nb, e)) in [
+            (10, (6, 4, 3)),
+            (20, (9, 9, 2)),
+            (30, (5, 7, 1)),
+            (40, (13, 3, 5)),
+            (45, (70, 150, 2)),
+        ] {
             let x = inputs(na, nb, e, seed);
             for s in 0..3 {
                 let r = check_vjp(
@@ -666,7 +873,14 @@ mod tests {
 
     #[test]
     fn symmetric_pair_gradient_matches_finite_differences() {
-        for (seed, (n, e)) in [(60, (7, 3)), (70, (12, 2)), (80, (5, 1)), (90, (9, 4))] {
+        for (seed, (n, e)) in [
+            (60, (7, 3)),
+            (70, (12, 2)),
+            (80, (5, 1)),
+            (90, (9, 4)),
+            (95, (140, 3)),
+            (97, (30, 9)),
+        ] {
             let x = inputs(n, n, e, seed);
             let pick = vec![x[0].clone(), x[2].clone(), x[4].clone(), x[5].clone()];
             let kinv = {

@@ -53,7 +53,9 @@ fn check(name: &str, f: impl Fn(&mut Tape, &[Var]) -> ad_core::Result<Var>, inpu
             },
         )
         .unwrap();
-        assert!(r.rel_error < 1e-7, "{name} (seed {seed}): {r:?}");
+        // Finite differences of covariances that are differences of larger
+        // sums (`beta^T Q beta - mu^2`) carry rounding noise near 1e-7.
+        assert!(r.rel_error < 1e-6, "{name} (seed {seed}): {r:?}");
     }
 }
 

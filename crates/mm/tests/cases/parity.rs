@@ -10,10 +10,10 @@
 //! through a nearly singular `K + 1e-4 I`), and changing one pseudo-target
 //! by 1 part in `1e15` moves `S_T` by `1.2e-8` elementwise
 //! ([`rollout_case_6_is_ill_conditioned`]); agreement beyond that cannot be
-//! asked of two float64 implementations, and both errors of that case
-//! (`2.5e-9` normwise, `1.8e-8` elementwise, and `1.7e-8` elementwise for
-//! the reward variance at `t = 9`, where `var[r] = E[r^2] - E[r]^2` loses
-//! another factor 70 to cancellation) sit at that floor.
+//! asked of two float64 implementations. That case's elementwise errors
+//! (`S_t` and the reward variance `var[r] = E[r^2] - E[r]^2`, which loses
+//! another factor 70 to cancellation at `t = 9`) sit at that floor, just
+//! under `1e-8`; its normwise errors are ten times smaller.
 
 use ad_core::Tape;
 use mm::{SeGpModel, gp_moments, rbf_moments, sin_squash};

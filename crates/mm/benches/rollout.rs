@@ -1,0 +1,266 @@
+//! Moment-matching rollouts (the GPflow PILCO comparison of
+//! `reference/peer_timings.md`): an SE-GP model on `n = 400` points
+//! (`D = 2`, `F = 1`, `E = 3`) and a 25-basis RBF policy with sine
+//! squashing.
+//!
+//! - `mm_rollout`: forward, and forward + backward (the gradient of
+//!   `J = sum E[r(x_t)]` with respect to the 77 policy parameters), at
+//!   `T = 25, 100`; the rollout is kept on the tape in both, so the ratio is
+//!   the cost of the reverse sweep.
+//! - `mm_horizon`: forward only, `T = 10 .. 10000`, with the tape's size
+//!   bounded ([`mm::rollout_values`], cleared every 8 steps).
+//! - `mm_state_dim`: forward only, `T = 25`, `D = 2, 10, 50` (`E = D + 1`,
+//!   `D` outputs, so `D (D + 1) / 2` output pairs of `n x n` kernels per
+//!   step); `D = 100` only with `MM_BENCH_LARGE=1`.
+//!
+//! Run: `CARGO_TARGET_DIR=/work/target-mm cargo bench -p mm --bench rollout`
+//! (add `-- mm_rollout` etc. for one group). With `MM_BENCH_CLOCK=cpu` the
+//! time measured is the benchmark thread's CPU time (`utime + stime` of
+//! `/proc/thread-self/stat`, 10 ms ticks, each sample made to last about a
+//! second) instead of the wall clock, which on a machine shared with other
+//! jobs is the time the rollout itself needs. Results are recorded in
+//! `docs/performance.md`, section `mm`.
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use ad_core::testing::rng;
+use ad_core::{Mat, Tape};
+use criterion::measurement::WallTime;
+use criterion::{BenchmarkGroup, BenchmarkId, Criterion, SamplingMode, criterion_group, criterion_main};
+use mm::{MmConfig, MmPropagator, SeGpModel};
+use policies::{AnyPolicy, Leaf, Policy, RbfOptions, RbfPolicy, Squash};
+use rand::{Rng, RngExt};
+use ut::{Belief, ExponentialReward, Reward, RolloutOptions};
+
+const N_TRAIN: usize = 400;
+const N_BASIS: usize = 25;
+
+fn cpu_clock() -> bool {
+    std::env::var("MM_BENCH_CLOCK").is_ok_and(|v| v == "cpu")
+}
+
+/// CPU time of this thread so far (`/proc/thread-self/stat` fields 14 and
+/// 15, clock ticks of 10 ms).
+fn thread_cpu_time() -> Duration {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
+    let after = &stat[stat.rfind(')').expect("stat format") + 2..];
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks: u64 = f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap();
+    Duration::from_millis(ticks * 10)
+}
+
+fn run<R>(g: &mut BenchmarkGroup<'_, WallTime>, id: BenchmarkId, mut f: impl FnMut() -> R) {
+    if cpu_clock() {
+        g.bench_function(id, |b| {
+            b.iter_custom(|iters| {
+                let t0 = thread_cpu_time();
+                for _ in 0..iters {
+                    black_box(f());
+                }
+                thread_cpu_time() - t0
+            })
+        });
+    } else {
+        g.bench_function(id, |b| b.iter(|| black_box(f())));
+    }
+}
+
+fn configure(g: &mut BenchmarkGroup<'_, WallTime>, seconds: u64) {
+    g.warm_up_time(Duration::from_secs(1))
+        .sampling_mode(SamplingMode::Flat)
+        .sample_size(10);
+    g.measurement_time(Duration::from_secs(if cpu_clock() { 10.max(seconds) } else { seconds }));
+}
+
+fn normal(r: &mut impl Rng) -> f64 {
+    let u1: f64 = 1.0 - r.random_range(0.0..1.0);
+    let u2: f64 = r.random_range(0.0..1.0);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A GP of `d` state differences on `n` random inputs `[x, u]` (`E = d + 1`)
+/// with moderate hyperparameters, as the peer's "untrained GPs on random
+/// data".
+fn model(d: usize, n: usize) -> SeGpModel {
+    let mut r = rng(7);
+    let e = d + 1;
+    let x = Mat::<f64>::from_fn(n, e, |_, _| r.random_range(-2.0..2.0));
+    let y = Mat::from_fn(n, d, |i, a| {
+        0.1 * (x[(i, a)] + 0.5 * x[(i, e - 1)]).sin() + 0.01 * normal(&mut r)
+    });
+    let ls = Mat::from_fn(d, e, |_, _| r.random_range(1.0..2.0));
+    SeGpModel::new(x.as_ref(), y.as_ref(), ls.as_ref(), &vec![0.05; d], &vec![1e-3; d]).expect("model")
+}
+
+/// A 25-basis RBF policy with sine squashing, `a_max = 1`.
+fn policy(d: usize) -> AnyPolicy {
+    let mut r = rng(8);
+    let centres = Mat::from_fn(N_BASIS, d, |_, _| r.random_range(-1.0..1.0));
+    let targets = Mat::from_fn(N_BASIS, 1, |_, _| 0.1 * normal(&mut r));
+    let ls = Mat::from_fn(1, d, |_, _| 1.0);
+    let options = RbfOptions {
+        squash: Squash::Sin,
+        ..RbfOptions::default()
+    };
+    AnyPolicy::Rbf(RbfPolicy::new(centres, targets, ls.as_ref(), vec![1.0], options).expect("policy"))
+}
+
+fn reward(d: usize) -> Reward {
+    let mut t = vec![0.0; d];
+    t[0] = 0.5;
+    let mut w = vec![f64::INFINITY; d];
+    w[0] = 1.0;
+    Reward::Exponential(ExponentialReward::with_widths(&t, &w).expect("reward"))
+}
+
+fn init(d: usize) -> (Mat<f64>, Mat<f64>) {
+    (
+        Mat::from_fn(1, d, |_, j| if j == 0 { -0.5 } else { 0.0 }),
+        Mat::from_fn(d, d, |i, j| if i == j { 1e-2 } else { 0.0 }),
+    )
+}
+
+fn opts() -> RolloutOptions {
+    RolloutOptions {
+        reward_variance: false,
+        ..RolloutOptions::default()
+    }
+}
+
+/// One pass on the tape: policy parameters and model constants, `horizon`
+/// steps, optionally the reverse sweep and the flat gradient.
+fn pass(tape: &mut Tape, gp: &SeGpModel, pol: &AnyPolicy, horizon: usize, backward: bool, grad: &mut [f64]) -> f64 {
+    tape.clear();
+    let d = gp.num_outputs();
+    let vars = pol.current_vars(tape, Leaf::Param).unwrap();
+    let step = MmPropagator::build(tape, gp, pol, &vars, &MmConfig::default()).unwrap();
+    let (m0, s0) = init(d);
+    let b0 = Belief::constant(tape, m0.as_ref(), s0.as_ref()).unwrap();
+    let out = ut::rollout(tape, &step, &b0, horizon, &reward(d), &opts()).unwrap();
+    if backward {
+        tape.backward(out.total).unwrap();
+        pol.grad_into(tape, &vars, grad).unwrap();
+    }
+    tape.scalar_value(out.total).unwrap()
+}
+
+fn predict(tape: &mut Tape, gp: &SeGpModel, pol: &AnyPolicy, horizon: usize) -> f64 {
+    let d = gp.num_outputs();
+    let (m0, s0) = init(d);
+    let t = mm::rollout_values(
+        tape,
+        gp,
+        pol,
+        &MmConfig::default(),
+        m0.as_ref(),
+        s0.as_ref(),
+        horizon,
+        &reward(d),
+        &opts(),
+    )
+    .unwrap();
+    t.total_reward()
+}
+
+fn bench_rollout(c: &mut Criterion) {
+    let (gp, pol) = (model(2, N_TRAIN), policy(2));
+    let mut grad = vec![0.0; pol.num_params()];
+    let mut tape = Tape::new();
+    let mut g = c.benchmark_group("mm_rollout");
+    configure(&mut g, 5);
+    for horizon in [25usize, 100] {
+        run(&mut g, BenchmarkId::new("forward", horizon), || {
+            pass(&mut tape, &gp, &pol, horizon, false, &mut grad)
+        });
+        run(&mut g, BenchmarkId::new("forward_backward", horizon), || {
+            pass(&mut tape, &gp, &pol, horizon, true, &mut grad)
+        });
+    }
+    g.finish();
+}
+
+fn bench_horizon(c: &mut Criterion) {
+    let (gp, pol) = (model(2, N_TRAIN), policy(2));
+    let mut tape = Tape::new();
+    let mut g = c.benchmark_group("mm_horizon");
+    configure(&mut g, 5);
+    for horizon in [10usize, 100, 1000, 10000] {
+        if horizon >= 10000 {
+            g.measurement_time(Duration::from_secs(60));
+        }
+        run(&mut g, BenchmarkId::new("forward", horizon), || {
+            predict(&mut tape, &gp, &pol, horizon)
+        });
+    }
+    g.finish();
+    // Memory: the tape after a rollout of each length (it is cleared every
+    // 8 steps, so it holds the same number of nodes whatever T is).
+    for horizon in [10usize, 100, 1000, 10000] {
+        let mut t = Tape::new();
+        predict(&mut t, &gp, &pol, horizon);
+        eprintln!(
+            "mm_horizon T = {horizon}: {} nodes and {} pooled buffers on the tape at the end",
+            t.len(),
+            t.pooled_buffers()
+        );
+    }
+}
+
+fn bench_state_dim(c: &mut Criterion) {
+    let mut g = c.benchmark_group("mm_state_dim");
+    configure(&mut g, 5);
+    let mut dims = vec![2usize, 10, 50];
+    if std::env::var("MM_BENCH_LARGE").is_ok_and(|v| v == "1") {
+        dims.push(100);
+    }
+    for d in dims {
+        let (gp, pol) = (model(d, N_TRAIN), policy(d));
+        let mut tape = Tape::new();
+        if d >= 50 {
+            g.measurement_time(Duration::from_secs(30));
+        }
+        run(&mut g, BenchmarkId::new("forward_T25", d), || {
+            predict(&mut tape, &gp, &pol, 25)
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_rollout, bench_horizon, bench_state_dim, bench_kernel);
+criterion_main!(benches);
+
+fn bench_kernel(c: &mut Criterion) {
+    let mut g = c.benchmark_group("mm_kernel");
+    configure(&mut g, 3);
+    let base: Vec<f64> = (0..160_000).map(|i| -20.0 * (i as f64 / 160_000.0)).collect();
+    let mut buf = base.clone();
+    run(&mut g, BenchmarkId::new("exp", 160_000), || {
+        buf.copy_from_slice(&base);
+        mm::exp_in_place(&mut buf);
+        buf[7]
+    });
+    for d in [1usize, 2] {
+        let gp = model(d, N_TRAIN);
+        let mut tape = Tape::new();
+        run(&mut g, BenchmarkId::new("gp_moments_forward", d), || {
+            tape.clear();
+            let t = gp.on_tape(&mut tape);
+            let m = tape.constant(Mat::from_fn(1, d + 1, |_, _| 0.1));
+            let s = tape.constant(Mat::from_fn(d + 1, d + 1, |i, j| if i == j { 0.1 } else { 0.01 }));
+            let out = mm::gp_moments(&mut tape, &t, m, s).unwrap();
+            tape.value(out.cov).unwrap()[(0, 0)]
+        });
+        run(&mut g, BenchmarkId::new("gp_moments_forward_backward", d), || {
+            tape.clear();
+            let t = gp.on_tape(&mut tape);
+            let m = tape.param(Mat::from_fn(1, d + 1, |_, _| 0.1));
+            let s = tape.param(Mat::from_fn(d + 1, d + 1, |i, j| if i == j { 0.1 } else { 0.01 }));
+            let out = mm::gp_moments(&mut tape, &t, m, s).unwrap();
+            let tot = tape.sum(out.cov).unwrap();
+            tape.backward(tot).unwrap();
+            tape.value(out.cov).unwrap()[(0, 0)]
+        });
+    }
+    g.finish();
+}
