@@ -9,9 +9,12 @@
 //!   the cost of the reverse sweep.
 //! - `mm_horizon`: forward only, `T = 10 .. 10000`, with the tape's size
 //!   bounded ([`mm::rollout_values`], cleared every 8 steps).
-//! - `mm_state_dim`: forward only, `T = 25`, `D = 2, 10, 50` (`E = D + 1`,
+//! - `mm_state_dim`: forward only, `T = 25`, `D = 2, 10` (`E = D + 1`,
 //!   `D` outputs, so `D (D + 1) / 2` output pairs of `n x n` kernels per
-//!   step); `D = 100` only with `MM_BENCH_LARGE=1`.
+//!   step); `D = 50` as one timed run (and `D = 100` with
+//!   `MM_BENCH_LARGE=1`), printed with the peak RSS.
+//! - `mm_kernel`: the vectorised `exp` and one moment-matching call
+//!   (`D = 1, 2`), forward and forward + backward.
 //!
 //! Run: `CARGO_TARGET_DIR=/work/target-mm cargo bench -p mm --bench rollout`
 //! (add `-- mm_rollout` etc. for one group). With `MM_BENCH_CLOCK=cpu` the
@@ -200,9 +203,10 @@ fn bench_horizon(c: &mut Criterion) {
         let mut t = Tape::new();
         predict(&mut t, &gp, &pol, horizon);
         eprintln!(
-            "mm_horizon T = {horizon}: {} nodes and {} pooled buffers on the tape at the end",
+            "mm_horizon T = {horizon}: {} nodes and {} pooled buffers on the tape at the end; peak RSS so far {:.0} MB",
             t.len(),
-            t.pooled_buffers()
+            t.pooled_buffers(),
+            peak_rss_mb()
         );
     }
 }
@@ -210,25 +214,45 @@ fn bench_horizon(c: &mut Criterion) {
 fn bench_state_dim(c: &mut Criterion) {
     let mut g = c.benchmark_group("mm_state_dim");
     configure(&mut g, 5);
-    let mut dims = vec![2usize, 10, 50];
+    for d in [2usize, 10] {
+        let (gp, pol) = (model(d, N_TRAIN), policy(d));
+        let mut tape = Tape::new();
+        run(&mut g, BenchmarkId::new("forward_T25", d), || {
+            predict(&mut tape, &gp, &pol, 25)
+        });
+    }
+    g.finish();
+    // D = 50 (and D = 100 with MM_BENCH_LARGE=1) take tens of seconds to
+    // minutes a rollout: one timed run each, outside criterion.
+    let mut dims = vec![50usize];
     if std::env::var("MM_BENCH_LARGE").is_ok_and(|v| v == "1") {
         dims.push(100);
     }
     for d in dims {
         let (gp, pol) = (model(d, N_TRAIN), policy(d));
         let mut tape = Tape::new();
-        if d >= 50 {
-            g.measurement_time(Duration::from_secs(30));
-        }
-        run(&mut g, BenchmarkId::new("forward_T25", d), || {
-            predict(&mut tape, &gp, &pol, 25)
-        });
+        let (c0, w0) = (thread_cpu_time(), std::time::Instant::now());
+        black_box(predict(&mut tape, &gp, &pol, 25));
+        let (cpu, wall) = (thread_cpu_time() - c0, w0.elapsed());
+        eprintln!(
+            "mm_state_dim/forward_T25/{d}: one run, {:.2} s CPU, {:.2} s wall, peak RSS {:.0} MB",
+            cpu.as_secs_f64(),
+            wall.as_secs_f64(),
+            peak_rss_mb()
+        );
     }
-    g.finish();
 }
 
-criterion_group!(benches, bench_rollout, bench_horizon, bench_state_dim, bench_kernel);
-criterion_main!(benches);
+/// The process's peak resident set size (`VmHWM` of `/proc/self/status`), MB.
+fn peak_rss_mb() -> f64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|kb| kb.parse::<f64>().ok())
+        .map_or(f64::NAN, |kb| kb / 1024.0)
+}
 
 fn bench_kernel(c: &mut Criterion) {
     let mut g = c.benchmark_group("mm_kernel");
@@ -264,3 +288,6 @@ fn bench_kernel(c: &mut Criterion) {
     }
     g.finish();
 }
+
+criterion_group!(benches, bench_rollout, bench_horizon, bench_state_dim, bench_kernel);
+criterion_main!(benches);

@@ -60,12 +60,59 @@ use faer::{Accum, MatMut, MatRef, Par};
 
 use crate::error::{MmError, Result};
 use crate::exp::exp;
-use crate::simd::{Kernel, dispatch, dot, madd};
+use crate::simd::{Kernel, LANES, dispatch, dot, madd, reduce};
 
 /// Columns of `Q` computed at a time: an `n x BLOCK` block of exponentials
 /// (200 kB for `n = 400`) stays in the L2 cache while the dense products
 /// contract it.
 const BLOCK: usize = 64;
+
+/// Reused `n x BLOCK` block buffers (one thread's, returned on drop), so a
+/// rollout does not allocate and clear 200 kB per pair and step. Every
+/// entry a kernel reads it has written first.
+struct Scratch(Option<Mat<f64>>);
+
+thread_local! {
+    static BLOCKS: std::cell::RefCell<Vec<Mat<f64>>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl Scratch {
+    fn take(rows: usize) -> Self {
+        let reused = BLOCKS.with(|b| {
+            let mut b = b.borrow_mut();
+            let k = b.iter().position(|m| m.nrows() == rows)?;
+            Some(b.swap_remove(k))
+        });
+        Self(Some(reused.unwrap_or_else(|| Mat::zeros(rows, BLOCK))))
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = Mat<f64>;
+
+    fn deref(&self) -> &Mat<f64> {
+        self.0.as_ref().expect("present until dropped")
+    }
+}
+
+impl std::ops::DerefMut for Scratch {
+    fn deref_mut(&mut self) -> &mut Mat<f64> {
+        self.0.as_mut().expect("present until dropped")
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if let Some(m) = self.0.take() {
+            BLOCKS.with(|b| {
+                let mut b = b.borrow_mut();
+                if b.len() < 8 {
+                    b.push(m);
+                }
+            });
+        }
+    }
+}
 
 /// `Ms = (M + M^T) / 2`.
 fn sym_part(m: MatRef<'_, f64>) -> Mat<f64> {
@@ -280,7 +327,7 @@ struct PairOp;
 /// `s = sum_j beta_bj (E^T beta_a)_j`, block by block.
 fn forward_pair(prep: &Prep, beta_a: MatRef<'_, f64>, beta_b: &[f64]) -> f64 {
     let (na, nb) = (prep.u.len(), prep.v.len());
-    let mut buf = Mat::<f64>::zeros(na, BLOCK);
+    let mut buf = Scratch::take(na);
     let mut t = Mat::<f64>::zeros(BLOCK, 1);
     let mut s = 0.0;
     for j0 in (0..nb).step_by(BLOCK) {
@@ -325,7 +372,7 @@ impl CustomOp for PairOp {
         let (beta_a, beta_b) = (col_vec(*beta_a), col_vec(*beta_b));
         let ab = Mat::from_fn(na, e, |i, k| beta_a[i] * a[(i, k)]);
         let rhs = with_first(Some(&beta_a), ab.as_ref());
-        let mut buf = Mat::<f64>::zeros(na, BLOCK);
+        let mut buf = Scratch::take(na);
         let mut tg = Mat::<f64>::zeros(BLOCK, 1 + e);
         let mut wm = Mat::<f64>::zeros(BLOCK, 1 + e);
         let mut acc = Mat::<f64>::zeros(na, 1 + e);
@@ -450,7 +497,7 @@ struct PairSymOp {
 /// `s = 2 sum over the masked blocks of (beta_i beta_j - K_ij) E_ij`.
 fn forward_sym(prep: &Prep, beta: &[f64], k: Option<&Mat<f64>>) -> f64 {
     let n = prep.u.len();
-    let mut buf = Mat::<f64>::zeros(n, BLOCK);
+    let mut buf = Scratch::take(n);
     let mut s = Neumaier::default();
     for j0 in (0..n).step_by(BLOCK) {
         let (w, m) = (BLOCK.min(n - j0), n - j0);
@@ -521,16 +568,16 @@ impl Kernel for SymContract<'_> {
             let t = match self.k {
                 Some(k) => {
                     let kc = &k.col_as_slice(self.r0 + c)[self.r0..self.r0 + self.rows];
-                    let mut acc = [0.0f64; 4];
-                    let (ce, re) = e.as_chunks::<4>();
-                    let (cb, rb) = rows.as_chunks::<4>();
-                    let (ck, rk) = kc.as_chunks::<4>();
+                    let mut acc = [0.0f64; LANES];
+                    let (ce, re) = e.as_chunks::<LANES>();
+                    let (cb, rb) = rows.as_chunks::<LANES>();
+                    let (ck, rk) = kc.as_chunks::<LANES>();
                     for ((x, b), kk) in ce.iter().zip(cb).zip(ck) {
-                        for l in 0..4 {
+                        for l in 0..LANES {
                             acc[l] = madd::<FMA>(madd::<FMA>(b[l], bj, -kk[l]), x[l], acc[l]);
                         }
                     }
-                    let mut t = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+                    let mut t = reduce(&acc);
                     for ((x, b), kk) in re.iter().zip(rb).zip(rk) {
                         t = madd::<FMA>(madd::<FMA>(*b, bj, -kk), *x, t);
                     }
@@ -608,8 +655,8 @@ impl CustomOp for PairSymOp {
         let beta_v = col_vec(*beta);
         let one_a = with_first(None, *a);
         let kinv = self.ky_inv.as_deref();
-        let mut buf = Mat::<f64>::zeros(n, BLOCK);
-        let mut h = Mat::<f64>::zeros(n, BLOCK);
+        let mut buf = Scratch::take(n);
+        let mut h = Scratch::take(n);
         let mut t = Mat::<f64>::zeros(BLOCK, 1 + e);
         let mut tb = Mat::<f64>::zeros(BLOCK, 1);
         // Columns: [q | S A] (n x (1 + E)), and dbeta.

@@ -47,20 +47,35 @@ pub(crate) fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
     if FMA { a.mul_add(b, c) } else { a * b + c }
 }
 
-/// `sum_i a_i b_i` with four partial sums (vectorises, short dependency chains).
+/// Partial sums of [`dot`]: four vectors of four lanes, so consecutive
+/// multiply-adds do not wait on each other.
+pub(crate) const LANES: usize = 16;
+
+/// `sum_i a_i b_i` with [`LANES`] partial sums (vectorises, short dependency
+/// chains).
 #[inline(always)]
 pub(crate) fn dot<const FMA: bool>(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let (ca, ra) = a.as_chunks::<4>();
-    let (cb, rb) = b.as_chunks::<4>();
+    let mut acc = [0.0f64; LANES];
+    let (ca, ra) = a.as_chunks::<LANES>();
+    let (cb, rb) = b.as_chunks::<LANES>();
     for (x, y) in ca.iter().zip(cb) {
-        for l in 0..4 {
+        for l in 0..LANES {
             acc[l] = madd::<FMA>(x[l], y[l], acc[l]);
         }
     }
-    let mut s = (acc[0] + acc[1]) + (acc[2] + acc[3]);
+    let mut s = reduce(&acc);
     for (x, y) in ra.iter().zip(rb) {
         s = madd::<FMA>(*x, *y, s);
     }
     s
+}
+
+/// The sum of the partial sums, pairwise.
+#[inline(always)]
+pub(crate) fn reduce(acc: &[f64; LANES]) -> f64 {
+    let mut h = [0.0f64; LANES / 2];
+    for l in 0..LANES / 2 {
+        h[l] = acc[l] + acc[l + LANES / 2];
+    }
+    ((h[0] + h[4]) + (h[1] + h[5])) + ((h[2] + h[6]) + (h[3] + h[7]))
 }

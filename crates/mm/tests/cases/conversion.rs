@@ -48,12 +48,20 @@ fn check_against_gp(config: GpConfig, seed: u64) {
             let sf2 = se.signal_variance()[a];
             assert!((v[a] - wv).abs() <= 1e-8 * sf2, "variance {a}: {} vs {wv}", v[a]);
             assert!((got_m[(0, a)] - m[a]).abs() <= 1e-10 * m[a].abs().max(1.0));
-            // Moment matching reaches the same number as a difference of
-            // `beta^T Q beta` and `mu^2` (both large here: `Ky` has condition
-            // number ~1e6), so it carries ~1e-10 sf2 of rounding.
+            // Moment matching reaches the same number through the variance
+            // term <Ky^-1, Q> of PILCO (and GPflow): a sum whose terms are up
+            // to |Ky^-1| sf2^2 in size and cancel to about sf2, so its
+            // rounding error is bounded by a few eps sum_ij |Ky^-1_ij| sf2^2
+            // (here Ky has condition number ~1e6, and that is ~1e-8).
+            let kinv = se.ky_inv(a);
+            let mass: f64 = (0..kinv.nrows())
+                .flat_map(|i| (0..kinv.ncols()).map(move |j| (i, j)))
+                .map(|(i, j)| kinv[(i, j)].abs())
+                .sum();
+            let bound = 4.0 * f64::EPSILON * mass * sf2 * sf2 + 1e-12 * sf2;
             assert!(
-                (got_s[(a, a)] - v[a]).abs() <= 1e-9 * sf2,
-                "{} vs {}",
+                (got_s[(a, a)] - v[a]).abs() <= bound,
+                "{} vs {} (bound {bound:e})",
                 got_s[(a, a)],
                 v[a]
             );
