@@ -27,8 +27,8 @@
 //! ```
 //!
 //! (`k_ai = -1/2 nu_i^T Lambda_a^-1 nu_i`), where `c_a` is `sf2_a` for the
-//! GP and `1e-6` for the policy. The `n x n` part is one fused node per
-//! pair ([`crate::pair`]). `Sigma` may be singular (a deterministic policy
+//! GP and `1e-6` for the policy. Each `S_ab` (its `E x E` algebra and the
+//! `n x n` contraction) is one fused node ([`crate::pair`]). `Sigma` may be singular (a deterministic policy
 //! makes the joint state-action covariance so): nothing here inverts it.
 
 use std::sync::Arc;
@@ -129,24 +129,14 @@ pub(crate) fn se_moments(tape: &mut Tape, parts: &SeParts<'_>, mean: Var, cov: V
     let mean_raw = if d == 1 { mus[0] } else { tape.hcat(&mus)? };
     let v = if d == 1 { vs[0] } else { tape.hcat(&vs)? };
 
-    // Covariance, one fused contraction per pair a <= b.
+    // Covariance, one fused node per pair a <= b.
     let mut entries = vec![None; d * d];
     for a in 0..d {
         for b in a..d {
-            let p = tape.add(parts.inv_l2[a], parts.inv_l2[b])?;
-            let sp = tape.sqrt(p)?;
-            let spo = tape.matmul_tn(sp, sp)?;
-            let ap = tape.mul(cov, spo)?;
-            let r = tape.add(ap, eye)?;
-            let lr = tape.cholesky(r)?;
-            let nr = tape.chol_solve(lr, ap)?;
-            let isp = tape.powi(sp, -1)?;
-            let ispo = tape.matmul_tn(isp, isp)?;
-            let m = tape.mul(nr, ispo)?;
-            let ldr = tape.logdet_chol(lr)?;
-            let s = if a == b {
+            let lsf = parts.log_sf2[a] + parts.log_sf2[b];
+            let sab = if a == b {
                 let kinv = parts.ky_inv.map(|k| k[a].clone());
-                pair_sum_sym(tape, scaled[a], logk[a], m, parts.beta[a], kinv)?
+                pair_sum_sym(tape, scaled[a], logk[a], cov, parts.inv_l2[a], parts.beta[a], lsf, kinv)?
             } else {
                 pair_sum(
                     tape,
@@ -154,15 +144,14 @@ pub(crate) fn se_moments(tape: &mut Tape, parts: &SeParts<'_>, mean: Var, cov: V
                     scaled[b],
                     logk[a],
                     logk[b],
-                    m,
+                    cov,
+                    parts.inv_l2[a],
+                    parts.inv_l2[b],
                     parts.beta[a],
                     parts.beta[b],
+                    lsf,
                 )?
             };
-            let half = tape.scale(ldr, -0.5)?;
-            let lc = tape.shift(half, parts.log_sf2[a] + parts.log_sf2[b])?;
-            let c = tape.exp(lc)?;
-            let sab = tape.mul(c, s)?;
             entries[a * d + b] = Some(sab);
             entries[b * d + a] = Some(sab);
         }

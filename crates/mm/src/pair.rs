@@ -1,22 +1,25 @@
 //! The fused covariance kernel of moment matching: one tape node per output
 //! pair `(a, b)` that builds PILCO's `n x n` matrix `Q` block by block and
-//! contracts it at once, so `Q` is never stored.
+//! contracts it at once, so `Q` is never stored, and that does the pair's
+//! `E x E` algebra inside, so a step adds one small node per pair.
 //!
 //! # What it computes
 //!
-//! With `A = A_a` (`n_a x E`, rows `a_i = Lambda_a^-1 nu_i`), `B = A_b`
+//! Inputs: `A = A_a` (`n_a x E`, rows `a_i = Lambda_a^-1 nu_i`), `B = A_b`
 //! (`n_b x E`, rows `b_j`), `k_a`, `k_b` (columns, `k_ai = -1/2
-//! nu_i^T Lambda_a^-1 nu_i`), `M` (`E x E`, its symmetric part
-//! `Ms = (M + M^T) / 2` is used) and weights `beta_a`, `beta_b`:
+//! nu_i^T Lambda_a^-1 nu_i`), the input covariance `Sigma`, the rows
+//! `1 / l_a^2`, `1 / l_b^2`, weights `beta_a`, `beta_b`, and the constant
+//! `log sf2_a + log sf2_b`. With `P = Lambda_a^-1 + Lambda_b^-1`,
+//! `R = I + Sigma P` and `M = R^-1 Sigma` (symmetric; computed through the
+//! Cholesky factor of `I + P^1/2 Sigma P^1/2`, never inverting `Sigma`):
 //!
 //! ```text
-//! l_ij = k_ai + k_bj + 1/2 (a_i + b_j)^T Ms (a_i + b_j)
-//! s    = sum_ij beta_ai beta_bj exp(l_ij)                      (pair_sum)
+//! l_ij = k_ai + k_bj + 1/2 (a_i + b_j)^T M (a_i + b_j)
+//! s    = sum_ij beta_ai beta_bj exp(l_ij)
+//! out  = sf2_a sf2_b |R|^-1/2 s = beta_a^T Q_ab beta_b                 (pair_sum)
 //! ```
 //!
-//! With `M = R_ab^-1 Sigma` this is `beta_a^T Q beta_b` of SPEC 6 up to the
-//! constant factor `sf2_a sf2_b |R_ab|^-1/2`, which the caller applies. For
-//! the diagonal pair (`a = b`, `B = A`, [`pair_sum_sym`]) the matrix is
+//! For the diagonal pair (`a = b`, [`pair_sum_sym`]) the matrix is
 //! symmetric; only its lower triangle is computed and the optional
 //! constant `K = Ky_a^-1` enters the weights:
 //!
@@ -24,36 +27,48 @@
 //! s = sum_{i >= j} c_ij (beta_i beta_j - K_ij) exp(l_ij),   c_ii = 1, c_ij = 2 (i > j)
 //! ```
 //!
-//! which is `beta^T Q beta - tr(Ky^-1 Q)` for symmetric `K` (the variance
-//! term of SPEC 6).
+//! which makes `out = beta^T Q beta - tr(Ky^-1 Q)` for symmetric `K` (the
+//! variance term of SPEC 6).
 //!
-//! The exponent is evaluated as `u_i + v_j + (A Ms)_i . b_j` with
-//! `u_i = k_ai + 1/2 a_i^T Ms a_i`, `v_j = k_bj + 1/2 b_j^T Ms b_j`, one
-//! column of `Q` at a time in a buffer of `n` values (cache resident), and
-//! exponentiated by the vectorised [`crate::exp`] kernel.
+//! The exponent is evaluated as `u_i + v_j + (A M)_i . b_j` with
+//! `u_i = k_ai + 1/2 a_i^T M a_i`, `v_j = k_bj + 1/2 b_j^T M b_j`, a block of
+//! 64 columns of `Q` at a time (cache resident), exponentiated by the
+//! vectorised [`crate::exp`] kernel and contracted by dense products.
 //!
 //! # Gradient (derived here, checked against finite differences in the tests)
 //!
 //! With the cotangent `g` of `s` and `G_ij = g beta_ai beta_bj exp(l_ij)`,
-//! `r = G 1`, `c = G^T 1`, `dl_ij / da_i = Ms (a_i + b_j)`,
-//! `dl_ij / db_j = Ms (a_i + b_j)`, `dl_ij / dMs = 1/2 (a_i + b_j)(a_i + b_j)^T`:
+//! `r = G 1`, `c = G^T 1`, `dl_ij / da_i = dl_ij / db_j = M (a_i + b_j)`,
+//! `dl_ij / dM = 1/2 (a_i + b_j)(a_i + b_j)^T`:
 //!
 //! ```text
 //! X = diag(r) A + G B,     Y = diag(c) B + G^T A
-//! dA = X Ms,   dB = Y Ms,   dk_a = r,   dk_b = c
-//! dMs = 1/2 (A^T X + B^T Y),   dM = (dMs + dMs^T) / 2
+//! dA = X M,   dB = Y M,   dk_a = r,   dk_b = c,   dM = sym(1/2 (A^T X + B^T Y))
 //! dbeta_a = g E beta_b,   dbeta_b = g E^T beta_a,   E_ij = exp(l_ij)
 //! ```
 //!
 //! For the symmetric form `H_ij = g c_ij (beta_i beta_j - K_ij) E_ij`
-//! (`i >= j`), `S = H + H^T`, `q = S 1`: `X = diag(q) A + S A`, `dA = X Ms`,
-//! `dk = q`, `dMs = 1/2 A^T X`, `dbeta = g (C + C^T) beta` with
-//! `C_ij = c_ij E_ij` (lower). Nothing is stored between the passes: the
-//! backward pass recomputes each column of `E` (memory stays `O(n E)` per
-//! node however long the horizon), which costs one more forward pass.
+//! (`i >= j`), `S = H + H^T`, `q = S 1`: `X = diag(q) A + S A`, `dA = X M`,
+//! `dk = q`, `dM = 1/2 A^T X`, `dbeta = g (C + C^T) beta` with
+//! `C_ij = c_ij E_ij` (lower). The node's output is `out = c s` with
+//! `c = exp(log sf2_a + log sf2_b - 1/2 log|R|)`, so `s` gets the cotangent
+//! `g_out c` and `log|R|` gets `-1/2 g_out out`; then, with `T = I - M P`
+//! (`= R^-1`),
+//!
+//! ```text
+//! dM = T dSigma T^T - M dP M,        d log|R| = tr(P R^-1 dSigma) + tr(M dP)
+//! dSigma = T^T dM T + g_ld (P - P M P),      dP_k = -(M dM M)_kk + g_ld M_kk
+//! ```
+//!
+//! and `dP` goes to both rows `1 / l^2` (twice to the one row of a
+//! diagonal pair, whose `P = 2 Lambda^-1`). Nothing is stored between the
+//! passes: the backward pass recomputes each block of `E` (memory stays
+//! `O(n E)` per node however long the horizon), which costs one more
+//! forward pass.
 
 use std::sync::Arc;
 
+use ad_core::linalg::{JitterPolicy, Scratch as LinalgScratch, cholesky_into, cholesky_solve_in_place};
 use ad_core::{CustomOp, Mat, Tape, Var};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
@@ -296,20 +311,6 @@ fn gemm(dst: MatMut<'_, f64>, accum: Accum, lhs: MatRef<'_, f64>, rhs: MatRef<'_
     matmul(dst, accum, lhs, rhs, alpha, Par::Seq);
 }
 
-/// Adds `X Ms` to `dst`.
-fn add_times(dst: &mut MatMut<'_, f64>, x: &Mat<f64>, ms: &Mat<f64>) {
-    matmul(dst.as_mut(), Accum::Add, x.as_ref(), ms.as_ref(), 1.0, Par::Seq);
-}
-
-/// Adds `(Y + Y^T) / 2` to `dst`.
-fn add_sym(dst: &mut MatMut<'_, f64>, y: &Mat<f64>) {
-    for j in 0..y.ncols() {
-        for i in 0..y.nrows() {
-            dst[(i, j)] += 0.5 * (y[(i, j)] + y[(j, i)]);
-        }
-    }
-}
-
 /// `g <- diag(s) g + diag(w) X`, column by column.
 fn rows_combine(g: &mut Mat<f64>, s: &[f64], w: &[f64], x: MatRef<'_, f64>) {
     for c in 0..x.ncols() {
@@ -321,8 +322,6 @@ fn rows_combine(g: &mut Mat<f64>, s: &[f64], w: &[f64], x: MatRef<'_, f64>) {
 }
 
 // ----- the general pair ----------------------------------------------------------
-
-struct PairOp;
 
 /// `s = sum_j beta_bj (E^T beta_a)_j`, block by block.
 fn forward_pair(prep: &Prep, beta_a: MatRef<'_, f64>, beta_b: &[f64]) -> f64 {
@@ -347,104 +346,84 @@ fn forward_pair(prep: &Prep, beta_a: MatRef<'_, f64>, beta_b: &[f64]) -> f64 {
     s
 }
 
-impl CustomOp for PairOp {
-    fn name(&self) -> &'static str {
-        "mm_pair_sum"
-    }
+/// Gradients of the general sum `s(A, B, k_a, k_b, Ms, beta_a, beta_b)` for
+/// the cotangent `g`; `dms` is symmetric.
+struct GeneralGrads {
+    da: Mat<f64>,
+    db: Mat<f64>,
+    dka: Vec<f64>,
+    dkb: Vec<f64>,
+    dms: Mat<f64>,
+    dbeta_a: Vec<f64>,
+    dbeta_b: Vec<f64>,
+}
 
-    /// Block by block, with `E` the block of exponentials, `w_j = g beta_bj`:
-    /// `E^T [beta_a | diag(beta_a) A]` gives `dbeta_b = g E^T beta_a` and
-    /// `G^T A = diag(w) E^T diag(beta_a) A`; `E [w | diag(w) B]` accumulates
-    /// `dbeta_a = g E beta_b` and `P`, with `G B = diag(beta_a) P`.
-    fn backward(
-        &self,
-        inputs: &[MatRef<'_, f64>],
-        _output: MatRef<'_, f64>,
-        grad_output: MatRef<'_, f64>,
-        grads: &mut [Option<MatMut<'_, f64>>],
-    ) -> ad_core::Result<()> {
-        let [a, b, k_a, k_b, m, beta_a, beta_b] = inputs else {
-            unreachable!("mm_pair_sum has seven inputs")
-        };
-        let g = grad_output[(0, 0)];
-        let prep = Prep::new(*a, *k_a, Some((*b, *k_b)), *m);
-        let (na, nb, e) = (a.nrows(), b.nrows(), a.ncols());
-        let (beta_a, beta_b) = (col_vec(*beta_a), col_vec(*beta_b));
-        let ab = Mat::from_fn(na, e, |i, k| beta_a[i] * a[(i, k)]);
-        let rhs = with_first(Some(&beta_a), ab.as_ref());
-        let mut buf = Scratch::take(na);
-        let mut tg = Mat::<f64>::zeros(BLOCK, 1 + e);
-        let mut wm = Mat::<f64>::zeros(BLOCK, 1 + e);
-        let mut acc = Mat::<f64>::zeros(na, 1 + e);
-        let mut dbeta_b = vec![0.0; nb];
-        let mut gta = Mat::<f64>::zeros(nb, e);
-        for j0 in (0..nb).step_by(BLOCK) {
-            let w = BLOCK.min(nb - j0);
-            prep.block(0, j0, w, &mut buf);
-            let blk = buf.as_ref().submatrix(0, 0, na, w);
-            gemm(
-                tg.as_mut().subrows_mut(0, w),
-                Accum::Replace,
-                blk.transpose(),
-                rhs.as_ref(),
-                1.0,
-            );
-            for c in 0..w {
-                let j = j0 + c;
-                let wj = g * beta_b[j];
-                dbeta_b[j] = g * tg[(c, 0)];
-                wm[(c, 0)] = wj;
-                for k in 0..e {
-                    gta[(j, k)] = wj * tg[(c, 1 + k)];
-                    wm[(c, 1 + k)] = wj * b[(j, k)];
-                }
-            }
-            gemm(acc.as_mut(), Accum::Add, blk, wm.as_ref().subrows(0, w), 1.0);
-        }
-        let dbeta_a = col_vec(acc.as_ref().subcols(0, 1));
-        let p = acc.as_ref().subcols(1, e).to_owned();
-        // r = G 1 = beta_a * dbeta_a, c = G^T 1 = beta_b * dbeta_b.
-        let r: Vec<f64> = (0..na).map(|i| beta_a[i] * dbeta_a[i]).collect();
-        let c: Vec<f64> = (0..nb).map(|j| beta_b[j] * dbeta_b[j]).collect();
-        // X = diag(r) A + G B = diag(r) A + diag(beta_a) P,  Y = diag(c) B + G^T A.
-        let mut x = p;
-        rows_combine(&mut x, &beta_a, &r, *a);
-        let mut y = gta;
-        rows_combine(&mut y, &vec![1.0; nb], &c, *b);
-        if let Some(ga) = grads[0].as_mut() {
-            add_times(ga, &x, &prep.ms);
-        }
-        if let Some(gbv) = grads[1].as_mut() {
-            add_times(gbv, &y, &prep.ms);
-        }
-        if let Some(gk) = grads[2].as_mut() {
-            for i in 0..na {
-                gk[(i, 0)] += r[i];
+/// Block by block, with `E` the block of exponentials, `w_j = g beta_bj`:
+/// `E^T [beta_a | diag(beta_a) A]` gives `dbeta_b = g E^T beta_a` and
+/// `G^T A = diag(w) E^T diag(beta_a) A`; `E [w | diag(w) B]` accumulates
+/// `dbeta_a = g E beta_b` and `P`, with `G B = diag(beta_a) P`.
+fn general_backward(
+    prep: &Prep,
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    beta_a: &[f64],
+    beta_b: &[f64],
+    g: f64,
+) -> GeneralGrads {
+    let (na, nb, e) = (a.nrows(), b.nrows(), a.ncols());
+    let ab = Mat::from_fn(na, e, |i, k| beta_a[i] * a[(i, k)]);
+    let rhs = with_first(Some(beta_a), ab.as_ref());
+    let mut buf = Scratch::take(na);
+    let mut tg = Mat::<f64>::zeros(BLOCK, 1 + e);
+    let mut wm = Mat::<f64>::zeros(BLOCK, 1 + e);
+    let mut acc = Mat::<f64>::zeros(na, 1 + e);
+    let mut dbeta_b = vec![0.0; nb];
+    let mut gta = Mat::<f64>::zeros(nb, e);
+    for j0 in (0..nb).step_by(BLOCK) {
+        let w = BLOCK.min(nb - j0);
+        prep.block(0, j0, w, &mut buf);
+        let blk = buf.as_ref().submatrix(0, 0, na, w);
+        gemm(
+            tg.as_mut().subrows_mut(0, w),
+            Accum::Replace,
+            blk.transpose(),
+            rhs.as_ref(),
+            1.0,
+        );
+        for c in 0..w {
+            let j = j0 + c;
+            let wj = g * beta_b[j];
+            dbeta_b[j] = g * tg[(c, 0)];
+            wm[(c, 0)] = wj;
+            for k in 0..e {
+                gta[(j, k)] = wj * tg[(c, 1 + k)];
+                wm[(c, 1 + k)] = wj * b[(j, k)];
             }
         }
-        if let Some(gk) = grads[3].as_mut() {
-            for j in 0..nb {
-                gk[(j, 0)] += c[j];
-            }
-        }
-        if let Some(gm) = grads[4].as_mut() {
-            // dMs = 1/2 (A^T X + B^T Y); symmetrised for Ms = sym(M).
-            let mut dms = Mat::<f64>::zeros(e, e);
-            gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
-            gemm(dms.as_mut(), Accum::Add, b.transpose(), y.as_ref(), 0.5);
-            add_sym(gm, &dms);
-        }
-        if let Some(gba) = grads[5].as_mut() {
-            for i in 0..na {
-                gba[(i, 0)] += dbeta_a[i];
-            }
-        }
-        if let Some(gbb) = grads[6].as_mut() {
-            for j in 0..nb {
-                gbb[(j, 0)] += dbeta_b[j];
-            }
-        }
-        Ok(())
+        gemm(acc.as_mut(), Accum::Add, blk, wm.as_ref().subrows(0, w), 1.0);
+    }
+    let dbeta_a = col_vec(acc.as_ref().subcols(0, 1));
+    let p = acc.as_ref().subcols(1, e).to_owned();
+    // r = G 1 = beta_a * dbeta_a, c = G^T 1 = beta_b * dbeta_b.
+    let r: Vec<f64> = (0..na).map(|i| beta_a[i] * dbeta_a[i]).collect();
+    let c: Vec<f64> = (0..nb).map(|j| beta_b[j] * dbeta_b[j]).collect();
+    // X = diag(r) A + G B = diag(r) A + diag(beta_a) P,  Y = diag(c) B + G^T A.
+    let mut x = p;
+    rows_combine(&mut x, beta_a, &r, a);
+    let mut y = gta;
+    rows_combine(&mut y, &vec![1.0; nb], &c, b);
+    // dMs = 1/2 (A^T X + B^T Y), symmetrised.
+    let mut dms = Mat::<f64>::zeros(e, e);
+    gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
+    gemm(dms.as_mut(), Accum::Add, b.transpose(), y.as_ref(), 0.5);
+    GeneralGrads {
+        da: times(x.as_ref(), &prep.ms),
+        db: times(y.as_ref(), &prep.ms),
+        dka: r,
+        dkb: c,
+        dms: sym_part(dms.as_ref()),
+        dbeta_a,
+        dbeta_b,
     }
 }
 
@@ -456,43 +435,7 @@ fn check(tape: &Tape, v: Var, what: &'static str, shape: (usize, usize)) -> Resu
     Ok(())
 }
 
-/// `s = sum_ij beta_ai beta_bj exp(k_ai + k_bj + 1/2 (a_i + b_j)^T Ms (a_i + b_j))`
-/// as one node (module docs): `a` is `n_a x E`, `b` is `n_b x E`, `k_a`,
-/// `beta_a` are `n_a x 1`, `k_b`, `beta_b` are `n_b x 1`, `m` is `E x E`.
-pub(crate) fn pair_sum(
-    tape: &mut Tape,
-    a: Var,
-    b: Var,
-    k_a: Var,
-    k_b: Var,
-    m: Var,
-    beta_a: Var,
-    beta_b: Var,
-) -> Result<Var> {
-    let (na, e) = tape.shape(a)?;
-    let nb = tape.shape(b)?.0;
-    check(tape, b, "pair kernel: second scaled input", (nb, e))?;
-    check(tape, k_a, "pair kernel: first log-kernel column", (na, 1))?;
-    check(tape, k_b, "pair kernel: second log-kernel column", (nb, 1))?;
-    check(tape, m, "pair kernel: R^-1 Sigma", (e, e))?;
-    check(tape, beta_a, "pair kernel: first weights", (na, 1))?;
-    check(tape, beta_b, "pair kernel: second weights", (nb, 1))?;
-    let prep = Prep::new(
-        tape.value(a)?,
-        tape.value(k_a)?,
-        Some((tape.value(b)?, tape.value(k_b)?)),
-        tape.value(m)?,
-    );
-    let s = forward_pair(&prep, tape.value(beta_a)?, &col_vec(tape.value(beta_b)?));
-    let out = Mat::from_fn(1, 1, |_, _| s);
-    Ok(tape.custom(&[a, b, k_a, k_b, m, beta_a, beta_b], out, Box::new(PairOp))?)
-}
-
 // ----- the symmetric (diagonal) pair ---------------------------------------------------
-
-struct PairSymOp {
-    ky_inv: Option<Arc<Mat<f64>>>,
-}
 
 /// `s = 2 sum over the masked blocks of (beta_i beta_j - K_ij) E_ij`.
 fn forward_sym(prep: &Prep, beta: &[f64], k: Option<&Mat<f64>>) -> f64 {
@@ -630,132 +573,355 @@ impl Kernel for SymCotangent<'_> {
     }
 }
 
-impl CustomOp for PairSymOp {
-    fn name(&self) -> &'static str {
-        "mm_pair_sum_sym"
+/// Gradients of the symmetric sum `s(A, k, Ms, beta)` for the cotangent `g`.
+struct SymGrads {
+    da: Mat<f64>,
+    dk: Vec<f64>,
+    dms: Mat<f64>,
+    dbeta: Vec<f64>,
+}
+
+/// Block by block, with the masked exponentials `E'` (`2 E' = C`) and
+/// `H = 2 g (beta beta^T - K) o E'`: `H [1 | A_blk]` and `H^T [1 | A_rows]`
+/// give `q = (H + H^T) 1` and `S A = (H + H^T) A`; `E' beta_blk` and
+/// `E'^T beta_rows` give `dbeta = g (C + C^T) beta`.
+fn sym_backward(prep: &Prep, a: MatRef<'_, f64>, beta: MatRef<'_, f64>, kinv: Option<&Mat<f64>>, g: f64) -> SymGrads {
+    let (n, e) = (a.nrows(), a.ncols());
+    let beta_v = col_vec(beta);
+    let one_a = with_first(None, a);
+    let mut buf = Scratch::take(n);
+    let mut h = Scratch::take(n);
+    let mut t = Mat::<f64>::zeros(BLOCK, 1 + e);
+    let mut tb = Mat::<f64>::zeros(BLOCK, 1);
+    // Columns: [q | S A] (n x (1 + E)), and dbeta.
+    let mut acc = Mat::<f64>::zeros(n, 1 + e);
+    let mut dbeta = Mat::<f64>::zeros(n, 1);
+    for j0 in (0..n).step_by(BLOCK) {
+        let (w, rows) = (BLOCK.min(n - j0), n - j0);
+        prep.block(j0, j0, w, &mut buf);
+        mask_lower(&mut buf, w);
+        dispatch(SymCotangent {
+            buf: &buf,
+            h: &mut h,
+            beta: &beta_v,
+            k: kinv,
+            g,
+            r0: j0,
+            rows,
+            cols: w,
+        });
+        let hb = h.as_ref().submatrix(0, 0, rows, w);
+        let eb = buf.as_ref().submatrix(0, 0, rows, w);
+        // Rows r0..: H [1 | A_blk];  columns of the block: H^T [1 | A_rows].
+        gemm(
+            acc.as_mut().subrows_mut(j0, rows),
+            Accum::Add,
+            hb,
+            one_a.as_ref().subrows(j0, w),
+            1.0,
+        );
+        gemm(
+            t.as_mut().subrows_mut(0, w),
+            Accum::Replace,
+            hb.transpose(),
+            one_a.as_ref().subrows(j0, rows),
+            1.0,
+        );
+        for c in 0..w {
+            for q in 0..=e {
+                acc[(j0 + c, q)] += t[(c, q)];
+            }
+        }
+        // dbeta_i += 2 g (E' beta_blk)_i,  dbeta_j += 2 g (E'^T beta_rows)_j.
+        gemm(
+            dbeta.as_mut().subrows_mut(j0, rows),
+            Accum::Add,
+            eb,
+            beta.subrows(j0, w),
+            2.0 * g,
+        );
+        gemm(
+            tb.as_mut().subrows_mut(0, w),
+            Accum::Replace,
+            eb.transpose(),
+            beta.subrows(j0, rows),
+            2.0 * g,
+        );
+        for c in 0..w {
+            dbeta[(j0 + c, 0)] += tb[(c, 0)];
+        }
+    }
+    let q = col_vec(acc.as_ref().subcols(0, 1));
+    let mut x = acc.as_ref().subcols(1, e).to_owned();
+    rows_combine(&mut x, &vec![1.0; n], &q, a);
+    let mut dms = Mat::<f64>::zeros(e, e);
+    gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
+    SymGrads {
+        da: times(x.as_ref(), &prep.ms),
+        dk: q,
+        dms: sym_part(dms.as_ref()),
+        dbeta: col_vec(dbeta.as_ref()),
+    }
+}
+
+// ----- the pair's E x E geometry and the two tape nodes ------------------------------
+
+/// The `E x E` part of a pair (module docs): `P = Lambda_a^-1 + Lambda_b^-1`
+/// (its diagonal), `M = R^-1 Sigma` with `R = I + Sigma P`, and
+/// `log |R| = log |I + P^1/2 Sigma P^1/2|`, computed through the Cholesky
+/// factor of `R' = I + P^1/2 Sigma P^1/2` (eigenvalues `>= 1` for a PSD
+/// `Sigma`) without inverting `Sigma`.
+struct Geometry {
+    p: Vec<f64>,
+    m: Mat<f64>,
+    logdet: f64,
+}
+
+impl Geometry {
+    fn new(cov: MatRef<'_, f64>, il2_a: MatRef<'_, f64>, il2_b: MatRef<'_, f64>) -> ad_core::Result<Self> {
+        let e = cov.nrows();
+        let p: Vec<f64> = (0..e).map(|k| il2_a[(0, k)] + il2_b[(0, k)]).collect();
+        let sp: Vec<f64> = p.iter().map(|x| x.sqrt()).collect();
+        let a_s = Mat::from_fn(e, e, |i, j| sp[i] * cov[(i, j)] * sp[j]);
+        let r = Mat::from_fn(e, e, |i, j| a_s[(i, j)] + if i == j { 1.0 } else { 0.0 });
+        let mut l = Mat::zeros(e, e);
+        cholesky_into(
+            &mut l,
+            r.as_ref(),
+            &JitterPolicy::default(),
+            &mut LinalgScratch::default(),
+            Par::Seq,
+            "mm pair: I + P^1/2 Sigma P^1/2",
+        )?;
+        let logdet = 2.0 * (0..e).map(|i| l[(i, i)].ln()).sum::<f64>();
+        let mut n = a_s;
+        cholesky_solve_in_place(l.as_ref(), n.as_mut(), Par::Seq);
+        let m = Mat::from_fn(e, e, |i, j| 0.5 * (n[(i, j)] + n[(j, i)]) / (sp[i] * sp[j]));
+        Ok(Self { p, m, logdet })
     }
 
-    /// Block by block, with the masked exponentials `E'` (`2 E' = C`) and
-    /// `H = 2 g (beta beta^T - K) o E'`: `H [1 | A_blk]` and `H^T [1 | A_rows]`
-    /// give `q = (H + H^T) 1` and `S A = (H + H^T) A`; `E' beta_blk` and
-    /// `E'^T beta_rows` give `dbeta = g (C + C^T) beta`.
+    /// The gradients with respect to `Sigma` and to the diagonal of `P` from
+    /// a symmetric `dM` and the cotangent `g_ld` of `log |R|`. With
+    /// `T = I - M P` (`R^-1 = I - M P`):
+    /// `dM = T dSigma T^T - M dP M` and `d log|R| = tr(P R^-1 dSigma) + tr(M dP)`,
+    /// so `dSigma = T^T dM T + g_ld (P - P M P)` and
+    /// `dP_k = -(M dM M)_kk + g_ld M_kk`.
+    fn chain(&self, dm: &Mat<f64>, g_ld: f64) -> (Mat<f64>, Vec<f64>) {
+        let (e, p, m) = (self.m.nrows(), &self.p, &self.m);
+        let t = Mat::from_fn(e, e, |i, j| if i == j { 1.0 } else { 0.0 } - m[(i, j)] * p[j]);
+        let mut tdm = Mat::zeros(e, e);
+        gemm(tdm.as_mut(), Accum::Replace, t.as_ref().transpose(), dm.as_ref(), 1.0);
+        let mut dcov = Mat::zeros(e, e);
+        gemm(dcov.as_mut(), Accum::Replace, tdm.as_ref(), t.as_ref(), 1.0);
+        for j in 0..e {
+            for i in 0..e {
+                let pmp = p[i] * m[(i, j)] * p[j];
+                dcov[(i, j)] += g_ld * (if i == j { p[i] } else { 0.0 } - pmp);
+            }
+        }
+        let mut mdm = Mat::zeros(e, e);
+        gemm(mdm.as_mut(), Accum::Replace, m.as_ref(), dm.as_ref(), 1.0);
+        let dp = (0..e)
+            .map(|k| {
+                let mdmm: f64 = (0..e).map(|j| mdm[(k, j)] * m[(j, k)]).sum();
+                -mdmm + g_ld * m[(k, k)]
+            })
+            .collect();
+        (sym_part(dcov.as_ref()), dp)
+    }
+}
+
+fn add_mat(dst: &mut MatMut<'_, f64>, x: &Mat<f64>) {
+    for j in 0..x.ncols() {
+        for i in 0..x.nrows() {
+            dst[(i, j)] += x[(i, j)];
+        }
+    }
+}
+
+fn add_col(dst: &mut MatMut<'_, f64>, x: &[f64], scale: f64) {
+    for (i, v) in x.iter().enumerate() {
+        dst[(i, 0)] += scale * v;
+    }
+}
+
+fn add_row(dst: &mut MatMut<'_, f64>, x: &[f64], scale: f64) {
+    for (k, v) in x.iter().enumerate() {
+        dst[(0, k)] += scale * v;
+    }
+}
+
+/// `S_ab` before centring, `c_ab s` with `c_ab = exp(log sf2_a + log sf2_b -
+/// 1/2 log |R|)`; its backward chains the inner sum's gradient through the
+/// geometry ([`Geometry::chain`]).
+struct PairOp {
+    log_sf2: f64,
+}
+
+impl CustomOp for PairOp {
+    fn name(&self) -> &'static str {
+        "mm_pair"
+    }
+
     fn backward(
         &self,
         inputs: &[MatRef<'_, f64>],
-        _output: MatRef<'_, f64>,
+        output: MatRef<'_, f64>,
         grad_output: MatRef<'_, f64>,
         grads: &mut [Option<MatMut<'_, f64>>],
     ) -> ad_core::Result<()> {
-        let [a, k, m, beta] = inputs else {
-            unreachable!("mm_pair_sum_sym has four inputs")
+        let [a, b, k_a, k_b, cov, il2_a, il2_b, beta_a, beta_b] = inputs else {
+            unreachable!("mm_pair has nine inputs")
         };
-        let g = grad_output[(0, 0)];
-        let prep = Prep::new(*a, *k, None, *m);
-        let (n, e) = (a.nrows(), a.ncols());
-        let beta_v = col_vec(*beta);
-        let one_a = with_first(None, *a);
-        let kinv = self.ky_inv.as_deref();
-        let mut buf = Scratch::take(n);
-        let mut h = Scratch::take(n);
-        let mut t = Mat::<f64>::zeros(BLOCK, 1 + e);
-        let mut tb = Mat::<f64>::zeros(BLOCK, 1);
-        // Columns: [q | S A] (n x (1 + E)), and dbeta.
-        let mut acc = Mat::<f64>::zeros(n, 1 + e);
-        let mut dbeta = Mat::<f64>::zeros(n, 1);
-        for j0 in (0..n).step_by(BLOCK) {
-            let (w, rows) = (BLOCK.min(n - j0), n - j0);
-            prep.block(j0, j0, w, &mut buf);
-            mask_lower(&mut buf, w);
-            dispatch(SymCotangent {
-                buf: &buf,
-                h: &mut h,
-                beta: &beta_v,
-                k: kinv,
-                g,
-                r0: j0,
-                rows,
-                cols: w,
-            });
-            let hb = h.as_ref().submatrix(0, 0, rows, w);
-            let eb = buf.as_ref().submatrix(0, 0, rows, w);
-            // Rows r0..: H [1 | A_blk];  columns of the block: H^T [1 | A_rows].
-            gemm(
-                acc.as_mut().subrows_mut(j0, rows),
-                Accum::Add,
-                hb,
-                one_a.as_ref().subrows(j0, w),
-                1.0,
-            );
-            gemm(
-                t.as_mut().subrows_mut(0, w),
-                Accum::Replace,
-                hb.transpose(),
-                one_a.as_ref().subrows(j0, rows),
-                1.0,
-            );
-            for c in 0..w {
-                for q in 0..=e {
-                    acc[(j0 + c, q)] += t[(c, q)];
-                }
-            }
-            // dbeta_i += 2 g (E' beta_blk)_i,  dbeta_j += 2 g (E'^T beta_rows)_j.
-            gemm(
-                dbeta.as_mut().subrows_mut(j0, rows),
-                Accum::Add,
-                eb,
-                beta.subrows(j0, w),
-                2.0 * g,
-            );
-            gemm(
-                tb.as_mut().subrows_mut(0, w),
-                Accum::Replace,
-                eb.transpose(),
-                beta.subrows(j0, rows),
-                2.0 * g,
-            );
-            for c in 0..w {
-                dbeta[(j0 + c, 0)] += tb[(c, 0)];
-            }
+        let geo = Geometry::new(*cov, *il2_a, *il2_b)?;
+        let c = (self.log_sf2 - 0.5 * geo.logdet).exp();
+        let prep = Prep::new(*a, *k_a, Some((*b, *k_b)), geo.m.as_ref());
+        let go = grad_output[(0, 0)];
+        let inner = general_backward(&prep, *a, *b, &col_vec(*beta_a), &col_vec(*beta_b), go * c);
+        let (dcov, dp) = geo.chain(&inner.dms, -0.5 * go * output[(0, 0)]);
+        if let Some(x) = grads[0].as_mut() {
+            add_mat(x, &inner.da);
         }
-        let q = col_vec(acc.as_ref().subcols(0, 1));
-        let mut x = acc.as_ref().subcols(1, e).to_owned();
-        rows_combine(&mut x, &vec![1.0; n], &q, *a);
-        if let Some(ga) = grads[0].as_mut() {
-            add_times(ga, &x, &prep.ms);
+        if let Some(x) = grads[1].as_mut() {
+            add_mat(x, &inner.db);
         }
-        if let Some(gk) = grads[1].as_mut() {
-            for i in 0..n {
-                gk[(i, 0)] += q[i];
-            }
+        if let Some(x) = grads[2].as_mut() {
+            add_col(x, &inner.dka, 1.0);
         }
-        if let Some(gm) = grads[2].as_mut() {
-            let mut dms = Mat::<f64>::zeros(e, e);
-            gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
-            add_sym(gm, &dms);
+        if let Some(x) = grads[3].as_mut() {
+            add_col(x, &inner.dkb, 1.0);
         }
-        if let Some(gb) = grads[3].as_mut() {
-            for i in 0..n {
-                gb[(i, 0)] += dbeta[(i, 0)];
-            }
+        if let Some(x) = grads[4].as_mut() {
+            add_mat(x, &dcov);
+        }
+        if let Some(x) = grads[5].as_mut() {
+            add_row(x, &dp, 1.0);
+        }
+        if let Some(x) = grads[6].as_mut() {
+            add_row(x, &dp, 1.0);
+        }
+        if let Some(x) = grads[7].as_mut() {
+            add_col(x, &inner.dbeta_a, 1.0);
+        }
+        if let Some(x) = grads[8].as_mut() {
+            add_col(x, &inner.dbeta_b, 1.0);
         }
         Ok(())
     }
 }
 
-/// The symmetric form (module docs) as one node: `a` is `n x E`, `k` and
-/// `beta` are `n x 1`, `m` is `E x E`, and `ky_inv` (if any) a symmetric
-/// `n x n` constant whose entries are subtracted from the weights.
+/// `S_ab` before centring for an output pair `a != b` as one node (module
+/// docs): `c_ab beta_a^T Q beta_b / (sf2_a sf2_b)`-scaled, i.e.
+/// `exp(log_sf2 - 1/2 log|R|) sum_ij beta_ai beta_bj exp(l_ij)`, with
+/// `a`, `b` (`n_a x E`, `n_b x E`, rows `Lambda^-1 nu`), `k_a`, `k_b`, `beta_a`,
+/// `beta_b` columns, `cov` the input covariance `Sigma`, `il2_a`, `il2_b`
+/// the `1 x E` rows `1 / l^2`, and `log_sf2 = log sf2_a + log sf2_b`.
+pub(crate) fn pair_sum(
+    tape: &mut Tape,
+    a: Var,
+    b: Var,
+    k_a: Var,
+    k_b: Var,
+    cov: Var,
+    il2_a: Var,
+    il2_b: Var,
+    beta_a: Var,
+    beta_b: Var,
+    log_sf2: f64,
+) -> Result<Var> {
+    let (na, e) = tape.shape(a)?;
+    let nb = tape.shape(b)?.0;
+    check(tape, b, "pair kernel: second scaled input", (nb, e))?;
+    check(tape, k_a, "pair kernel: first log-kernel column", (na, 1))?;
+    check(tape, k_b, "pair kernel: second log-kernel column", (nb, 1))?;
+    check(tape, cov, "pair kernel: input covariance", (e, e))?;
+    check(tape, il2_a, "pair kernel: first inverse squared lengthscales", (1, e))?;
+    check(tape, il2_b, "pair kernel: second inverse squared lengthscales", (1, e))?;
+    check(tape, beta_a, "pair kernel: first weights", (na, 1))?;
+    check(tape, beta_b, "pair kernel: second weights", (nb, 1))?;
+    let geo = Geometry::new(tape.value(cov)?, tape.value(il2_a)?, tape.value(il2_b)?)?;
+    let prep = Prep::new(
+        tape.value(a)?,
+        tape.value(k_a)?,
+        Some((tape.value(b)?, tape.value(k_b)?)),
+        geo.m.as_ref(),
+    );
+    let s = forward_pair(&prep, tape.value(beta_a)?, &col_vec(tape.value(beta_b)?));
+    let c = (log_sf2 - 0.5 * geo.logdet).exp();
+    let out = Mat::from_fn(1, 1, |_, _| c * s);
+    Ok(tape.custom(
+        &[a, b, k_a, k_b, cov, il2_a, il2_b, beta_a, beta_b],
+        out,
+        Box::new(PairOp { log_sf2 }),
+    )?)
+}
+
+/// The diagonal pair `a = b`: `exp(log_sf2 - 1/2 log|R|) s_sym` with the
+/// symmetric sum of the module docs (`P = 2 Lambda_a^-1`).
+struct PairSymOp {
+    log_sf2: f64,
+    ky_inv: Option<Arc<Mat<f64>>>,
+}
+
+impl CustomOp for PairSymOp {
+    fn name(&self) -> &'static str {
+        "mm_pair_sym"
+    }
+
+    fn backward(
+        &self,
+        inputs: &[MatRef<'_, f64>],
+        output: MatRef<'_, f64>,
+        grad_output: MatRef<'_, f64>,
+        grads: &mut [Option<MatMut<'_, f64>>],
+    ) -> ad_core::Result<()> {
+        let [a, k, cov, il2, beta] = inputs else {
+            unreachable!("mm_pair_sym has five inputs")
+        };
+        let geo = Geometry::new(*cov, *il2, *il2)?;
+        let c = (self.log_sf2 - 0.5 * geo.logdet).exp();
+        let prep = Prep::new(*a, *k, None, geo.m.as_ref());
+        let go = grad_output[(0, 0)];
+        let inner = sym_backward(&prep, *a, *beta, self.ky_inv.as_deref(), go * c);
+        let (dcov, dp) = geo.chain(&inner.dms, -0.5 * go * output[(0, 0)]);
+        if let Some(x) = grads[0].as_mut() {
+            add_mat(x, &inner.da);
+        }
+        if let Some(x) = grads[1].as_mut() {
+            add_col(x, &inner.dk, 1.0);
+        }
+        if let Some(x) = grads[2].as_mut() {
+            add_mat(x, &dcov);
+        }
+        if let Some(x) = grads[3].as_mut() {
+            // P = 2 / l^2.
+            add_row(x, &dp, 2.0);
+        }
+        if let Some(x) = grads[4].as_mut() {
+            add_col(x, &inner.dbeta, 1.0);
+        }
+        Ok(())
+    }
+}
+
+/// The diagonal pair as one node: `a` (`n x E`), `k`, `beta` (`n x 1`),
+/// `cov` (`E x E`), `il2` (`1 x E`), `log_sf2 = 2 log sf2_a`, and `ky_inv` (if
+/// any) a symmetric `n x n` constant whose entries are subtracted from the
+/// weights (the variance term).
 pub(crate) fn pair_sum_sym(
     tape: &mut Tape,
     a: Var,
     k: Var,
-    m: Var,
+    cov: Var,
+    il2: Var,
     beta: Var,
+    log_sf2: f64,
     ky_inv: Option<Arc<Mat<f64>>>,
 ) -> Result<Var> {
     let (n, e) = tape.shape(a)?;
     check(tape, k, "pair kernel: log-kernel column", (n, 1))?;
-    check(tape, m, "pair kernel: R^-1 Sigma", (e, e))?;
+    check(tape, cov, "pair kernel: input covariance", (e, e))?;
+    check(tape, il2, "pair kernel: inverse squared lengthscales", (1, e))?;
     check(tape, beta, "pair kernel: weights", (n, 1))?;
     if let Some(kinv) = &ky_inv
         && (kinv.nrows(), kinv.ncols()) != (n, n)
@@ -766,44 +932,18 @@ pub(crate) fn pair_sum_sym(
             (kinv.nrows(), kinv.ncols()),
         ));
     }
-    let prep = Prep::new(tape.value(a)?, tape.value(k)?, None, tape.value(m)?);
+    let geo = Geometry::new(tape.value(cov)?, tape.value(il2)?, tape.value(il2)?)?;
+    let prep = Prep::new(tape.value(a)?, tape.value(k)?, None, geo.m.as_ref());
     let s = forward_sym(&prep, &col_vec(tape.value(beta)?), ky_inv.as_deref());
-    let out = Mat::from_fn(1, 1, |_, _| s);
-    Ok(tape.custom(&[a, k, m, beta], out, Box::new(PairSymOp { ky_inv }))?)
+    let c = (log_sf2 - 0.5 * geo.logdet).exp();
+    let out = Mat::from_fn(1, 1, |_, _| c * s);
+    Ok(tape.custom(&[a, k, cov, il2, beta], out, Box::new(PairSymOp { log_sf2, ky_inv }))?)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The direct O(n^2 E) formula.
-    fn naive(
-        a: &Mat<f64>,
-        b: &Mat<f64>,
-        ka: &Mat<f64>,
-        kb: &Mat<f64>,
-        m: &Mat<f64>,
-        wa: &Mat<f64>,
-        wb: &Mat<f64>,
-        kinv: Option<&Mat<f64>>,
-    ) -> f64 {
-        let ms = sym_part(m.as_ref());
-        let mut s = 0.0;
-        for i in 0..a.nrows() {
-            for j in 0..b.nrows() {
-                let z: Vec<f64> = (0..a.ncols()).map(|c| a[(i, c)] + b[(j, c)]).collect();
-                let mut quad = 0.0;
-                for p in 0..z.len() {
-                    for q in 0..z.len() {
-                        quad += z[p] * ms[(p, q)] * z[q];
-                    }
-                }
-                let w = wa[(i, 0)] * wb[(j, 0)] - kinv.map_or(0.0, |k| k[(i, j)]);
-                s += w * (ka[(i, 0)] + kb[(j, 0)] + 0.5 * quad).exp();
-            }
-        }
-        s
-    }
+    use ad_core::testing::{CheckOptions, check_vjp};
 
     fn mat(rows: usize, cols: usize, seed: u64, scale: f64) -> Mat<f64> {
         let mut s = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
@@ -815,43 +955,99 @@ mod tests {
         })
     }
 
+    /// A covariance `B B^T / e + 0.05 I` and positive rows `1 / l^2` in [0.2, 1].
+    fn geometry_inputs(e: usize, seed: u64) -> (Mat<f64>, Mat<f64>, Mat<f64>) {
+        let b = mat(e, e, seed, 1.0);
+        let cov = Mat::from_fn(e, e, |i, j| {
+            (0..e).map(|k| b[(i, k)] * b[(j, k)]).sum::<f64>() / e as f64 + if i == j { 0.05 } else { 0.0 }
+        });
+        let la = mat(1, e, seed + 1, 0.4);
+        let lb = mat(1, e, seed + 2, 0.4);
+        let pos = |m: Mat<f64>| Mat::from_fn(1, e, |_, k| 0.6 + m[(0, k)]);
+        (cov, pos(la), pos(lb))
+    }
+
+    /// The direct formula: `M = (I + Sigma P)^-1 Sigma` by a general solve,
+    /// `c = exp(log_sf2) / sqrt(det(I + Sigma P))`, and the double sum.
+    #[allow(clippy::too_many_arguments)]
+    fn naive(
+        a: &Mat<f64>,
+        b: &Mat<f64>,
+        ka: &Mat<f64>,
+        kb: &Mat<f64>,
+        cov: &Mat<f64>,
+        la: &Mat<f64>,
+        lb: &Mat<f64>,
+        wa: &Mat<f64>,
+        wb: &Mat<f64>,
+        kinv: Option<&Mat<f64>>,
+        log_sf2: f64,
+    ) -> f64 {
+        let e = cov.nrows();
+        let r = Mat::from_fn(
+            e,
+            e,
+            |i, j| if i == j { 1.0 } else { 0.0 } + cov[(i, j)] * (la[(0, j)] + lb[(0, j)]),
+        );
+        let lu = r.partial_piv_lu();
+        let m = faer::linalg::solvers::Solve::solve(&lu, cov.as_ref());
+        let det = ad_core::linalg::SmallLu::new(r.as_ref()).det();
+        let mut s = 0.0;
+        for i in 0..a.nrows() {
+            for j in 0..b.nrows() {
+                let z: Vec<f64> = (0..e).map(|c| a[(i, c)] + b[(j, c)]).collect();
+                let mut quad = 0.0;
+                for p in 0..e {
+                    for q in 0..e {
+                        quad += z[p] * m[(p, q)] * z[q];
+                    }
+                }
+                let w = wa[(i, 0)] * wb[(j, 0)] - kinv.map_or(0.0, |k| k[(i, j)]);
+                s += w * (ka[(i, 0)] + kb[(j, 0)] + 0.5 * quad).exp();
+            }
+        }
+        log_sf2.exp() / det.sqrt() * s
+    }
+
     #[test]
     fn forward_matches_the_direct_sum() {
-        // Small, and larger than a block of columns (several blocks, a short last one).
+        // Small, larger than a block of columns (several blocks, a short last
+        // one), and an input dimension on the dense-product path.
         for (na, nb, e) in [(7, 5, 3), (150, 133, 2), (70, 90, 11)] {
-            forward_case(na, nb, e);
+            let (a, b) = (mat(na, e, 1, 1.0), mat(nb, e, 2, 1.0));
+            let (ka, kb) = (mat(na, 1, 3, 1.0), mat(nb, 1, 4, 1.0));
+            let (cov, la, lb) = geometry_inputs(e, 5);
+            let (wa, wb) = (mat(na, 1, 6, 1.0), mat(nb, 1, 7, 1.0));
+            let mut tape = Tape::new();
+            let v: Vec<Var> = [&a, &b, &ka, &kb, &cov, &la, &lb, &wa, &wb]
+                .iter()
+                .map(|x| tape.constant((*x).clone()))
+                .collect();
+            let s = pair_sum(&mut tape, v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], -0.3).unwrap();
+            let want = naive(&a, &b, &ka, &kb, &cov, &la, &lb, &wa, &wb, None, -0.3);
+            let got = tape.scalar_value(s).unwrap();
+            assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "{got} vs {want}");
+
+            let kin = {
+                let r = mat(na, na, 8, 1.0 / na as f64);
+                Mat::from_fn(na, na, |i, j| r[(i, j)] + r[(j, i)])
+            };
+            let s = pair_sum_sym(
+                &mut tape,
+                v[0],
+                v[2],
+                v[4],
+                v[5],
+                v[7],
+                0.2,
+                Some(Arc::new(kin.clone())),
+            )
+            .unwrap();
+            let want = naive(&a, &a, &ka, &ka, &cov, &la, &la, &wa, &wa, Some(&kin), 0.2);
+            let got = tape.scalar_value(s).unwrap();
+            assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "{got} vs {want}");
         }
     }
-
-    fn forward_case(na: usize, nb: usize, e: usize) {
-        let (a, b) = (mat(na, e, 1, 1.0), mat(nb, e, 2, 1.0));
-        let (ka, kb) = (mat(na, 1, 3, 1.0), mat(nb, 1, 4, 1.0));
-        let m = mat(e, e, 5, 0.5);
-        let (wa, wb) = (mat(na, 1, 6, 1.0), mat(nb, 1, 7, 1.0));
-        let mut tape = Tape::new();
-        let vars: Vec<Var> = [&a, &b, &ka, &kb, &m, &wa, &wb]
-            .iter()
-            .map(|x| tape.constant((*x).clone()))
-            .collect();
-        let s = pair_sum(&mut tape, vars[0], vars[1], vars[2], vars[3], vars[4], vars[5], vars[6]).unwrap();
-        let want = naive(&a, &b, &ka, &kb, &m, &wa, &wb, None);
-        assert!((tape.scalar_value(s).unwrap() - want).abs() <= 1e-13 * want.abs().max(1.0));
-
-        let kin = {
-            let r = mat(na, na, 8, 1.0 / na as f64);
-            Mat::from_fn(na, na, |i, j| r[(i, j)] + r[(j, i)])
-        };
-        let ms = sym_part(m.as_ref());
-        let av = tape.constant(a.clone());
-        let kav = tape.constant(ka.clone());
-        let mv = tape.constant(ms.clone());
-        let wav = tape.constant(wa.clone());
-        let s = pair_sum_sym(&mut tape, av, kav, mv, wav, Some(Arc::new(kin.clone()))).unwrap();
-        let want = naive(&a, &a, &ka, &ka, &ms, &wa, &wa, Some(&kin));
-        assert!((tape.scalar_value(s).unwrap() - want).abs() <= 1e-13 * want.abs().max(1.0));
-    }
-
-    use ad_core::testing::{CheckOptions, check_vjp};
 
     fn ad<T>(r: Result<T>) -> ad_core::Result<T> {
         r.map_err(|e| match e {
@@ -860,13 +1056,22 @@ mod tests {
         })
     }
 
-    fn inputs(na: usize, nb: usize, e: usize, seed: u64) -> Vec<Mat<f64>> {
+    fn sym(t: &mut Tape, c: Var) -> ad_core::Result<Var> {
+        let ct = t.transpose(c)?;
+        let s = t.add(c, ct)?;
+        t.scale(s, 0.5)
+    }
+
+    fn general_inputs(na: usize, nb: usize, e: usize, seed: u64) -> Vec<Mat<f64>> {
+        let (cov, la, lb) = geometry_inputs(e, seed + 4);
         vec![
             mat(na, e, seed, 0.8),
             mat(nb, e, seed + 1, 0.8),
             mat(na, 1, seed + 2, 1.0),
             mat(nb, 1, seed + 3, 1.0),
-            mat(e, e, seed + 4, 0.4),
+            cov,
+            la,
+            lb,
             mat(na, 1, seed + 5, 1.0),
             mat(nb, 1, seed + 6, 1.0),
         ]
@@ -880,11 +1085,15 @@ mod tests {
             (30, (5, 7, 1)),
             (40, (13, 3, 5)),
             (45, (70, 150, 2)),
+            (47, (20, 30, 10)),
         ] {
-            let x = inputs(na, nb, e, seed);
+            let x = general_inputs(na, nb, e, seed);
             for s in 0..3 {
                 let r = check_vjp(
-                    |t, v| ad(pair_sum(t, v[0], v[1], v[2], v[3], v[4], v[5], v[6])),
+                    |t, v| {
+                        let cov = sym(t, v[4])?;
+                        ad(pair_sum(t, v[0], v[1], v[2], v[3], cov, v[5], v[6], v[7], v[8], 0.4))
+                    },
                     &x,
                     CheckOptions {
                         seed: s,
@@ -892,28 +1101,30 @@ mod tests {
                     },
                 )
                 .unwrap();
-                assert!(r.rel_error < 1e-8, "seed {seed}/{s}: {r:?}");
+                assert!(r.rel_error < 1e-7, "seed {seed}/{s}: {r:?}");
             }
         }
     }
 
     #[test]
-    fn general_pair_accumulates_a_variable_used_twice() {
-        // A_a = A_b, k_a = k_b, beta_a = beta_b as the same variables.
-        let x = inputs(6, 6, 3, 50);
-        let pick = [x[0].clone(), x[2].clone(), x[4].clone(), x[5].clone()];
+    fn general_pair_accumulates_variables_used_twice_and_equals_the_symmetric_form() {
+        // A_a = A_b, k_a = k_b, the rows 1 / l^2 and beta_a = beta_b as the same variables.
+        let x = general_inputs(6, 6, 3, 50);
+        let pick = [x[0].clone(), x[2].clone(), x[4].clone(), x[5].clone(), x[7].clone()];
         let r = check_vjp(
-            |t, v| ad(pair_sum(t, v[0], v[0], v[1], v[1], v[2], v[3], v[3])),
+            |t, v| {
+                let cov = sym(t, v[2])?;
+                ad(pair_sum(t, v[0], v[0], v[1], v[1], cov, v[3], v[3], v[4], v[4], 0.1))
+            },
             &pick,
             CheckOptions::default(),
         )
         .unwrap();
-        assert!(r.rel_error < 1e-8, "{r:?}");
-        // And it equals the symmetric form on the same inputs.
+        assert!(r.rel_error < 1e-7, "{r:?}");
         let mut tape = Tape::new();
         let v: Vec<Var> = pick.iter().map(|m| tape.constant(m.clone())).collect();
-        let g = pair_sum(&mut tape, v[0], v[0], v[1], v[1], v[2], v[3], v[3]).unwrap();
-        let s = pair_sum_sym(&mut tape, v[0], v[1], v[2], v[3], None).unwrap();
+        let g = pair_sum(&mut tape, v[0], v[0], v[1], v[1], v[2], v[3], v[3], v[4], v[4], 0.1).unwrap();
+        let s = pair_sum_sym(&mut tape, v[0], v[1], v[2], v[3], v[4], 0.1, None).unwrap();
         let (g, s) = (tape.scalar_value(g).unwrap(), tape.scalar_value(s).unwrap());
         assert!((g - s).abs() <= 1e-13 * g.abs().max(1.0), "{g} vs {s}");
     }
@@ -928,8 +1139,8 @@ mod tests {
             (95, (140, 3)),
             (97, (30, 9)),
         ] {
-            let x = inputs(n, n, e, seed);
-            let pick = vec![x[0].clone(), x[2].clone(), x[4].clone(), x[5].clone()];
+            let x = general_inputs(n, n, e, seed);
+            let pick = vec![x[0].clone(), x[2].clone(), x[4].clone(), x[5].clone(), x[7].clone()];
             let kinv = {
                 let r = mat(n, n, seed + 9, 0.3);
                 Arc::new(Mat::from_fn(n, n, |i, j| r[(i, j)] + r[(j, i)]))
@@ -937,7 +1148,10 @@ mod tests {
             for kinv in [None, Some(kinv)] {
                 for s in 0..3 {
                     let r = check_vjp(
-                        |t, v| ad(pair_sum_sym(t, v[0], v[1], v[2], v[3], kinv.clone())),
+                        |t, v| {
+                            let cov = sym(t, v[2])?;
+                            ad(pair_sum_sym(t, v[0], v[1], cov, v[3], v[4], -0.2, kinv.clone()))
+                        },
                         &pick,
                         CheckOptions {
                             seed: s,
@@ -945,7 +1159,7 @@ mod tests {
                         },
                     )
                     .unwrap();
-                    assert!(r.rel_error < 1e-8, "seed {seed}/{s}: {r:?}");
+                    assert!(r.rel_error < 1e-7, "seed {seed}/{s}: {r:?}");
                 }
             }
         }
@@ -954,14 +1168,17 @@ mod tests {
     #[test]
     fn symmetric_pair_accumulates_a_variable_used_twice() {
         // The weights are also the log-kernel column.
-        let x = inputs(6, 6, 2, 100);
-        let pick = [x[0].clone(), x[4].clone(), x[5].clone()];
+        let x = general_inputs(6, 6, 2, 100);
+        let pick = [x[0].clone(), x[4].clone(), x[5].clone(), x[7].clone()];
         let r = check_vjp(
-            |t, v| ad(pair_sum_sym(t, v[0], v[2], v[1], v[2], None)),
+            |t, v| {
+                let cov = sym(t, v[1])?;
+                ad(pair_sum_sym(t, v[0], v[3], cov, v[2], v[3], 0.0, None))
+            },
             &pick,
             CheckOptions::default(),
         )
         .unwrap();
-        assert!(r.rel_error < 1e-8, "{r:?}");
+        assert!(r.rel_error < 1e-7, "{r:?}");
     }
 }

@@ -251,4 +251,32 @@ proptest! {
         println!("trig (I {k}): largest |z| = {z:.2}");
         prop_assert!(z < Z_MAX, "largest z-score {z}");
     }
+
+    /// The augmented state of a step: `[x, sin th, cos th]` with the angle
+    /// one of the state dimensions; the cross-covariance of the whole state
+    /// with the pair (`Joint::append`, `cov(x, y) = S[:, angle] C`) is exact.
+    #[test]
+    fn trig_augmented_joint_is_exact(seed in any::<u64>(), angle in 0usize..3) {
+        let mut r = rng(seed);
+        let d = 3;
+        let mu = Mat::from_fn(1, d, |_, _| uniform(&mut r, -2.0, 2.0));
+        let scale = uniform(&mut r, 0.05, 1.5);
+        let sigma = random_cov(&mut r, d, scale, 0.01);
+        let mut tape = Tape::new();
+        let b = ut::Belief::constant(&mut tape, mu.as_ref(), sigma.as_ref()).unwrap();
+        let joint = mm::Joint::new(&tape, &b).unwrap();
+        let (ma, sa) = joint.marginal(&mut tape, &[angle]).unwrap();
+        let trig = trig_moments(&mut tape, ma, sa).unwrap();
+        let aug = joint.append(&mut tape, &[angle], &trig).unwrap();
+        let full_m = tape.value(aug.mean).unwrap().to_owned();
+        let full_s = tape.value(aug.cov).unwrap().to_owned();
+        let mean = full_m.subcols(d, 2).to_owned();
+        let cov = full_s.submatrix(d, d, 2, 2).to_owned();
+        let cross = full_s.submatrix(0, d, d, 2).to_owned();
+        let x = mvn_samples(&mut r, mu.as_ref(), sigma.as_ref(), SAMPLES);
+        let t = Mat::from_fn(SAMPLES, 2, |s, q| if q == 0 { x[(s, angle)].sin() } else { x[(s, angle)].cos() });
+        let z = z_scores(&x, mu.as_ref(), &t, None, mean.as_ref(), cov.as_ref(), cross.as_ref());
+        println!("trig-augmented joint (angle {angle}): largest |z| = {z:.2}");
+        prop_assert!(z < Z_MAX, "largest z-score {z}");
+    }
 }
