@@ -232,13 +232,44 @@ impl Default for SeGpModelConfig {
     }
 }
 
-/// How beliefs are propagated (`kind = "ut"`).
+/// How beliefs are propagated (`kind = "ut" | "moment_matching"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum PropagationConfig {
     /// The unscented transform (SPEC 4.1); `step.scheme` picks two-stage
     /// (default), single-stage, or the thesis's uncorrected Algorithm 3.
     Ut(UtPropagationConfig),
+    /// PILCO's exact moment matching (SPEC 6, crate `mm`): needs the SE-GP
+    /// model and an RBF or linear policy with sine squashing or none.
+    MomentMatching(MmPropagationConfig),
+}
+
+/// Settings of moment-matching propagation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MmPropagationConfig {
+    /// Relative tolerance of the check that the joint state-action
+    /// covariance is positive semi-definite (default `1e-9`).
+    pub psd_tolerance: f64,
+    /// The documented minimal repair of a predicted state covariance that
+    /// rounding made slightly indefinite: when its smallest eigenvalue is
+    /// below `-planning.rollout.psd_tolerance * largest` but not below
+    /// `-repair_tolerance * largest`, the constant `(-smallest +
+    /// psd_tolerance * largest) I` is added (no gradient flows through the
+    /// shift) and the repair is counted in the plan report; below that it
+    /// is an error naming the step. Default `1e-2`; 0 turns repairs off.
+    /// (Moment matching's variance `sf2 - tr(Ky^-1 Q)` cancels: with `Ky`'s
+    /// condition number at 1e6 a 1e-4 variance keeps about four digits.)
+    pub repair_tolerance: f64,
+}
+
+impl Default for MmPropagationConfig {
+    fn default() -> Self {
+        Self {
+            psd_tolerance: 1e-9,
+            repair_tolerance: 1e-2,
+        }
+    }
 }
 
 impl Default for PropagationConfig {
@@ -451,6 +482,21 @@ impl RunConfig {
                     .validate("feature")
                     .map_err(|e| PilcoError::value("propagation.feature_ut", e.to_string()))?;
             }
+            PropagationConfig::MomentMatching(m) => {
+                if !(m.psd_tolerance >= 0.0 && m.psd_tolerance.is_finite()) {
+                    return Err(PilcoError::value(
+                        "propagation.psd_tolerance",
+                        "must be finite and non-negative",
+                    ));
+                }
+                if !(0.0..1.0).contains(&m.repair_tolerance) {
+                    return Err(PilcoError::value(
+                        "propagation.repair_tolerance",
+                        "must be in [0, 1) (0: no repairs)",
+                    ));
+                }
+                self.check_moment_matching_pairing()?;
+            }
         }
         self.policy
             .validate()
@@ -467,6 +513,52 @@ impl RunConfig {
                     "acts on {} dimensions; the state has {d} (and {feature_dim} with the angle features)",
                     reward_dim(&reward).map_or("an unknown number of".to_string(), |k| k.to_string())
                 ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl RunConfig {
+    /// Moment matching has closed forms only for an SE-kernel GP, an RBF or
+    /// linear policy, and sine squashing (SPEC 6): any other pairing is a
+    /// config error saying what to change.
+    fn check_moment_matching_pairing(&self) -> Result<()> {
+        const WHY: &str = "propagation.kind = \"moment_matching\"";
+        match &self.model {
+            ModelConfig::SeGp(m) if m.gp.kernel == gp::KernelKind::SquaredExponential => {}
+            ModelConfig::SeGp(m) => {
+                return Err(PilcoError::value(
+                    "model.gp.kernel",
+                    format!(
+                        "is {:?}; {WHY} has closed forms only for the SE kernel (use \"se\", or propagation.kind = \"ut\")",
+                        m.gp.kernel
+                    ),
+                ));
+            }
+            ModelConfig::Dkl(_) => {
+                return Err(PilcoError::value(
+                    "model.kind",
+                    format!(
+                        "is \"dkl\"; {WHY} needs model.kind = \"se_gp\" (a deep kernel has no closed-form moments: use propagation.kind = \"ut\")"
+                    ),
+                ));
+            }
+        }
+        let squash = match &self.policy {
+            policies::PolicyConfig::Rbf(r) => r.squash,
+            policies::PolicyConfig::Linear(l) => l.squash,
+            policies::PolicyConfig::Mlp(_) => {
+                return Err(PilcoError::value(
+                    "policy.kind",
+                    format!("is \"mlp\"; {WHY} needs the \"rbf\" or the \"linear\" policy"),
+                ));
+            }
+        };
+        if squash == policies::Squash::Tanh {
+            return Err(PilcoError::value(
+                "policy.squash",
+                format!("is \"tanh\"; {WHY} needs \"sin\" (PILCO's gSin) or \"none\""),
             ));
         }
         Ok(())
@@ -508,6 +600,23 @@ mod tests {
         assert!(msg.contains("bogus") && msg.contains("x.toml"), "{msg}");
         let err = RunConfig::from_toml("[planning]\nhorizonn = 3\n", "x.toml").unwrap_err();
         assert!(err.to_string().contains("horizonn"), "{err}");
+    }
+
+    #[test]
+    fn moment_matching_pairings_are_checked() {
+        let mm = "[propagation]\nkind = \"moment_matching\"\n";
+        // The default model is the deep kernel: not allowed.
+        let err = RunConfig::from_toml(mm, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("model.kind") && err.contains("se_gp"), "{err}");
+        let se = format!("{mm}[model]\nkind = \"se_gp\"\n");
+        // The default policy squashes with tanh: not allowed.
+        let err = RunConfig::from_toml(&se, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("policy.squash") && err.contains("sin"), "{err}");
+        let ok = format!("{se}[policy]\nkind = \"rbf\"\nsquash = \"sin\"\n");
+        RunConfig::from_toml(&ok, "x.toml").unwrap();
+        let mlp = format!("{se}[policy]\nkind = \"mlp\"\n");
+        let err = RunConfig::from_toml(&mlp, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("policy.kind"), "{err}");
     }
 
     #[test]

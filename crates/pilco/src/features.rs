@@ -39,6 +39,23 @@ impl Features {
         self.others.len() + 2 * self.angles.len()
     }
 
+    /// The angle indices.
+    pub fn angles(&self) -> &[usize] {
+        &self.angles
+    }
+
+    /// The factor of each state coordinate in the scaled state `x' = c * x`
+    /// (`1 / scale` for the non-angle coordinates, 1 for the angles): in `x'`
+    /// the features are `[x'_others, sin, cos]` without any scaling, which is
+    /// how moment matching (crate `mm`) presents a state.
+    pub fn state_scaling(&self) -> Vec<f64> {
+        let mut c = vec![1.0; self.state_dim];
+        for (&i, &s) in self.others.iter().zip(&self.inv_scale) {
+            c[i] = s;
+        }
+        c
+    }
+
     /// Whether the map is the identity.
     pub fn is_identity(&self) -> bool {
         self.angles.is_empty() && self.inv_scale.iter().all(|&s| s == 1.0)

@@ -222,7 +222,7 @@ impl Learner {
         let seed = self.config.seed;
         let mut model_seconds = 0.0;
         let mut policy_seconds = 0.0;
-        let (trial, predicted, random) = if k == 0 {
+        let (trial, predicted, repairs, random) = if k == 0 {
             observer(Event::Stage {
                 iteration: 0,
                 stage: Stage::Interaction,
@@ -239,7 +239,7 @@ impl Learner {
                 last = Some(t);
             }
             let trial = last.ok_or_else(|| PilcoError::value("task.initial_rollouts", "must be at least 1"))?;
-            (trial, None, true)
+            (trial, None, 0, true)
         } else {
             observer(Event::Stage {
                 iteration: k,
@@ -272,7 +272,7 @@ impl Learner {
                 )
                 .map_err(|e| PilcoError::at(k, Stage::Interaction, e))?;
             self.trials.push(trial.clone());
-            (trial, Some(report.predicted_return), false)
+            (trial, Some(report.predicted_return), report.repairs, false)
         };
         let steps: usize = self.trials.iter().map(|t| t.len()).sum();
         let metrics = IterationMetrics {
@@ -288,6 +288,7 @@ impl Learner {
             model_seconds,
             policy_seconds,
             seconds: start.elapsed().as_secs_f64(),
+            covariance_repairs: repairs,
         };
         self.metrics.push(metrics);
         self.next_iteration = k + 1;
@@ -312,13 +313,13 @@ impl Learner {
 
     /// The planner for a model.
     pub fn planner<'a>(&'a self, model: &'a DynamicsModel) -> Planner<'a> {
-        Planner {
-            planning: &self.config.planning,
-            propagation: &self.config.propagation,
-            features: &self.features,
-            reward: &self.reward,
+        Planner::new(
+            &self.config.planning,
+            &self.config.propagation,
+            &self.features,
+            &self.reward,
             model,
-        }
+        )
     }
 
     /// The predicted trajectory of the current policy under `model`.

@@ -28,7 +28,8 @@
 //! ```
 //!
 //! Dependencies:
-//! - `ad-core`, `gp`, `dkl`, `ut`, `policies`, `envs`: the parts being tied together.
+//! - `ad-core`, `gp`, `dkl`, `ut`, `mm`, `policies`, `envs`: the parts being tied together
+//!   (`ut` and `mm` are the two propagators a config chooses between).
 //! - `faer`: the matrices they exchange.
 //! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
 //! - `thiserror`: the [`PilcoError`] type.
@@ -46,8 +47,8 @@ mod run_dir;
 mod success;
 
 pub use config::{
-    DklModelConfig, FeatureConfig, ModelConfig, OptimiserConfig, PlanningConfig, PropagationConfig, RunConfig,
-    SeGpModelConfig, SuccessConfig, TaskConfig, UtPropagationConfig,
+    DklModelConfig, FeatureConfig, MmPropagationConfig, ModelConfig, OptimiserConfig, PlanningConfig,
+    PropagationConfig, RunConfig, SeGpModelConfig, SuccessConfig, TaskConfig, UtPropagationConfig,
 };
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;

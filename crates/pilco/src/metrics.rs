@@ -31,16 +31,21 @@ pub struct IterationMetrics {
     pub policy_seconds: f64,
     /// Wall-clock seconds of the whole iteration.
     pub seconds: f64,
+    /// Predicted covariances given moment matching's minimal repair during
+    /// the policy optimisation (`MmPropagationConfig::repair_tolerance`;
+    /// always 0 with the unscented transform).
+    #[serde(default)]
+    pub covariance_repairs: usize,
 }
 
 impl IterationMetrics {
     /// The CSV header matching [`to_csv_row`](Self::to_csv_row).
-    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds";
+    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs";
 
     /// One CSV row.
     pub fn to_csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{}",
             self.iteration,
             self.trials,
             self.random_trials,
@@ -52,7 +57,8 @@ impl IterationMetrics {
             self.success,
             self.model_seconds,
             self.policy_seconds,
-            self.seconds
+            self.seconds,
+            self.covariance_repairs
         )
     }
 
