@@ -1,13 +1,58 @@
 //! Project automation in Rust (the cargo-xtask pattern): `cargo xtask <task>`.
 //!
 //! - `cargo xtask ci`: what `.ci/run` does (format check, clippy with
-//!   warnings as errors, the workspace tests).
+//!   warnings as errors, the workspace tests), then
+//!   `cargo xtask reproduce all --quick` so the experiments cannot rot.
+//! - `cargo xtask reproduce <id> [--quick] [--seeds N] [--out DIR]`: one
+//!   experiment of the thesis (SPEC section 9; module [`experiments`]) or
+//!   `all` of them, writing data, figures and a markdown section under
+//!   `target/experiments/<id>/`; `all` without `--quick` also writes
+//!   `docs/experiments.md`.
 //!
-//! Dependencies: `anyhow` for the error plumbing of a binary.
+//! Dependencies: `anyhow` for the error plumbing of a binary; `clap` for the
+//! command line; `rayon` and `indicatif` to run seeds in parallel behind a
+//! progress bar; `plotters` for the figures and `statrs` for the normal
+//! quantiles of Q-Q plots; `serde`/`serde_json` for the data files;
+//! `rand`/`rand_xoshiro` for the Monte Carlo samples of Table 3-2; `faer` for
+//! matrices; and the workspace's own crates, whose public APIs the
+//! experiments drive.
 
+use std::path::PathBuf;
 use std::process::Command;
 
 use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+
+mod experiments;
+mod output;
+mod plot;
+
+#[derive(Parser)]
+#[command(name = "cargo xtask", about = "Project automation: CI and the thesis experiments")]
+struct Cli {
+    #[command(subcommand)]
+    task: Task,
+}
+
+#[derive(Subcommand)]
+enum Task {
+    /// The checks of `.ci/run`, then `reproduce all --quick`.
+    Ci,
+    /// Runs one experiment of the thesis (or `all`).
+    Reproduce {
+        /// Experiment id (SPEC section 9) or `all`.
+        id: String,
+        /// Reduced sizes (every experiment in a few minutes in total).
+        #[arg(long)]
+        quick: bool,
+        /// Seeds of the learning experiments (default 10, quick 2).
+        #[arg(long)]
+        seeds: Option<usize>,
+        /// Output root (default `target/experiments`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
 
 fn cargo(args: &[&str]) -> Result<()> {
     eprintln!("== cargo {}", args.join(" "));
@@ -21,18 +66,17 @@ fn cargo(args: &[&str]) -> Result<()> {
     Ok(())
 }
 
-/// The checks of `.ci/run`, in the same order.
+/// The checks of `.ci/run`, in the same order, then the quick experiments.
 fn ci() -> Result<()> {
     cargo(&["fmt", "--all", "--", "--check"])?;
     cargo(&["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"])?;
-    cargo(&["test", "--workspace"])
+    cargo(&["test", "--workspace"])?;
+    experiments::reproduce("all", true, None, None)
 }
 
 fn main() -> Result<()> {
-    let task = std::env::args().nth(1);
-    match task.as_deref() {
-        Some("ci") => ci(),
-        Some(other) => bail!("unknown task `{other}`; tasks: ci"),
-        None => bail!("usage: cargo xtask <task>; tasks: ci"),
+    match Cli::parse().task {
+        Task::Ci => ci(),
+        Task::Reproduce { id, quick, seeds, out } => experiments::reproduce(&id, quick, seeds, out),
     }
 }

@@ -1,0 +1,246 @@
+//! Thesis Figure 4-27: training and validation loss of the mountain-car
+//! dynamics model, for the deep kernel with and without stochastic
+//! mini-batching and with and without batch normalisation, and for the
+//! plain SE-GP.
+//!
+//! Data: 5 random 80-step trials of the raw system (400 transitions), 20%
+//! held out for validation (the same split for every model). DKL losses
+//! are `dkl`'s own per-epoch records: the training loss is the batch's
+//! negative log marginal likelihood per point, the validation loss the
+//! negative log predictive density per held-out point (standardised units),
+//! both summed over the two outputs. Mini-batching: batch 64, learning rate
+//! 1e-3 (thesis); full batch: learning rate 1e-2 with batch norm, 1e-3
+//! without (the thesis's exception, whose value it does not give). The
+//! SE-GP is trained full-batch by Adam (learning rate 1e-2); its validation
+//! loss is measured by retraining to each checkpoint. `gp` has no
+//! mini-batch training, so the thesis's "GP with mini-batching" curve is
+//! not reproduced.
+
+use ad_core::optim::AdamConfig;
+use anyhow::{Context, Result};
+use dkl::{DklConfig, MultiDkl};
+use envs::{MountainCar, random_rollout, training_pairs};
+use faer::Mat;
+use gp::{GpConfig, MultiOutputGp, OptimizerConfig, Predictive, StandardizeConfig, VarianceKind};
+
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use super::Ctx;
+use crate::output::{OutDir, Section, figure, table};
+use crate::plot::{Figure, LinePlot, Panel, Series, Style};
+
+fn to_mat(m: &envs::Matrix) -> Mat<f64> {
+    Mat::from_fn(m.rows, m.cols, |i, j| m.data[i * m.cols + j])
+}
+
+/// One curve pair.
+struct Curves {
+    name: String,
+    train: Vec<(f64, f64)>,
+    validation: Vec<(f64, f64)>,
+}
+
+fn dkl_curves(
+    name: &str,
+    x: &Mat<f64>,
+    y: &Mat<f64>,
+    mini_batch: bool,
+    batch_norm: bool,
+    epochs: usize,
+) -> Result<Curves> {
+    let mut c = DklConfig::default();
+    c.network.batch_norm = batch_norm;
+    c.training.full_batch = !mini_batch;
+    c.training.epochs = epochs;
+    c.training.validation_fraction = 0.2;
+    c.training.learning_rate = Some(if mini_batch || !batch_norm { 1e-3 } else { 1e-2 });
+    let mut m = MultiDkl::new(c, x.as_ref(), y.as_ref()).with_context(|| format!("building {name}"))?;
+    let reports = m.fit().with_context(|| format!("training {name}"))?;
+    let n = reports.iter().map(|r| r.epochs.len()).min().unwrap_or(0);
+    let mut train = Vec::with_capacity(n);
+    let mut validation = Vec::with_capacity(n);
+    for e in 0..n {
+        let t: f64 = reports.iter().map(|r| r.epochs[e].train_loss).sum();
+        let v: f64 = reports
+            .iter()
+            .map(|r| r.epochs[e].validation_loss.unwrap_or(f64::NAN))
+            .sum();
+        train.push(((e + 1) as f64, t));
+        validation.push(((e + 1) as f64, v));
+    }
+    Ok(Curves {
+        name: name.into(),
+        train,
+        validation,
+    })
+}
+
+/// The SE-GP's loss after `iters` Adam iterations from the default start:
+/// (training NLML per point, validation NLPD per point), summed over outputs,
+/// in standardised units.
+fn gp_at(xt: &Mat<f64>, yt: &Mat<f64>, xv: &Mat<f64>, yv: &Mat<f64>, iters: usize) -> Result<(f64, f64)> {
+    let mut c = GpConfig {
+        standardize: StandardizeConfig {
+            inputs: true,
+            targets: true,
+        },
+        ..GpConfig::default()
+    };
+    c.training.optimizer = OptimizerConfig::Adam(AdamConfig {
+        learning_rate: 1e-2,
+        max_iters: iters,
+        ..AdamConfig::default()
+    });
+    let mut gp = MultiOutputGp::new(c, xt.as_ref(), yt.as_ref()).context("building the SE-GP")?;
+    let reports = gp.fit().context("training the SE-GP")?;
+    let n = xt.nrows() as f64;
+    let train: f64 = reports.iter().map(|r| r.objective / n).sum();
+    let p = gp
+        .predict(xv.as_ref(), VarianceKind::Noisy)
+        .context("SE-GP validation prediction")?;
+    let mut val = 0.0;
+    for a in 0..yt.ncols() {
+        // Standardise with the training targets' mean and sd.
+        let m = (0..yt.nrows()).map(|i| yt[(i, a)]).sum::<f64>() / n;
+        let s = ((0..yt.nrows()).map(|i| (yt[(i, a)] - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        let mut nlpd = 0.0;
+        for i in 0..yv.nrows() {
+            let v = p.variance[(i, a)] / (s * s);
+            let r = (yv[(i, a)] - p.mean[(i, a)]) / s;
+            nlpd += 0.5 * (std::f64::consts::TAU * v).ln() + 0.5 * r * r / v;
+        }
+        val += nlpd / yv.nrows() as f64;
+    }
+    Ok((train, val))
+}
+
+/// Runs the experiment.
+pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
+    let epochs = if ctx.quick { 60 } else { 1000 };
+    let mut env = MountainCar::new();
+    let trials: Vec<_> = (0..5)
+        .map(|k| random_rollout(&mut env, 80, 500 + k).context("a training trial"))
+        .collect::<Result<_>>()?;
+    let set = training_pairs(&trials).context("training pairs")?;
+    let (x, y) = (to_mat(&set.inputs), to_mat(&set.targets));
+    let scenarios = [
+        ("DKL, mini-batch, batch norm", true, true),
+        ("DKL, mini-batch, no batch norm", true, false),
+        ("DKL, full batch, batch norm", false, true),
+        ("DKL, full batch, no batch norm", false, false),
+    ];
+    let mut curves = Vec::new();
+    for (name, mb, bn) in scenarios {
+        curves.push(dkl_curves(name, &x, &y, mb, bn, epochs)?);
+    }
+    // The SE-GP on a fixed 80/20 split of its own (first 80% of a shuffled order).
+    let n = x.nrows();
+    let mut order: Vec<usize> = (0..n).collect();
+    // A seeded Fisher-Yates shuffle.
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2024);
+    for i in (1..n).rev() {
+        let j = rng.random_range(0..=i);
+        order.swap(i, j);
+    }
+    let nt = n * 4 / 5;
+    let pick = |idx: &[usize], m: &Mat<f64>| Mat::from_fn(idx.len(), m.ncols(), |i, j| m[(idx[i], j)]);
+    let (xt, yt) = (pick(&order[..nt], &x), pick(&order[..nt], &y));
+    let (xv, yv) = (pick(&order[nt..], &x), pick(&order[nt..], &y));
+    let checkpoints: Vec<usize> = if ctx.quick {
+        vec![1, 10, 60]
+    } else {
+        vec![1, 2, 5, 10, 20, 50, 100, 200, 500, 1000]
+    };
+    let mut gp_train = Vec::new();
+    let mut gp_val = Vec::new();
+    for &c in &checkpoints {
+        let (t, v) = gp_at(&xt, &yt, &xv, &yv, c)?;
+        gp_train.push((c as f64, t));
+        gp_val.push((c as f64, v));
+    }
+    curves.push(Curves {
+        name: "SE-GP, full batch (Adam)".into(),
+        train: gp_train,
+        validation: gp_val,
+    });
+    let mut csv = Vec::new();
+    let mut rows = Vec::new();
+    let mut panels = Vec::new();
+    for c in &curves {
+        for (t, v) in c.train.iter().zip(&c.validation) {
+            csv.push(vec![c.name.clone(), t.0.to_string(), t.1.to_string(), v.1.to_string()]);
+        }
+        let last_t = c.train.last().map_or(f64::NAN, |p| p.1);
+        let last_v = c.validation.last().map_or(f64::NAN, |p| p.1);
+        let best_v = c.validation.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+        let best_at = c.validation.iter().find(|p| p.1 == best_v).map_or(f64::NAN, |p| p.0);
+        rows.push(vec![
+            c.name.clone(),
+            format!("{last_t:.3}"),
+            format!("{last_v:.3}"),
+            format!("{best_v:.3} (epoch {best_at:.0})"),
+            if last_v > best_v + 0.1 {
+                "yes: validation loss rises after its minimum"
+            } else {
+                "no"
+            }
+            .into(),
+        ]);
+        panels.push(Panel::Line(LinePlot {
+            title: c.name.clone(),
+            x_label: "epoch (GP: iteration)".into(),
+            y_label: "loss".into(),
+            series: vec![
+                Series::line("train", c.train.clone(), 0),
+                Series::line("validation", c.validation.clone(), 1).with_style(if c.validation.len() < 20 {
+                    Style::LinePoints
+                } else {
+                    Style::Line
+                }),
+            ],
+            ..LinePlot::default()
+        }));
+    }
+    out.csv(
+        "loss_curves.csv",
+        &["model", "epoch", "train_loss", "validation_loss"],
+        &csv,
+    )?;
+    Figure {
+        panels,
+        cols: 3,
+        size: (1200, 700),
+    }
+    .save(&out.path("loss_curves"))?;
+    let mut body = table(
+        &[
+            "model",
+            "final training loss",
+            "final validation loss",
+            "best validation loss",
+            "overfits",
+        ],
+        &rows,
+    );
+    body.push_str(&figure("training and validation loss (Figure 4-27)", "loss_curves.png"));
+    body.push_str(&format!(
+        "The thesis shows these curves without numbers; for the mountain car it reports no \
+         overfitting in any scenario, and on the swimmer (Figure 4-28, not reproduced: see \
+         swimmer-prediction) that mini-batching together with batch norm is needed to prevent it. \
+         The \"overfits\" column above is our test (final validation loss more than 0.1 above its \
+         minimum). Losses are per point and summed over the two outputs; {epochs} epochs of 320 \
+         training points (5 mini-batch steps or 1 full-batch step per epoch). The GP with \
+         mini-batching is not reproduced (the `gp` crate trains on the full data set only); the \
+         GP is trained by maximum likelihood on standardised data, like the DKL.\n"
+    ));
+    Ok(Section {
+        id: "loss-curves".into(),
+        title: "Loss curves of the dynamics models".into(),
+        thesis: "Figure 4-27 (4-28 not done)".into(),
+        body,
+        command: String::new(),
+        seconds: 0.0,
+        figures: vec!["loss_curves.png".into()],
+    })
+}

@@ -1,0 +1,221 @@
+//! Thesis Figures 4-9 and 4-10: the reward on mountain car against the
+//! level `sigma = 0.1 .. 1.0` of uniform noise `U[-sigma, sigma]` added to
+//! the action (Figure 4-9) or to the observation (Figure 4-10), from both
+//! start ranges, for the policies learned from `U[-0.1, 0.1]` (as in the
+//! thesis's section 4-2-1), beside a random-action baseline.
+
+use anyhow::{Context, Result};
+use envs::{StateRange, derive_seed};
+
+use super::Ctx;
+use super::runs::{EVAL_DECISIONS, Method, Noise, Start, base_config, evaluate, par_returns, runs};
+use crate::output::{OutDir, Section, figure, mean_sd, table};
+use crate::plot::{Figure, LinePlot, Panel, Series, Style};
+
+/// The noise levels (0 is the undisturbed reference).
+fn levels(quick: bool) -> Vec<f64> {
+    if quick {
+        vec![0.0, 0.5, 1.0]
+    } else {
+        (0..=10).map(|k| k as f64 / 10.0).collect()
+    }
+}
+
+/// Mean return of random-action episodes from `start` (the baseline).
+fn random_baseline(ctx: &Ctx, start: Start, episodes: usize) -> Result<(f64, f64)> {
+    let config = base_config(&ctx.root, Method::Dkl).map_err(anyhow::Error::msg)?;
+    let mut c = config.env.clone();
+    let (lo, hi) = start.range();
+    c.disturbances.initial_state = Some(StateRange {
+        low: vec![lo, 0.0],
+        high: vec![hi, 0.0],
+    });
+    let mut env = c.build().context("building the baseline environment")?;
+    let rets: Vec<f64> = (0..episodes)
+        .map(|e| {
+            envs::random_rollout(env.as_mut(), EVAL_DECISIONS, derive_seed(4242, e as u64))
+                .map(|t| t.total_reward())
+                .context("random baseline episode")
+        })
+        .collect::<Result<_>>()?;
+    Ok(mean_sd(&rets))
+}
+
+/// Runs the experiment.
+pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
+    let per_seed = if ctx.quick { 2 } else { 20 };
+    let sigmas = levels(ctx.quick);
+    let mut csv = Vec::new();
+    let mut panels = Vec::new();
+    let mut notes = Vec::new();
+    let mut summary = Vec::new();
+    let methods: Vec<(Method, _)> = [Method::Dkl, Method::Pilco]
+        .into_iter()
+        .map(|m| runs(ctx, m, Start::Centre).map(|r| (m, r)))
+        .collect::<Result<_>>()?;
+    for (kind, label) in [("action", "action noise"), ("observation", "observation noise")] {
+        for start in [Start::Centre, Start::Valley] {
+            let mut series = Vec::new();
+            for (method, rs) in &methods {
+                let rs = match rs {
+                    Err(why) => {
+                        notes.push(format!("{}: not run, {why}.", method.name()));
+                        continue;
+                    }
+                    Ok(rs) => rs,
+                };
+                let jobs: Vec<(usize, f64)> = (0..rs.len())
+                    .flat_map(|i| sigmas.iter().map(move |&s| (i, s)))
+                    .collect();
+                let results = par_returns(&jobs, |&(i, s)| {
+                    let noise = if kind == "action" {
+                        Noise {
+                            action: s,
+                            observation: 0.0,
+                        }
+                    } else {
+                        Noise {
+                            action: 0.0,
+                            observation: s,
+                        }
+                    };
+                    let r = &rs[i];
+                    evaluate(&r.config, r.policy(), start, noise, per_seed, r.seed)
+                })?;
+                let mut curve = Vec::new();
+                for &s in &sigmas {
+                    let rets: Vec<f64> = jobs
+                        .iter()
+                        .zip(&results)
+                        .filter(|((_, sj), _)| *sj == s)
+                        .flat_map(|(_, eps)| eps.iter().map(|e| e.ret))
+                        .collect();
+                    let (m, sd) = mean_sd(&rets);
+                    csv.push(vec![
+                        method.name().into(),
+                        kind.into(),
+                        start.label().replace(", ", ";"),
+                        format!("{s:.1}"),
+                        format!("{m:.4}"),
+                        format!("{sd:.4}"),
+                        rets.len().to_string(),
+                    ]);
+                    curve.push((s, m, sd));
+                }
+                summary.push((*method, kind, start, curve.clone()));
+                series.push(
+                    Series::line(
+                        method.name(),
+                        curve.iter().map(|c| (c.0, c.1)).collect(),
+                        method.colour(),
+                    )
+                    .with_style(Style::LinePoints)
+                    .with_band(curve.iter().map(|c| (c.0, c.1 - c.2, c.1 + c.2)).collect()),
+                );
+            }
+            let (bm, _) = random_baseline(ctx, start, if ctx.quick { 5 } else { 50 })?;
+            series.push(Series::line("random actions", vec![(0.0, bm), (1.0, bm)], 7).with_style(Style::Dashed));
+            panels.push(Panel::Line(LinePlot {
+                title: format!("{label}, start {}", start.label()),
+                x_label: "sigma".into(),
+                y_label: "episode reward".into(),
+                series,
+                ..LinePlot::default()
+            }));
+        }
+    }
+    out.csv(
+        "noise.csv",
+        &[
+            "method",
+            "noise",
+            "start",
+            "sigma",
+            "reward_mean",
+            "reward_sd",
+            "episodes",
+        ],
+        &csv,
+    )?;
+    Figure {
+        panels,
+        cols: 2,
+        size: (1000, 700),
+    }
+    .save(&out.path("reward_vs_noise"))?;
+    // The largest sigma up to which each curve stays within 5 of its
+    // undisturbed reward.
+    let mut rows = Vec::new();
+    for (method, kind, start, curve) in &summary {
+        let base = curve[0].1;
+        let robust_to = curve
+            .iter()
+            .take_while(|c| c.1 >= base - 5.0)
+            .last()
+            .map_or(0.0, |c| c.0);
+        let at = |s: f64| curve.iter().find(|c| (c.0 - s).abs() < 1e-9).map_or(f64::NAN, |c| c.1);
+        rows.push(vec![
+            method.name().into(),
+            (*kind).into(),
+            start.label().into(),
+            format!("{base:.1}"),
+            format!("{:.1}", at(0.5)),
+            format!("{:.1}", at(1.0)),
+            format!("{robust_to:.1}"),
+        ]);
+    }
+    notes.sort();
+    notes.dedup();
+    let mut body = table(
+        &[
+            "method",
+            "noise on",
+            "start",
+            "reward at sigma = 0",
+            "at 0.5",
+            "at 1.0",
+            "within 5 of sigma = 0 up to sigma",
+        ],
+        &rows,
+    );
+    body.push_str(&figure("reward against noise level", "reward_vs_noise.png"));
+    for n in &notes {
+        body.push_str(&format!("- {n}\n"));
+    }
+    let thesis_dkl = "the thesis's DKL-PILCO loses reward only for action noise above 0.4 from the valley \
+                      and for observation noise from 0.7 on";
+    let ours: Vec<String> = summary
+        .iter()
+        .filter(|s| s.0 == Method::Dkl)
+        .map(|(_, kind, start, curve)| {
+            let base = curve[0].1;
+            let to = curve
+                .iter()
+                .take_while(|c| c.1 >= base - 5.0)
+                .last()
+                .map_or(0.0, |c| c.0);
+            format!(
+                "{kind} noise from {}: within 5 of the undisturbed reward up to sigma = {to:.1}",
+                start.label()
+            )
+        })
+        .collect();
+    body.push_str(&format!(
+        "\nThe thesis gives these as figures only (no numbers): {thesis_dkl}. Ours (DKL-PILCO): {}. \
+         Setup: {} seeds x {per_seed} full episodes per level; noise is uniform, applied to each \
+         action the policy gives (held for the 5 system steps) or to each observation the policy \
+         sees (both coordinates, so sigma = 1 swamps the velocity, whose range is 0.14), as the \
+         thesis's (4-3) states it.\n",
+        ours.join("; "),
+        ctx.seeds
+    ));
+    Ok(Section {
+        id: "mc-robust-noise".into(),
+        title: "Mountain car: robustness to action and observation noise".into(),
+        thesis: "Figures 4-9, 4-10".into(),
+        body,
+        command: String::new(),
+        seconds: 0.0,
+        figures: vec!["reward_vs_noise.png".into()],
+    })
+}

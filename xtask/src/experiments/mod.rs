@@ -1,0 +1,228 @@
+//! `cargo xtask reproduce <id>`: the experiments of the thesis's chapter 4
+//! (and Table 3-2), SPEC section 9, one module each.
+//!
+//! Every experiment gets a [`Ctx`] (quick mode, number of seeds, output
+//! root, the memo of shared learning runs) and an output directory
+//! `<out>/<id>/`, writes its data (CSV/JSON) and figures (PNG and SVG)
+//! there, and returns a [`Section`] of markdown that is also written to
+//! `<out>/<id>/section.md`. `reproduce all` runs them in order and, unless
+//! `--quick`, assembles `docs/experiments.md` and copies the PNG figures to
+//! `docs/experiments/<id>/`.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+
+use crate::output::{OutDir, Section, write};
+
+pub mod complexity;
+pub mod condition;
+pub mod loss_curves;
+pub mod mc_efficiency;
+pub mod mc_policy_maps;
+pub mod mc_prediction;
+pub mod mc_reward;
+pub mod mc_robust_init;
+pub mod mc_robust_noise;
+pub mod runs;
+pub mod ut_vs_mc;
+
+/// What every experiment can see.
+pub struct Ctx {
+    /// Reduced sizes (CI).
+    pub quick: bool,
+    /// Seeds of the learning experiments.
+    pub seeds: usize,
+    /// Output root (`target/experiments` by default).
+    pub out_root: PathBuf,
+    /// The workspace root (configs are read from there).
+    pub root: PathBuf,
+    /// Finished learning runs by (method, start, seed).
+    pub cache: Mutex<HashMap<(runs::Method, runs::Start, u64), Arc<runs::RunOutcome>>>,
+}
+
+impl Ctx {
+    /// The command line that reproduces experiment `id` with these settings.
+    pub fn command(&self, id: &str) -> String {
+        let mut s = format!("cargo xtask reproduce {id}");
+        if self.quick {
+            s.push_str(" --quick");
+        }
+        if self.seeds != default_seeds(self.quick) {
+            s.push_str(&format!(" --seeds {}", self.seeds));
+        }
+        s
+    }
+}
+
+/// The default number of seeds (10 as the thesis, 2 in quick mode).
+pub fn default_seeds(quick: bool) -> usize {
+    if quick { 2 } else { 10 }
+}
+
+/// An experiment: id, and the function that runs it.
+type Run = fn(&Ctx, &OutDir) -> Result<Section>;
+
+/// Every experiment, in report order.
+pub const EXPERIMENTS: &[(&str, Run)] = &[
+    ("ut-vs-mc", ut_vs_mc::run),
+    ("mc-efficiency", mc_efficiency::run),
+    ("mc-reward", mc_reward::run),
+    ("mc-robust-init", mc_robust_init::run),
+    ("mc-robust-noise", mc_robust_noise::run),
+    ("mc-policy-maps", mc_policy_maps::run),
+    ("mc-prediction", mc_prediction::run),
+    ("condition", condition::run),
+    ("loss-curves", loss_curves::run),
+    ("complexity", complexity::run),
+];
+
+/// Experiments of SPEC section 9 that are not implemented, and why.
+pub const NOT_DONE: &[(&str, &str)] = &[(
+    "swimmer-prediction",
+    "Figures 4-18 to 4-26 (one-step and multi-step predictions and condition numbers on the \
+     swimmer) are not reproduced: the native swimmer exists in `envs`, but this harness does not \
+     yet run the model comparison on it.",
+)];
+
+/// Runs one experiment, timing it and writing its `section.md`.
+pub fn run_one(ctx: &Ctx, id: &str) -> Result<Section> {
+    let (_, run) = EXPERIMENTS
+        .iter()
+        .find(|(name, _)| *name == id)
+        .with_context(|| format!("unknown experiment `{id}`; known: {}, all", ids().join(", ")))?;
+    let out = OutDir::create(ctx.out_root.join(id))?;
+    eprintln!("== reproduce {id}");
+    let t0 = Instant::now();
+    let mut section = run(ctx, &out).with_context(|| format!("experiment {id} failed"))?;
+    section.seconds = t0.elapsed().as_secs_f64();
+    section.command = ctx.command(id);
+    write(&out.path("section.md"), &section.markdown("."))?;
+    eprintln!("   {id} done in {:.1} s", section.seconds);
+    Ok(section)
+}
+
+/// The ids, in order.
+pub fn ids() -> Vec<&'static str> {
+    EXPERIMENTS.iter().map(|(id, _)| *id).collect()
+}
+
+/// Runs every experiment; without `--quick` assembles `docs/experiments.md`.
+pub fn run_all(ctx: &Ctx) -> Result<()> {
+    let t0 = Instant::now();
+    let mut sections = Vec::new();
+    for id in ids() {
+        sections.push(run_one(ctx, id)?);
+    }
+    let total = t0.elapsed().as_secs_f64();
+    eprintln!("== all experiments done in {total:.1} s");
+    let report = assemble(ctx, &sections, total);
+    write(
+        &ctx.out_root.join("experiments.md"),
+        &report.replace("experiments/", ""),
+    )?;
+    if !ctx.quick {
+        let docs = ctx.root.join("docs");
+        for s in &sections {
+            let dir = docs.join("experiments").join(&s.id);
+            std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+            for f in &s.figures {
+                let from = ctx.out_root.join(&s.id).join(f);
+                std::fs::copy(&from, dir.join(f))
+                    .with_context(|| format!("copying {} to {}", from.display(), dir.display()))?;
+            }
+        }
+        write(&docs.join("experiments.md"), &report)?;
+        eprintln!("wrote {}", docs.join("experiments.md").display());
+    }
+    Ok(())
+}
+
+/// The whole report.
+fn assemble(ctx: &Ctx, sections: &[Section], total: f64) -> String {
+    let mut s = String::new();
+    s.push_str("# The thesis's experiments, reproduced\n\n");
+    s.push_str(
+        "Every number on this page was produced by `cargo xtask reproduce all` (the code in \
+         `xtask/src/experiments/`, one module per experiment) on this project's shared 2-core \
+         machine; regenerating the page reproduces them up to seed-level noise (wall times vary \
+         with the machine's load). The thesis's numbers are quoted as reference values and \
+         labelled as such. Each section gives its command, its wall time and, for every thesis \
+         table or figure, our number beside the thesis's with a sentence on each difference.\n\n",
+    );
+    s.push_str(&format!(
+        "Settings: {} seeds per learning experiment{}; total wall time {:.0} s.\n\n",
+        ctx.seeds,
+        if ctx.quick { ", quick (reduced) sizes" } else { "" },
+        total
+    ));
+    s.push_str("| id | thesis | wall time (s) |\n| --- | --- | --- |\n");
+    for sec in sections {
+        s.push_str(&format!(
+            "| [{}](#{}) | {} | {:.1} |\n",
+            sec.id,
+            anchor(sec),
+            sec.thesis,
+            sec.seconds
+        ));
+    }
+    for (id, why) in NOT_DONE {
+        s.push_str(&format!("| {id} | not done | |\n"));
+        let _ = why;
+    }
+    s.push('\n');
+    for sec in sections {
+        s.push_str(&sec.markdown(&format!("experiments/{}", sec.id)));
+        s.push('\n');
+    }
+    s.push_str("## Not done\n\n");
+    for (id, why) in NOT_DONE {
+        s.push_str(&format!("- `{id}`: {why}\n"));
+    }
+    s
+}
+
+/// The GitHub-style anchor of a section heading.
+fn anchor(sec: &Section) -> String {
+    format!("{} ({})", sec.title, sec.id)
+        .to_lowercase()
+        .chars()
+        .filter_map(|c| match c {
+            'a'..='z' | '0'..='9' | '-' | '_' => Some(c),
+            ' ' => Some('-'),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Entry point of `cargo xtask reproduce`.
+pub fn reproduce(id: &str, quick: bool, seeds: Option<usize>, out: Option<PathBuf>) -> Result<()> {
+    let root = workspace_root();
+    let ctx = Ctx {
+        quick,
+        seeds: seeds.unwrap_or_else(|| default_seeds(quick)),
+        out_root: out.unwrap_or_else(|| root.join("target").join("experiments")),
+        root,
+        cache: Mutex::new(HashMap::new()),
+    };
+    if ctx.seeds == 0 {
+        bail!("--seeds must be at least 1");
+    }
+    std::fs::create_dir_all(&ctx.out_root).with_context(|| format!("creating {}", ctx.out_root.display()))?;
+    if id == "all" {
+        run_all(&ctx)
+    } else {
+        run_one(&ctx, id).map(|_| ())
+    }
+}
+
+/// The workspace root (the parent of `xtask/`).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}

@@ -1,0 +1,355 @@
+//! The mountain-car learning runs that several experiments share (thesis
+//! section 4-2): DKL-PILCO (`configs/mountain_car_dkl.toml`) and classic
+//! PILCO (`configs/mountain_car_pilco.toml`, moment matching with an SE-GP),
+//! from the nominal start `U[-0.6, -0.4]` (mc-efficiency, mc-reward,
+//! mc-prediction, condition) or from `U[-0.1, 0.1]` (mc-robust-init,
+//! mc-robust-noise, mc-policy-maps: the thesis's section 4-2-1 trains there).
+//!
+//! Runs are memoised per process in [`Ctx`](super::Ctx), run seeds in
+//! parallel (rayon) behind a progress bar, and keep the policy after every
+//! iteration so that the reward per iteration (Figure 4-3) can be measured
+//! on the system. Evaluations ([`evaluate`]) use full Gymnasium episodes:
+//! 200 decisions of 5 system steps, truncated by the system at 999 steps.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use ad_core::optim::Control;
+use anyhow::{Context, Result, anyhow};
+use envs::{StateRange, derive_seed};
+use indicatif::{ProgressBar, ProgressStyle};
+use pilco::{Features, IterationMetrics, Learner, ModelConfig, OptimiserConfig, PredictedTrajectory, RunConfig};
+use policies::AnyPolicy;
+use rayon::prelude::*;
+
+use super::Ctx;
+
+/// Decisions of an evaluation episode (x 5 system steps, the system stops
+/// at its own limit of 999 steps).
+pub const EVAL_DECISIONS: usize = 200;
+
+/// The algorithm of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Method {
+    /// Deep-kernel model, unscented transform.
+    Dkl,
+    /// SE-GP model, moment matching.
+    Pilco,
+}
+
+impl Method {
+    /// Display name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Dkl => "DKL-PILCO",
+            Method::Pilco => "PILCO",
+        }
+    }
+
+    /// The shipped config file (relative to the workspace root).
+    pub fn config_file(self) -> &'static str {
+        match self {
+            Method::Dkl => "configs/mountain_car_dkl.toml",
+            Method::Pilco => "configs/mountain_car_pilco.toml",
+        }
+    }
+
+    /// Palette colour in figures.
+    pub fn colour(self) -> usize {
+        match self {
+            Method::Dkl => 0,
+            Method::Pilco => 1,
+        }
+    }
+}
+
+/// The initial-position range of a run or an evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Start {
+    /// `U[-0.6, -0.4]`, the valley (Gymnasium's reset).
+    Valley,
+    /// `U[-0.1, 0.1]`.
+    Centre,
+}
+
+impl Start {
+    /// `(low, high)` of the position.
+    pub fn range(self) -> (f64, f64) {
+        match self {
+            Start::Valley => (-0.6, -0.4),
+            Start::Centre => (-0.1, 0.1),
+        }
+    }
+
+    /// Display form.
+    pub fn label(self) -> &'static str {
+        match self {
+            Start::Valley => "[-0.6, -0.4]",
+            Start::Centre => "[-0.1, 0.1]",
+        }
+    }
+}
+
+/// One finished learning run.
+#[derive(Debug)]
+pub struct RunOutcome {
+    /// The algorithm.
+    pub method: Method,
+    /// The seed.
+    pub seed: u64,
+    /// The config actually run.
+    pub config: RunConfig,
+    /// Per-iteration metrics (0 = the random trial).
+    pub metrics: Vec<IterationMetrics>,
+    /// The policy after each iteration (index 0: the initial policy).
+    pub policies: Vec<AnyPolicy>,
+    /// Every trial, random first.
+    pub trials: Vec<envs::Trajectory>,
+    /// The final policy's predicted trajectory under the last model.
+    pub predicted: Option<PredictedTrajectory>,
+    /// Wall time (s).
+    pub seconds: f64,
+}
+
+impl RunOutcome {
+    /// The features the policy sees.
+    pub fn features(&self) -> Features {
+        features_of(&self.config)
+    }
+
+    /// The final policy.
+    pub fn policy(&self) -> &AnyPolicy {
+        self.policies.last().expect("a run keeps its initial policy")
+    }
+
+    /// The first learned trial (1-based count of all trials, the random
+    /// ones included) that succeeded, if any.
+    pub fn first_success(&self) -> Option<usize> {
+        self.metrics.iter().find(|m| m.success).map(|m| m.trials)
+    }
+
+    /// System steps (5 per decision) up to and including the first
+    /// successful trial.
+    pub fn steps_to_success(&self, repeat: usize) -> Option<usize> {
+        let k = self.first_success()?;
+        Some(self.trials[..k].iter().map(|t| t.len()).sum::<usize>() * repeat)
+    }
+}
+
+/// The features of a config.
+pub fn features_of(config: &RunConfig) -> Features {
+    Features::new(
+        config.planning.initial_mean.len(),
+        &config.features.angles,
+        &config.features.scale,
+    )
+}
+
+/// The base config of a method, or why it is not available.
+pub fn base_config(root: &Path, method: Method) -> std::result::Result<RunConfig, String> {
+    let path = root.join(method.config_file());
+    if !path.exists() {
+        return Err(format!("{} does not exist (yet)", method.config_file()));
+    }
+    RunConfig::from_file(&path).map_err(|e| format!("{} does not load: {e}", method.config_file()))
+}
+
+/// The config of one run: the method's file, the seed, the start range and,
+/// in quick mode, fewer iterations, epochs and optimiser steps.
+pub fn run_config(ctx: &Ctx, method: Method, start: Start, seed: u64) -> std::result::Result<RunConfig, String> {
+    let mut c = base_config(&ctx.root, method)?;
+    c.seed = seed;
+    if start == Start::Centre {
+        let (lo, hi) = start.range();
+        c.env.disturbances.initial_state = Some(StateRange {
+            low: vec![lo, 0.0],
+            high: vec![hi, 0.0],
+        });
+        c.planning.initial_mean = vec![0.5 * (lo + hi), 0.0];
+    }
+    if ctx.quick {
+        shrink(&mut c);
+    }
+    Ok(c)
+}
+
+/// The quick-mode reduction of a config.
+pub fn shrink(c: &mut RunConfig) {
+    c.task.iterations = c.task.iterations.min(2);
+    match &mut c.planning.optimiser {
+        OptimiserConfig::Adam(a) => a.max_iters = a.max_iters.min(40),
+        OptimiserConfig::Lbfgs(l) => l.max_iters = l.max_iters.min(15),
+    }
+    match &mut c.model {
+        ModelConfig::Dkl(d) => d.dkl.training.epochs = d.dkl.training.epochs.min(150),
+        ModelConfig::SeGp(_) => {}
+    }
+}
+
+/// Runs one config to the end, keeping the policy after every iteration.
+pub fn run_one(method: Method, start: Start, config: RunConfig) -> Result<RunOutcome> {
+    let t0 = Instant::now();
+    let seed = config.seed;
+    let mut learner = Learner::new(config.clone(), None)
+        .with_context(|| format!("{} seed {seed}: building the learner", method.name()))?;
+    let mut policies = vec![learner.policy().clone()];
+    while !learner.finished() {
+        learner.iteration(&mut |_| Control::Continue).with_context(|| {
+            format!(
+                "{} seed {seed}, start {}: learning iteration",
+                method.name(),
+                start.label()
+            )
+        })?;
+        policies.push(learner.policy().clone());
+    }
+    let model = learner.model().cloned();
+    let predicted = match &model {
+        Some(m) => Some(
+            learner
+                .predict(m)
+                .with_context(|| format!("{} seed {seed}: predicting the final trajectory", method.name()))?,
+        ),
+        None => None,
+    };
+    Ok(RunOutcome {
+        method,
+        seed,
+        config,
+        metrics: learner.metrics().to_vec(),
+        policies,
+        trials: learner.trials().to_vec(),
+        predicted,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The runs of `method` from `start` for seeds `0..ctx.seeds` (memoised),
+/// or why they cannot be made (config missing).
+pub fn runs(ctx: &Ctx, method: Method, start: Start) -> Result<std::result::Result<Vec<Arc<RunOutcome>>, String>> {
+    let configs: Vec<RunConfig> = match (0..ctx.seeds as u64)
+        .map(|s| run_config(ctx, method, start, s))
+        .collect::<std::result::Result<_, _>>()
+    {
+        Ok(c) => c,
+        Err(why) => return Ok(Err(why)),
+    };
+    let missing: Vec<RunConfig> = configs
+        .into_iter()
+        .filter(|c| {
+            !ctx.cache
+                .lock()
+                .expect("run cache")
+                .contains_key(&(method, start, c.seed))
+        })
+        .collect();
+    if !missing.is_empty() {
+        let bar = ProgressBar::new(missing.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} seeds, {elapsed}")
+                .map_err(|e| anyhow!("progress bar template: {e}"))?
+                .progress_chars("=> "),
+        );
+        bar.set_message(format!("{} from {}", method.name(), start.label()));
+        let done: Vec<Result<RunOutcome>> = missing
+            .into_par_iter()
+            .map(|c| {
+                let r = run_one(method, start, c);
+                bar.inc(1);
+                r
+            })
+            .collect();
+        bar.finish_and_clear();
+        let mut cache = ctx.cache.lock().expect("run cache");
+        for r in done {
+            let r = r?;
+            cache.insert((method, start, r.seed), Arc::new(r));
+        }
+    }
+    let cache = ctx.cache.lock().expect("run cache");
+    Ok(Ok((0..ctx.seeds as u64)
+        .map(|s| cache[&(method, start, s)].clone())
+        .collect()))
+}
+
+/// One evaluation episode's outcome.
+#[derive(Debug, Clone, Copy)]
+pub struct Episode {
+    /// The environment's return.
+    pub ret: f64,
+    /// Whether the goal was reached.
+    pub success: bool,
+}
+
+/// Disturbances of an evaluation.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Noise {
+    /// Half-width of the uniform action noise.
+    pub action: f64,
+    /// Half-width of the uniform observation noise.
+    pub observation: f64,
+}
+
+/// Runs `policy` for `episodes` full episodes from `start` with `noise`;
+/// episode `e` resets with seed `derive_seed(seed, 900_000 + e)` (as
+/// `pilco eval`), the noise generators are seeded by `seed`.
+pub fn trajectories(
+    config: &RunConfig,
+    policy: &AnyPolicy,
+    start: Start,
+    noise: Noise,
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<envs::Trajectory>> {
+    let mut c = config.env.clone();
+    let (lo, hi) = start.range();
+    c.disturbances.initial_state = Some(StateRange {
+        low: vec![lo, 0.0],
+        high: vec![hi, 0.0],
+    });
+    c.disturbances.action_noise = noise.action;
+    c.disturbances.observation_noise = noise.observation;
+    c.disturbances.noise_seed = derive_seed(seed, 77);
+    c.disturbances.episode_length = None;
+    let mut env = c.build().context("building the evaluation environment")?;
+    let features = features_of(config);
+    (0..episodes)
+        .map(|e| {
+            pilco::run_policy_on(
+                env.as_mut(),
+                policy,
+                &features,
+                derive_seed(seed, 900_000 + e as u64),
+                EVAL_DECISIONS,
+            )
+            .with_context(|| format!("evaluation episode {e} (seed {seed})"))
+        })
+        .collect()
+}
+
+/// [`trajectories`], summarised.
+pub fn evaluate(
+    config: &RunConfig,
+    policy: &AnyPolicy,
+    start: Start,
+    noise: Noise,
+    episodes: usize,
+    seed: u64,
+) -> Result<Vec<Episode>> {
+    Ok(trajectories(config, policy, start, noise, episodes, seed)?
+        .into_iter()
+        .map(|t| Episode {
+            ret: t.total_reward(),
+            success: t.terminated,
+        })
+        .collect())
+}
+
+/// Returns of many evaluations in parallel: one job per item.
+pub fn par_returns<T: Sync>(
+    items: &[T],
+    f: impl Fn(&T) -> Result<Vec<Episode>> + Sync + Send,
+) -> Result<Vec<Vec<Episode>>> {
+    items.par_iter().map(f).collect()
+}
