@@ -1,6 +1,11 @@
 //! Forward and forward+backward of the GP negative log marginal likelihood
-//! (SE-ARD kernel, 3 inputs) on the tape, through the generic ops and
-//! through the fused op, beside a plain faer Cholesky of the same size.
+//! (SE-ARD kernel, 3 inputs) on the tape, beside a plain faer Cholesky of the
+//! same size, along two paths:
+//!
+//! - "composed": generic ops only (`square`, `div`, `sqdist`, `scale`, `exp`,
+//!   `mul`, `add_diag`, `cholesky`, `chol_solve`, `dot`, `logdet_chol`);
+//! - "fused": the fused SE-ARD kernel node, `add_diag` and the fused
+//!   negative-log-marginal-likelihood node (three nodes).
 //!
 //! `cargo bench -p ad-core --bench marginal_likelihood`; with
 //! `AD_BENCH_CLOCK=cpu` the benchmark thread's CPU time is measured instead
@@ -30,8 +35,8 @@ fn data(n: usize) -> Data {
     }
 }
 
-/// Builds `Ky` on the tape; returns `(Ky, the parameter Vars)`.
-fn ky(t: &mut Tape, d: &Data) -> (Var, [Var; 3]) {
+/// Builds `Ky` on the tape from generic ops.
+fn ky_composed(t: &mut Tape, d: &Data) -> Var {
     let x = t.constant_ref(d.x.as_ref());
     let ls = t.param_slice(1, 3, &d.theta[..3]).unwrap();
     let sf2 = t.param_scalar(d.theta[3]);
@@ -43,12 +48,22 @@ fn ky(t: &mut Tape, d: &Data) -> (Var, [Var; 3]) {
     let e = t.scale(d2, -0.5).unwrap();
     let k = t.exp(e).unwrap();
     let k = t.mul(k, sf2).unwrap();
-    (t.add_diag(k, sn2).unwrap(), [ls, sf2, sn2])
+    t.add_diag(k, sn2).unwrap()
+}
+
+/// Builds `Ky` on the tape with the fused SE-ARD kernel node.
+fn ky_fused(t: &mut Tape, d: &Data) -> Var {
+    let x = t.constant_ref(d.x.as_ref());
+    let ls = t.param_slice(1, 3, &d.theta[..3]).unwrap();
+    let sf2 = t.param_scalar(d.theta[3]);
+    let sn2 = t.param_scalar(d.theta[4]);
+    let k = t.se_ard_kernel(x, x, ls, sf2).unwrap();
+    t.add_diag(k, sn2).unwrap()
 }
 
 fn composed(t: &mut Tape, d: &Data, backward: bool) -> f64 {
     t.clear();
-    let (kyv, _) = ky(t, d);
+    let kyv = ky_composed(t, d);
     let y = t.constant_ref(d.y.as_ref());
     let l = t.cholesky(kyv).unwrap();
     let alpha = t.chol_solve(l, y).unwrap();
@@ -64,7 +79,7 @@ fn composed(t: &mut Tape, d: &Data, backward: bool) -> f64 {
 
 fn fused(t: &mut Tape, d: &Data, backward: bool) -> f64 {
     t.clear();
-    let (kyv, _) = ky(t, d);
+    let kyv = ky_fused(t, d);
     let y = t.constant_ref(d.y.as_ref());
     let s = t.neg_log_marginal_likelihood(kyv, y).unwrap();
     if backward {
@@ -107,8 +122,11 @@ fn bench(c: &mut Criterion) {
             group.sample_size(30);
         }
         let mut t = Tape::new();
-        let (kyv, _) = ky(&mut t, &d);
+        let kyv = ky_composed(&mut t, &d);
         let kym = t.value(kyv).unwrap().to_owned();
+        // Both paths compute the same likelihood.
+        let (vc, vf) = (composed(&mut t, &d, false), fused(&mut t, &d, false));
+        assert!((vc + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln() - vf).abs() < 1e-8 * vf.abs());
         let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
             n,
             Par::Seq,

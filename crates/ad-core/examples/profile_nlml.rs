@@ -1,55 +1,52 @@
-//! Stage timings of the fused marginal likelihood (a profiling aid).
+//! Stage timings of the fused marginal likelihood (a profiling aid): the
+//! fused SE-ARD kernel, `add_diag`, the fused likelihood, the backward
+//! pass, beside a plain Cholesky and the inverse from its factor.
+//!
 //! `cargo run --release -p ad-core --example profile_nlml -- 1000`
 use std::time::Instant;
 
 use ad_core::Tape;
-use ad_core::testing::{random_matrix, rng};
+use ad_core::testing::{random_matrix, rng, thread_cpu_time};
 
 fn main() -> Result<(), ad_core::AdError> {
     let n: usize = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(1000);
+    let reps = 5;
     let mut r = rng(1);
     let x = random_matrix(&mut r, n, 3) * 3.0;
     let y = random_matrix(&mut r, n, 1);
     let mut t = Tape::new();
-    for rep in 0..3 {
+    let names = ["se_ard_kernel", "add_diag", "nlml", "backward"];
+    let mut best = [f64::INFINITY; 4];
+    for _ in 0..reps {
         t.clear();
-        let mut last = Instant::now();
-        let mut lap = |name: &str| {
-            let now = Instant::now();
-            if rep == 2 {
-                println!("{name:>12}: {:8.3} ms", (now - last).as_secs_f64() * 1e3);
-            }
-            last = now;
-        };
         let xv = t.constant_ref(x.as_ref());
         let yv = t.constant_ref(y.as_ref());
         let ls = t.param_slice(1, 3, &[0.8, 1.2, 1.0])?;
         let sf2 = t.param_scalar(1.5);
         let sn2 = t.param_scalar(0.05);
-        let one = t.scalar(1.0);
-        let l2 = t.square(ls)?;
-        let inv = t.div(one, l2)?;
-        lap("setup");
-        let d2 = t.sqdist(xv, xv, Some(inv))?;
-        lap("sqdist");
-        let e = t.scale(d2, -0.5)?;
-        lap("scale");
-        let k = t.exp(e)?;
-        lap("exp");
-        let k = t.mul(k, sf2)?;
-        lap("mul");
+        let mut lap = [Instant::now(); 5];
+        let k = t.se_ard_kernel(xv, xv, ls, sf2)?;
+        lap[1] = Instant::now();
         let ky = t.add_diag(k, sn2)?;
-        lap("add_diag");
+        lap[2] = Instant::now();
         let nl = t.neg_log_marginal_likelihood(ky, yv)?;
-        lap("nlml");
+        lap[3] = Instant::now();
         t.backward(nl)?;
-        lap("backward");
+        lap[4] = Instant::now();
+        for s in 0..4 {
+            best[s] = best[s].min((lap[s + 1] - lap[s]).as_secs_f64() * 1e3);
+        }
+    }
+    for (name, ms) in names.iter().zip(best) {
+        println!("{name:>14}: {ms:8.3} ms (best of {reps})");
     }
     let spd = ad_core::testing::random_spd(&mut r, n, 1.0);
     let mut l = ad_core::Mat::zeros(n, n);
     let mut s = ad_core::linalg::Scratch::default();
     let mut inv = ad_core::Mat::zeros(n, n);
-    for _ in 0..3 {
+    let (mut chol, mut invt) = (f64::INFINITY, f64::INFINITY);
+    let cpu0 = thread_cpu_time();
+    for _ in 0..reps {
         let t0 = Instant::now();
         ad_core::linalg::cholesky_into(
             &mut l,
@@ -62,18 +59,12 @@ fn main() -> Result<(), ad_core::AdError> {
         let t1 = Instant::now();
         ad_core::linalg::cholesky_inverse_into(&mut inv, l.as_ref(), &mut s, faer::Par::Seq);
         let t2 = Instant::now();
-        let mut li = ad_core::Mat::zeros(n, n);
-        faer::linalg::triangular_inverse::invert_lower_triangular(li.as_mut(), l.as_ref(), faer::Par::Seq);
-        let t3 = Instant::now();
-        println!(
-            "chol {:.3} ms, inverse {:.3} ms, tri-inverse {:.3} ms",
-            (t1 - t0).as_secs_f64() * 1e3,
-            (t2 - t1).as_secs_f64() * 1e3,
-            (t3 - t2).as_secs_f64() * 1e3
-        );
+        chol = chol.min((t1 - t0).as_secs_f64() * 1e3);
+        invt = invt.min((t2 - t1).as_secs_f64() * 1e3);
+    }
+    println!("cholesky_into: {chol:8.3} ms, cholesky_inverse_into: {invt:8.3} ms (best of {reps})");
+    if let (Some(a), Some(b)) = (cpu0, thread_cpu_time()) {
+        println!("(CPU time of the last loop: {:.1} ms)", (b - a).as_secs_f64() * 1e3);
     }
     Ok(())
 }
-
-#[allow(dead_code)]
-fn unused() {}

@@ -87,14 +87,17 @@ pub fn cholesky_into(
             expected: "a square matrix".into(),
         });
     }
-    if !all_finite_lower(a) {
+    if out.nrows() != n || out.ncols() != n {
+        *out = Mat::zeros(n, n);
+    }
+    // The first copy also checks the entries: a non-finite sum of the lower
+    // triangle means a NaN or an infinity, or an overflow of the sum, which
+    // the exact check then tells apart.
+    if !copy_lower_sum(out, a).is_finite() && !all_finite_lower(a) {
         return Err(AdError::NonFinite {
             op,
             what: "the matrix to factorise",
         });
-    }
-    if out.nrows() != n || out.ncols() != n {
-        *out = Mat::zeros(n, n);
     }
     let mean_diag = if n == 0 {
         0.0
@@ -104,9 +107,11 @@ pub fn cholesky_into(
     let mut jitter = 0.0;
     let rungs = std::iter::once(0.0).chain(policy.relative.iter().copied());
     let mut first_failure = None;
-    for rel in rungs {
+    for (rung, rel) in rungs.enumerate() {
         jitter = rel * mean_diag.abs();
-        out.copy_from(a);
+        if rung > 0 {
+            copy_lower_sum(out, a);
+        }
         for i in 0..n {
             out[(i, i)] += jitter;
         }
@@ -168,6 +173,43 @@ fn failing_pivot(a: MatRef<'_, f64>, k: usize, scratch: &mut Scratch, par: Par) 
     a[(k, k)] - s
 }
 
+/// Copies the lower triangle (with the diagonal) of `a` into `out` (the
+/// strict upper triangle of `out` is left as it was) and returns the sum of
+/// the copied entries.
+fn copy_lower_sum(out: &mut Mat<f64>, a: MatRef<'_, f64>) -> f64 {
+    const LANES: usize = 8;
+    let mut total = 0.0;
+    for j in 0..a.ncols() {
+        let dst = &mut out.col_as_slice_mut(j)[j..];
+        match a.col(j).try_as_col_major() {
+            Some(src) => {
+                let src = &src.as_slice()[j..];
+                let mut acc = [0.0; LANES];
+                let (dc, dr) = dst.as_chunks_mut::<LANES>();
+                let (sc, sr) = src.as_chunks::<LANES>();
+                for (d, s) in dc.iter_mut().zip(sc) {
+                    *d = *s;
+                    for l in 0..LANES {
+                        acc[l] += s[l];
+                    }
+                }
+                for (d, &s) in dr.iter_mut().zip(sr) {
+                    *d = s;
+                    total += s;
+                }
+                total += acc.iter().sum::<f64>();
+            }
+            None => {
+                for (k, d) in dst.iter_mut().enumerate() {
+                    *d = a[(j + k, j)];
+                    total += *d;
+                }
+            }
+        }
+    }
+    total
+}
+
 fn all_finite_lower(a: MatRef<'_, f64>) -> bool {
     (0..a.ncols()).all(|j| a.col(j).iter().skip(j).all(|x| x.is_finite()))
 }
@@ -196,15 +238,31 @@ pub fn zero_lower(mut a: MatMut<'_, f64>) {
 }
 
 /// Copies the strict lower triangle of a square matrix onto its upper
-/// triangle, in cache-sized tiles.
+/// triangle, in cache-sized tiles: each tile of the lower triangle is read
+/// by contiguous column slices into a small buffer and written out by
+/// contiguous column slices of the upper triangle.
 pub fn mirror_lower_to_upper(a: &mut Mat<f64>) {
-    const TILE: usize = 64;
+    const TILE: usize = 32;
     let n = a.nrows();
+    let mut buf = [0.0f64; TILE * TILE];
     for jb in (0..n).step_by(TILE) {
-        for ib in (jb..n).step_by(TILE) {
-            for j in jb..(jb + TILE).min(n) {
-                for i in ib.max(j + 1)..(ib + TILE).min(n) {
-                    a[(j, i)] = a[(i, j)];
+        let je = (jb + TILE).min(n);
+        // The diagonal tile.
+        for j in jb..je {
+            for i in (j + 1)..je {
+                a[(j, i)] = a[(i, j)];
+            }
+        }
+        for ib in (je..n).step_by(TILE) {
+            let ie = (ib + TILE).min(n);
+            let h = ie - ib;
+            for (jj, j) in (jb..je).enumerate() {
+                buf[jj * TILE..jj * TILE + h].copy_from_slice(&a.col_as_slice(j)[ib..ie]);
+            }
+            for (ii, i) in (ib..ie).enumerate() {
+                let dst = &mut a.col_as_slice_mut(i)[jb..je];
+                for (jj, d) in dst.iter_mut().enumerate() {
+                    *d = buf[jj * TILE + ii];
                 }
             }
         }

@@ -110,6 +110,12 @@ pub(crate) enum Op {
         b: usize,
         s: Option<usize>,
     },
+    SeArd {
+        a: usize,
+        b: usize,
+        l: usize,
+        sf2: usize,
+    },
     Cholesky {
         a: usize,
         jitter: f64,
@@ -539,6 +545,7 @@ impl Tape {
             Op::AddDiag { a, d } => ops::diagonal::vjp(&mut ctx, a, d, g),
             Op::Reshape { a } => ops::shape::vjp_reshape(&mut ctx, a, g),
             Op::SqDist { a, b, s } => ops::sqdist::vjp(&mut ctx, a, b, s, g),
+            Op::SeArd { a, b, l, sf2 } => ops::se_kernel::vjp(&mut ctx, a, b, l, sf2, i, g),
             Op::Cholesky { a, .. } => ops::cholesky::vjp(&mut ctx, a, i, g),
             Op::TriSolve { l, b, spec } => ops::triangular::vjp(&mut ctx, l, b, spec, i, g),
             Op::CholSolve { l, b } => ops::solve::vjp_chol_solve(&mut ctx, l, b, i, g),

@@ -10,6 +10,7 @@ pub(crate) mod matmul;
 pub(crate) mod nlml;
 pub(crate) mod reduce;
 pub(crate) mod scalar;
+pub(crate) mod se_kernel;
 pub(crate) mod shape;
 pub(crate) mod solve;
 pub(crate) mod sqdist;

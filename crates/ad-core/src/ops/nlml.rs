@@ -9,12 +9,26 @@
 //! Gradients: `dKy = g/2 (k Ky^-1 - alpha alpha^T)` (the one place an
 //! inverse is formed, from the factor, because the gradient is that matrix),
 //! `dY = g alpha`.
+//!
+//! # Cost
+//!
+//! Forward: one Cholesky (`n^3 / 3` flops) of a copy of the lower triangle
+//! of `Ky` and two triangular solves. Backward: the lower triangle of
+//! `Ky^-1 = L^-T L^-1` from the factor (faer's triangular inverse and
+//! triangular product, `2 n^3 / 3` flops, about two Choleskys on one thread)
+//! written straight into the gradient buffer, the rank-`k` correction on the
+//! same lower triangle, and one tiled mirror onto the upper triangle. No
+//! other `n x n` buffer is used (the pool provides the gradient buffer, the
+//! tape's scratch the `L^-1` workspace). The two `O(n^3)` steps run with
+//! the tape's faer `Par` ([`Tape::set_par`]; sequential by default).
 
 use faer::Mat;
+use faer::linalg::cholesky::llt;
 
 use crate::error::{AdError, Result};
-use crate::linalg::{cholesky_into, cholesky_inverse_into, cholesky_solve_in_place};
+use crate::linalg::{cholesky_into, cholesky_solve_in_place, mirror_lower_to_upper};
 use crate::tape::{Ctx, Op, Tape, Var};
+use crate::vexp::madd;
 
 pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, alpha: usize, g: &Mat<f64>) {
     let saved = ctx.saved;
@@ -22,28 +36,42 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, alpha: 
     let s = g[(0, 0)];
     let (n, k) = (al.nrows(), al.ncols());
     if ctx.wants(ky) {
-        let mut inv = ctx.temp(n, n);
-        cholesky_inverse_into(&mut inv, l.as_ref(), ctx.scratch, ctx.par);
-        let kf = k as f64;
-        let ga = ctx.acc(ky);
-        if k == 1 {
-            let a0 = al.col_as_slice(0);
-            for j in 0..n {
-                let aj = a0[j];
-                let (gcol, icol) = (ga.col_as_slice_mut(j), inv.col_as_slice(j));
-                for ((gij, &vij), &ai) in gcol.iter_mut().zip(icol).zip(a0) {
-                    *gij += 0.5 * s * (vij - ai * aj);
+        // W = Ky^-1, lower triangle, straight into the gradient buffer; then
+        // dKy = s/2 (k W - alpha alpha^T) on the lower triangle, mirrored.
+        let mut w = ctx.temp(n, n);
+        let req = llt::inverse::inverse_scratch::<f64>(n, ctx.par);
+        llt::inverse::inverse(w.as_mut(), l.as_ref(), ctx.par, ctx.scratch.stack(req));
+        let (half, kf) = (0.5 * s, k as f64);
+        for j in 0..n {
+            let col = &mut w.col_as_slice_mut(j)[j..];
+            if k == 1 {
+                let (at, aj) = (&al.col_as_slice(0)[j..], al[(j, 0)]);
+                for (wij, &ai) in col.iter_mut().zip(at) {
+                    *wij = half * madd(-ai, aj, *wij);
                 }
-            }
-        } else {
-            for j in 0..n {
-                for i in 0..n {
-                    let aa: f64 = (0..k).map(|c| al[(i, c)] * al[(j, c)]).sum();
-                    ga[(i, j)] += 0.5 * s * (kf * inv[(i, j)] - aa);
+            } else {
+                for wij in col.iter_mut() {
+                    *wij *= kf;
+                }
+                for c in 0..k {
+                    let (at, aj) = (&al.col_as_slice(c)[j..], al[(j, c)]);
+                    for (wij, &ai) in col.iter_mut().zip(at) {
+                        *wij = madd(-ai, aj, *wij);
+                    }
+                }
+                for wij in col.iter_mut() {
+                    *wij *= half;
                 }
             }
         }
-        ctx.give(inv);
+        mirror_lower_to_upper(&mut w);
+        if ctx.grads[ky].is_none() {
+            ctx.grads[ky] = Some(w);
+        } else {
+            let (ga, _) = ctx.slot(ky);
+            crate::dense::acc_scaled(ga, false, &w, 1.0);
+            ctx.give(w);
+        }
     }
     if ctx.wants(y) {
         let gy = ctx.acc(y);

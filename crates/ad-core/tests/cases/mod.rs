@@ -6,3 +6,4 @@ mod gradcheck;
 mod linalg_grads;
 mod optimisers;
 mod reuse;
+mod se_kernel;
