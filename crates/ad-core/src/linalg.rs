@@ -79,6 +79,22 @@ pub fn cholesky_into(
     par: Par,
     op: &'static str,
 ) -> Result<f64> {
+    let jitter = cholesky_lower_into(out, a, policy, scratch, par, op)?;
+    zero_upper(out.as_mut());
+    Ok(jitter)
+}
+
+/// [`cholesky_into`] without zeroing the strict upper triangle of `out`,
+/// which then holds whatever it held before: for callers that only pass the
+/// factor to faer's triangular kernels (which read the lower triangle only).
+pub(crate) fn cholesky_lower_into(
+    out: &mut Mat<f64>,
+    a: MatRef<'_, f64>,
+    policy: &JitterPolicy,
+    scratch: &mut Scratch,
+    par: Par,
+    op: &'static str,
+) -> Result<f64> {
     let n = a.nrows();
     if a.ncols() != n {
         return Err(AdError::InvalidShape {
@@ -124,10 +140,7 @@ pub fn cholesky_into(
             Default::default(),
         );
         match res {
-            Ok(_) => {
-                zero_upper(out.as_mut());
-                return Ok(jitter);
-            }
+            Ok(_) => return Ok(jitter),
             Err(llt::factor::LltError::NonPositivePivot { index }) => {
                 if first_failure.is_none() {
                     first_failure = Some(index);
@@ -237,33 +250,44 @@ pub fn zero_lower(mut a: MatMut<'_, f64>) {
     }
 }
 
+/// Width of the column panels of [`mirror_panel`].
+pub(crate) const PANEL: usize = 32;
+
 /// Copies the strict lower triangle of a square matrix onto its upper
-/// triangle, in cache-sized tiles: each tile of the lower triangle is read
-/// by contiguous column slices into a small buffer and written out by
-/// contiguous column slices of the upper triangle.
+/// triangle, panel by panel (see [`mirror_panel`]).
 pub fn mirror_lower_to_upper(a: &mut Mat<f64>) {
-    const TILE: usize = 32;
+    let n = a.nrows();
+    for jb in (0..n).step_by(PANEL) {
+        mirror_panel(a, jb, (jb + PANEL).min(n));
+    }
+}
+
+/// Copies the strict lower triangle of the columns `jb..je` (at most
+/// [`PANEL`] of them) of a square matrix onto the rows `jb..je` of the upper
+/// triangle. Each `PANEL x PANEL` tile is read by contiguous column slices
+/// into a small buffer and written out by contiguous column slices, so both
+/// sides stream; a caller that has just written the panel finds it in cache.
+pub(crate) fn mirror_panel(a: &mut Mat<f64>, jb: usize, je: usize) {
+    const TILE: usize = PANEL;
+    debug_assert!(je - jb <= TILE);
     let n = a.nrows();
     let mut buf = [0.0f64; TILE * TILE];
-    for jb in (0..n).step_by(TILE) {
-        let je = (jb + TILE).min(n);
-        // The diagonal tile.
-        for j in jb..je {
-            for i in (j + 1)..je {
-                a[(j, i)] = a[(i, j)];
-            }
+    // The diagonal tile.
+    for j in jb..je {
+        for i in (j + 1)..je {
+            a[(j, i)] = a[(i, j)];
         }
-        for ib in (je..n).step_by(TILE) {
-            let ie = (ib + TILE).min(n);
-            let h = ie - ib;
-            for (jj, j) in (jb..je).enumerate() {
-                buf[jj * TILE..jj * TILE + h].copy_from_slice(&a.col_as_slice(j)[ib..ie]);
-            }
-            for (ii, i) in (ib..ie).enumerate() {
-                let dst = &mut a.col_as_slice_mut(i)[jb..je];
-                for (jj, d) in dst.iter_mut().enumerate() {
-                    *d = buf[jj * TILE + ii];
-                }
+    }
+    for ib in (je..n).step_by(TILE) {
+        let ie = (ib + TILE).min(n);
+        let h = ie - ib;
+        for (jj, j) in (jb..je).enumerate() {
+            buf[jj * TILE..jj * TILE + h].copy_from_slice(&a.col_as_slice(j)[ib..ie]);
+        }
+        for (ii, i) in (ib..ie).enumerate() {
+            let dst = &mut a.col_as_slice_mut(i)[jb..je];
+            for (jj, d) in dst.iter_mut().enumerate() {
+                *d = buf[jj * TILE + ii];
             }
         }
     }
@@ -419,6 +443,49 @@ mod tests {
                 assert!((max_jitter - 1e-4).abs() < 1e-18);
             }
             e => panic!("unexpected {e}"),
+        }
+    }
+
+    #[test]
+    fn faer_kernels_ignore_the_upper_triangle_of_the_factor() {
+        // `cholesky_lower_into` leaves the strict upper triangle as it was;
+        // the solves and the inverse from the factor must not read it.
+        let n = 70;
+        let b = Mat::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f64 / 11.0 - 0.5);
+        let a = &b * b.transpose() + Mat::<f64>::identity(n, n);
+        let mut s = Scratch::default();
+        let mut clean = Mat::zeros(n, n);
+        cholesky_into(&mut clean, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t").unwrap();
+        let mut dirty = Mat::from_fn(n, n, |_, _| f64::NAN);
+        cholesky_lower_into(&mut dirty, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t").unwrap();
+        let mut rhs = [
+            Mat::from_fn(n, 2, |i, c| (i + c) as f64),
+            Mat::from_fn(n, 2, |i, c| (i + c) as f64),
+        ];
+        let mut inv = [Mat::zeros(n, n), Mat::zeros(n, n)];
+        for (k, l) in [&clean, &dirty].into_iter().enumerate() {
+            cholesky_solve_in_place(l.as_ref(), rhs[k].as_mut(), Par::Seq);
+            let req = llt::inverse::inverse_scratch::<f64>(n, Par::Seq);
+            llt::inverse::inverse(inv[k].as_mut(), l.as_ref(), Par::Seq, s.stack(req));
+        }
+        assert_eq!(rhs[0], rhs[1]);
+        for j in 0..n {
+            for i in j..n {
+                assert_eq!(inv[0][(i, j)], inv[1][(i, j)]);
+            }
+        }
+    }
+
+    #[test]
+    fn mirror_copies_the_lower_triangle() {
+        for n in [1, 5, 32, 33, 70] {
+            let mut a = Mat::from_fn(n, n, |i, j| if i >= j { (i * n + j) as f64 } else { -1.0 });
+            mirror_lower_to_upper(&mut a);
+            for j in 0..n {
+                for i in 0..n {
+                    assert_eq!(a[(i, j)], (i.max(j) * n + i.min(j)) as f64);
+                }
+            }
         }
     }
 

@@ -13,11 +13,13 @@
 //! # Cost
 //!
 //! Forward: one Cholesky (`n^3 / 3` flops) of a copy of the lower triangle
-//! of `Ky` and two triangular solves. Backward: the lower triangle of
+//! of `Ky` (the saved factor's strict upper triangle is never written or
+//! read) and two triangular solves. Backward: the lower triangle of
 //! `Ky^-1 = L^-T L^-1` from the factor (faer's triangular inverse and
 //! triangular product, `2 n^3 / 3` flops, about two Choleskys on one thread)
 //! written straight into the gradient buffer, the rank-`k` correction on the
-//! same lower triangle, and one tiled mirror onto the upper triangle. No
+//! same lower triangle, mirrored onto the upper triangle panel by panel
+//! while each panel of columns is in cache. No
 //! other `n x n` buffer is used (the pool provides the gradient buffer, the
 //! tape's scratch the `L^-1` workspace). The two `O(n^3)` steps run with
 //! the tape's faer `Par` ([`Tape::set_par`]; sequential by default).
@@ -26,7 +28,7 @@ use faer::Mat;
 use faer::linalg::cholesky::llt;
 
 use crate::error::{AdError, Result};
-use crate::linalg::{cholesky_into, cholesky_solve_in_place, mirror_lower_to_upper};
+use crate::linalg::{PANEL, cholesky_lower_into, cholesky_solve_in_place, mirror_panel};
 use crate::tape::{Ctx, Op, Tape, Var};
 use crate::vexp::madd;
 
@@ -42,29 +44,33 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, alpha: 
         let req = llt::inverse::inverse_scratch::<f64>(n, ctx.par);
         llt::inverse::inverse(w.as_mut(), l.as_ref(), ctx.par, ctx.scratch.stack(req));
         let (half, kf) = (0.5 * s, k as f64);
-        for j in 0..n {
-            let col = &mut w.col_as_slice_mut(j)[j..];
-            if k == 1 {
-                let (at, aj) = (&al.col_as_slice(0)[j..], al[(j, 0)]);
-                for (wij, &ai) in col.iter_mut().zip(at) {
-                    *wij = half * madd(-ai, aj, *wij);
-                }
-            } else {
-                for wij in col.iter_mut() {
-                    *wij *= kf;
-                }
-                for c in 0..k {
-                    let (at, aj) = (&al.col_as_slice(c)[j..], al[(j, c)]);
+        for jb in (0..n).step_by(PANEL) {
+            let je = (jb + PANEL).min(n);
+            for j in jb..je {
+                let col = &mut w.col_as_slice_mut(j)[j..];
+                if k == 1 {
+                    let (at, aj) = (&al.col_as_slice(0)[j..], al[(j, 0)]);
                     for (wij, &ai) in col.iter_mut().zip(at) {
-                        *wij = madd(-ai, aj, *wij);
+                        *wij = half * madd(-ai, aj, *wij);
+                    }
+                } else {
+                    for wij in col.iter_mut() {
+                        *wij *= kf;
+                    }
+                    for c in 0..k {
+                        let (at, aj) = (&al.col_as_slice(c)[j..], al[(j, c)]);
+                        for (wij, &ai) in col.iter_mut().zip(at) {
+                            *wij = madd(-ai, aj, *wij);
+                        }
+                    }
+                    for wij in col.iter_mut() {
+                        *wij *= half;
                     }
                 }
-                for wij in col.iter_mut() {
-                    *wij *= half;
-                }
             }
+            // Mirrored while the panel is in cache.
+            mirror_panel(&mut w, jb, je);
         }
-        mirror_lower_to_upper(&mut w);
         if ctx.grads[ky].is_none() {
             ctx.grads[ky] = Some(w);
         } else {
@@ -105,7 +111,7 @@ impl Tape {
         }
         let n = sk.0;
         let mut l = self.pool.take(n, n);
-        let jitter = match cholesky_into(
+        let jitter = match cholesky_lower_into(
             &mut l,
             self.values[ik].as_ref(),
             &self.jitter,

@@ -31,8 +31,11 @@
 //! `T D` (the products `T B` and `T^T A` accumulated as rank-one column
 //! updates, so `T` is never stored). The differences `D_ijk` are formed
 //! directly rather than through `A_ik sum_j T_ij - (T B)_ik`, which would
-//! cancel for inputs far from the origin. Workspace: `O((n + m) d)` from the
-//! tape's pool.
+//! cancel for inputs far from the origin. For a Gram matrix (`B` the same
+//! node as `A`) the pass runs over the lower triangle only, with the
+//! symmetrised cotangent `G + G^T` (see `vjp_gram`): half the arithmetic,
+//! and `K` is read on its lower triangle. Workspace: `O((n + m) d)` and one
+//! `n x 32` panel from the tape's pool.
 //!
 //! When `|sf2| < 1e-150` the kernel values carry too few digits for
 //! `K / sf2`; the backward pass then recomputes the correlations
@@ -41,7 +44,7 @@
 use faer::Mat;
 
 use crate::error::{AdError, Result};
-use crate::linalg::mirror_lower_to_upper;
+use crate::linalg::{PANEL, mirror_panel};
 use crate::tape::{Ctx, Op, Tape, Var};
 use crate::vexp::{exp, madd};
 
@@ -149,6 +152,9 @@ fn geometry(t: &[f64], x: &[f64], bj: f64, ga: Option<&mut [f64]>) -> (f64, f64)
 }
 
 pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, l: usize, sf2: usize, out: usize, g: &Mat<f64>) {
+    if a == b {
+        return vjp_gram(ctx, a, l, sf2, out, g);
+    }
     let values = ctx.values;
     let (va, vb, vl, kmat) = (&values[a], &values[b], &values[l], &values[out]);
     let (n, m, d) = (va.nrows(), vb.nrows(), va.ncols());
@@ -222,6 +228,100 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, l: usize, sf2: usize, o
         ctx.acc(sf2)[(0, 0)] += if recompute { gc_sum } else { gc_sum / s };
     }
     for buf in [Some(t), r, Some(dl_raw)].into_iter().flatten() {
+        ctx.give(buf);
+    }
+}
+
+/// The backward pass of a Gram matrix `K = k(X, X)`, on its lower triangle.
+///
+/// `K` is symmetric and `D_jik = -D_ijk`, so every sum of the module docs
+/// runs over the pairs `i > j` with the symmetrised cotangent
+/// `S_ij = G_ij + G_ji` (the diagonal, where `D = 0`, only feeds `dsf2`).
+/// A pair `i > j` with `w = S_ij K_ij D_ijk` adds `-s_k w` to `dX_ik` and
+/// `+s_k w` to `dX_jk`. `S` is built one panel of [`PANEL`] columns at a
+/// time (rows `jb..n`): the lower part of `G` by columns, its upper part by
+/// the short contiguous row segments `G_{jb..je, i}` of each column `i`, so
+/// `G` is read once, `K` only on its lower triangle.
+fn vjp_gram(ctx: &mut Ctx<'_>, x: usize, l: usize, sf2: usize, out: usize, g: &Mat<f64>) {
+    let values = ctx.values;
+    let (vx, vl, kmat) = (&values[x], &values[l], &values[out]);
+    let (n, d) = (vx.nrows(), vx.ncols());
+    let (wants_x, wants_l, wants_s) = (ctx.wants(x), ctx.wants(l), ctx.wants(sf2));
+    if !(wants_x || wants_l || wants_s) || n == 0 {
+        return;
+    }
+    let s = values[sf2][(0, 0)];
+    let recompute = s.abs() < TINY_SF2;
+    let geometry_wanted = wants_x || wants_l;
+    let mut panel = ctx.temp(n, PANEL.min(n));
+    let mut t = ctx.temp(n, 1);
+    let mut r = recompute.then(|| ctx.temp(n, 1));
+    // Sum over pairs of S_ij K_ij D_ijk, signed per row (n x d), and of
+    // S_ij K_ij D_ijk^2 (1 x d).
+    let mut gx_raw = wants_x.then(|| ctx.pool.take_zeroed(n, d));
+    let mut dl_raw = ctx.pool.take_zeroed(1, d);
+    let mut gc_sum = 0.0;
+    for jb in (0..n).step_by(PANEL) {
+        let je = (jb + PANEL).min(n);
+        // panel[i, j - jb] = G_ij + G_ji for i > j, G_jj on the diagonal.
+        for j in jb..je {
+            panel.col_as_slice_mut(j - jb)[j..].copy_from_slice(&g.col_as_slice(j)[j..]);
+        }
+        for i in (jb + 1)..n {
+            let seg = &g.col_as_slice(i)[jb..je.min(i)];
+            for (jj, &v) in seg.iter().enumerate() {
+                panel[(i, jj)] += v;
+            }
+        }
+        for j in jb..je {
+            let pcol = &panel.col_as_slice(j - jb)[j..];
+            let c = match r.as_mut() {
+                Some(r) => {
+                    let rcol = &mut r.col_as_slice_mut(0)[j..];
+                    kernel_col(rcol, vx, j, vx, j, vl, 1.0);
+                    &*rcol
+                }
+                None => &kmat.col_as_slice(j)[j..],
+            };
+            let mult = if recompute { s } else { 1.0 };
+            let tcol = &mut t.col_as_slice_mut(0)[j..];
+            gc_sum += weights(tcol, pcol, c, mult);
+            if !geometry_wanted || j + 1 == n {
+                continue;
+            }
+            let tail = &t.col_as_slice(0)[j + 1..];
+            for k in 0..d {
+                let xk = vx.col_as_slice(k);
+                let gx = gx_raw.as_mut().map(|m| &mut m.col_as_slice_mut(k)[j + 1..]);
+                let (sw, sl) = geometry(tail, &xk[j + 1..], xk[j], gx);
+                if let Some(gx) = gx_raw.as_mut() {
+                    gx[(j, k)] -= sw;
+                }
+                dl_raw[(0, k)] += sl;
+            }
+        }
+    }
+    if let Some(gx_raw) = gx_raw {
+        let acc = ctx.acc(x);
+        for k in 0..d {
+            let sk = inv_sq(vl, k);
+            for (o, &v) in acc.col_as_slice_mut(k).iter_mut().zip(gx_raw.col_as_slice(k)) {
+                *o -= sk * v;
+            }
+        }
+        ctx.give(gx_raw);
+    }
+    if wants_l {
+        let acc = ctx.acc(l);
+        for k in 0..d {
+            let lk = vl[(0, k)];
+            acc[(0, k)] += dl_raw[(0, k)] / (lk * lk * lk);
+        }
+    }
+    if wants_s {
+        ctx.acc(sf2)[(0, 0)] += if recompute { gc_sum } else { gc_sum / s };
+    }
+    for buf in [Some(panel), Some(t), r, Some(dl_raw)].into_iter().flatten() {
         ctx.give(buf);
     }
 }
@@ -309,10 +409,15 @@ impl Tape {
         {
             let (va, vb, vl) = (&self.values[ia], &self.values[ib], &self.values[il]);
             if ia == ib {
-                for j in 0..n {
-                    kernel_col(&mut out.col_as_slice_mut(j)[j..], va, j, vb, j, vl, sf2);
+                // A panel of columns of the lower triangle, then its mirror
+                // image while it is in cache.
+                for jb in (0..n).step_by(PANEL) {
+                    let je = (jb + PANEL).min(n);
+                    for j in jb..je {
+                        kernel_col(&mut out.col_as_slice_mut(j)[j..], va, j, vb, j, vl, sf2);
+                    }
+                    mirror_panel(&mut out, jb, je);
                 }
-                mirror_lower_to_upper(&mut out);
             } else {
                 for j in 0..m {
                     kernel_col(out.col_as_slice_mut(j), va, 0, vb, j, vl, sf2);

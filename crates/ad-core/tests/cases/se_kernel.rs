@@ -121,6 +121,51 @@ proptest! {
     }
 }
 
+/// Fused against composed gradients for a general (non-symmetric) cotangent
+/// at sizes that span several 32-column panels of the Gram path.
+#[test]
+fn large_gram_gradients_match_the_composed_kernel() {
+    for (n, seed) in [(33, 1), (70, 2), (101, 3)] {
+        let mut r = rng(seed);
+        let x = random_matrix(&mut r, n, 3) * 2.0;
+        let w = random_matrix(&mut r, n, n);
+        let mut results = Vec::new();
+        for fused in [true, false] {
+            let mut t = Tape::new();
+            let xv = t.param(x.clone());
+            let lv = t.param(faer::mat![[0.6, 1.1, 0.9]]);
+            let sv = t.param_scalar(1.4);
+            let k = if fused {
+                t.se_ard_kernel(xv, xv, lv, sv)
+            } else {
+                composed(&mut t, xv, xv, lv, sv)
+            }
+            .unwrap();
+            let wv = t.constant(w.clone());
+            let s = t.dot(k, wv).unwrap();
+            t.backward(s).unwrap();
+            let grads: Vec<Mat<f64>> = [xv, lv, sv].iter().map(|&v| t.grad(v).unwrap().to_owned()).collect();
+            results.push(grads);
+        }
+        for (g1, g2) in results[0].iter().zip(&results[1]) {
+            let scale = (0..g2.ncols())
+                .flat_map(|j| (0..g2.nrows()).map(move |i| (i, j)))
+                .map(|(i, j)| g2[(i, j)].abs())
+                .fold(1e-12, f64::max);
+            for j in 0..g1.ncols() {
+                for i in 0..g1.nrows() {
+                    assert!(
+                        (g1[(i, j)] - g2[(i, j)]).abs() <= 1e-10 * scale,
+                        "n = {n}: {} vs {}",
+                        g1[(i, j)],
+                        g2[(i, j)]
+                    );
+                }
+            }
+        }
+    }
+}
+
 #[test]
 fn gram_matrix_is_exactly_symmetric_with_sf2_on_the_diagonal() {
     let mut r = rng(11);
