@@ -102,7 +102,7 @@ fn config(model_variance: bool) -> StepConfig {
 /// the model constants on it, roll out `horizon` steps, optionally backward.
 fn pass(tape: &mut Tape, gp: &SeGp, policy: &RbfPolicy, horizon: usize, variance: bool, backward: bool) -> f64 {
     tape.clear();
-    let gpv = gp.vars(tape);
+    let gpv = gp.vars_for(tape, variance);
     let (vars, pol) = rbf_on_tape(tape, policy, true);
     let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
     let step = UtPropagator::new(config(variance), pol, model);
@@ -206,7 +206,13 @@ impl DklLike {
         }
     }
 
-    fn model(&self, tape: &mut Tape) -> impl Fn(&mut Tape, Var, bool) -> ut::Result<Prediction> + use<> {
+    /// The model closure; the `n x n` factor goes on the tape only when
+    /// `variance` (a mean-only model never reads it).
+    fn model(
+        &self,
+        tape: &mut Tape,
+        variance: bool,
+    ) -> impl Fn(&mut Tape, Var, bool) -> ut::Result<Prediction> + use<> {
         let layers: Vec<(Var, Var)> = self
             .layers
             .iter()
@@ -214,7 +220,7 @@ impl DklLike {
             .collect();
         let feats = tape.constant_ref(self.features.as_ref());
         let inv_l2 = tape.constant_ref(self.inv_l2.as_ref());
-        let chol = tape.constant_ref(self.chol.as_ref());
+        let chol = variance.then(|| tape.constant_ref(self.chol.as_ref()));
         let beta = tape.constant_ref(self.beta.as_ref());
         let sf2 = self.sf2;
         move |t: &mut Tape, x: Var, want: bool| {
@@ -224,14 +230,15 @@ impl DklLike {
                 let z = t.add(z, b)?;
                 h = if k + 1 < layers.len() { t.relu(z)? } else { z };
             }
-            let d2 = t.sqdist(h, feats, Some(inv_l2))?;
+            // k* = k(Phi(X), Phi(x)), n x m.
+            let d2 = t.sqdist(feats, h, Some(inv_l2))?;
             let e = t.scale(d2, -0.5)?;
             let e = t.exp(e)?;
-            let k = t.scale(e, sf2)?;
-            let mean = t.matmul(k, beta)?;
+            let ks = t.scale(e, sf2)?;
+            let mean = t.matmul_tn(ks, beta)?;
             let variance = if want {
-                let kt = t.transpose(k)?;
-                let v = t.solve_lower(chol, kt)?;
+                let chol = chol.ok_or(ut::UtError::MissingVariance)?;
+                let v = t.solve_lower(chol, ks)?;
                 let sq = t.square(v)?;
                 let s = t.sum_rows(sq)?;
                 let st = t.transpose(s)?;
@@ -260,7 +267,7 @@ fn bench_dkl_like(c: &mut Criterion) {
                 let name = format!("{}_{label}", if backward { "forward_backward" } else { "forward" });
                 run(&mut g, BenchmarkId::new(name, horizon), || {
                     tape.clear();
-                    let model = dkl.model(&mut tape);
+                    let model = dkl.model(&mut tape, variance);
                     let (vars, pol) = rbf_on_tape(&mut tape, &policy, true);
                     let step = UtPropagator::new(config(variance), pol, model);
                     let (m0, s0) = init(2);
@@ -295,7 +302,7 @@ fn bench_horizon(c: &mut Criterion) {
         for (label, variance) in [("values_var", true), ("values_mean_only", false)] {
             run(&mut g, BenchmarkId::new(label, horizon), || {
                 let build = |t: &mut Tape| {
-                    let gpv = gp.vars(t);
+                    let gpv = gp.vars_for(t, variance);
                     let (_, pol) = rbf_on_tape(t, &policy, false);
                     let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
                     Ok(UtPropagator::new(config(variance), pol, model))
@@ -359,14 +366,14 @@ impl SharedGp {
         let beta = tape.constant_ref(self.beta.as_ref());
         let (sf2, d) = (self.sf2, self.beta.ncols());
         move |t: &mut Tape, xs: Var, want: bool| {
-            let d2 = t.sqdist(xs, x, Some(inv_l2))?;
+            // k* = k(X, xs), n x m.
+            let d2 = t.sqdist(x, xs, Some(inv_l2))?;
             let e = t.scale(d2, -0.5)?;
             let e = t.exp(e)?;
-            let k = t.scale(e, sf2)?;
-            let mean = t.matmul(k, beta)?;
+            let ks = t.scale(e, sf2)?;
+            let mean = t.matmul_tn(ks, beta)?;
             let variance = if want {
-                let kt = t.transpose(k)?;
-                let v = t.solve_lower(chol, kt)?;
+                let v = t.solve_lower(chol, ks)?;
                 let sq = t.square(v)?;
                 let s = t.sum_rows(sq)?;
                 let st = t.transpose(s)?;

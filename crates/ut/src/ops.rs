@@ -37,14 +37,27 @@ fn add_into(mut dst: MatMut<'_, f64>, src: MatRef<'_, f64>, c: f64) {
     }
 }
 
-/// Subtracts the row sums of `d` (`n x k`) from `dst` (`1 x k`).
-fn sub_row_sums(mut dst: MatMut<'_, f64>, d: MatRef<'_, f64>) {
-    for j in 0..d.ncols() {
+/// Subtracts `(sum_rows d) h` from `dst` (`1 x k`), for `d` (`n x l`) and
+/// `h` (`l x k`): the row sums of `d h` without forming it.
+fn sub_row_sums_times(mut dst: MatMut<'_, f64>, d: MatRef<'_, f64>, h: MatRef<'_, f64>) {
+    let sums: Vec<f64> = (0..d.ncols())
+        .map(|l| (0..d.nrows()).map(|i| d[(i, l)]).sum())
+        .collect();
+    for j in 0..h.ncols() {
         let mut s = 0.0;
-        for i in 0..d.nrows() {
-            s += d[(i, j)];
+        for (l, &sl) in sums.iter().enumerate() {
+            s += sl * h[(l, j)];
         }
         dst[(0, j)] -= s;
+    }
+}
+
+/// Multiplies row `i` of `m` by `w[i]`.
+fn scale_rows(m: &mut Mat<f64>, w: &[f64]) {
+    for j in 0..m.ncols() {
+        for (x, &wi) in m.col_as_slice_mut(j).iter_mut().zip(w) {
+            *x *= wi;
+        }
     }
 }
 
@@ -199,13 +212,13 @@ impl CustomOp for WeightedCovOp {
             }
         }
         let gs = Mat::from_fn(k, k, |i, j| g[(i, j)] + g[(j, i)]);
-        let mut dy = Mat::<f64>::zeros(y.nrows(), k);
-        matmul(dy.as_mut(), Accum::Replace, c.as_ref(), gs.as_ref(), 1.0, Par::Seq);
+        // dY = diag(w) C (G + G^T) accumulated in place; dm = -sum_rows dY
+        // = -(sum_rows diag(w) C) (G + G^T).
         if let Some(gy) = grads[0].as_mut() {
-            add_into(gy.as_mut(), dy.as_ref(), 1.0);
+            matmul(gy.as_mut(), Accum::Add, c.as_ref(), gs.as_ref(), 1.0, Par::Seq);
         }
         if let Some(gm) = grads[1].as_mut() {
-            sub_row_sums(gm.as_mut(), dy.as_ref());
+            sub_row_sums_times(gm.as_mut(), c.as_ref(), gs.as_ref());
         }
         Ok(())
     }
@@ -243,30 +256,25 @@ impl CustomOp for CrossCovOp {
         g: MatRef<'_, f64>,
         grads: &mut [Option<MatMut<'_, f64>>],
     ) -> ad_core::Result<()> {
-        let n = inputs[0].nrows();
-        let a = centred(inputs[0], inputs[1]);
-        let b = centred(inputs[2], inputs[3]);
-        let aw = Mat::from_fn(n, a.ncols(), |i, j| self.w[i] * a[(i, j)]);
-        let bw = Mat::from_fn(n, b.ncols(), |i, j| self.w[i] * b[(i, j)]);
-        if grads[0].is_some() || grads[1].is_some() {
-            let mut da = Mat::<f64>::zeros(n, a.ncols());
-            matmul(da.as_mut(), Accum::Replace, bw.as_ref(), g.transpose(), 1.0, Par::Seq);
-            if let Some(gx) = grads[0].as_mut() {
-                add_into(gx.as_mut(), da.as_ref(), 1.0);
-            }
-            if let Some(gmu) = grads[1].as_mut() {
-                sub_row_sums(gmu.as_mut(), da.as_ref());
-            }
+        // A and B centred, with the weights folded into their rows: dX =
+        // diag(w) B G^T and dY = diag(w) A G accumulate in place, and the
+        // centres get minus their row sums, (sum_rows diag(w) B) G^T and
+        // (sum_rows diag(w) A) G.
+        let mut aw = centred(inputs[0], inputs[1]);
+        let mut bw = centred(inputs[2], inputs[3]);
+        scale_rows(&mut aw, &self.w);
+        scale_rows(&mut bw, &self.w);
+        if let Some(gx) = grads[0].as_mut() {
+            matmul(gx.as_mut(), Accum::Add, bw.as_ref(), g.transpose(), 1.0, Par::Seq);
         }
-        if grads[2].is_some() || grads[3].is_some() {
-            let mut db = Mat::<f64>::zeros(n, b.ncols());
-            matmul(db.as_mut(), Accum::Replace, aw.as_ref(), g, 1.0, Par::Seq);
-            if let Some(gy) = grads[2].as_mut() {
-                add_into(gy.as_mut(), db.as_ref(), 1.0);
-            }
-            if let Some(gm) = grads[3].as_mut() {
-                sub_row_sums(gm.as_mut(), db.as_ref());
-            }
+        if let Some(gmu) = grads[1].as_mut() {
+            sub_row_sums_times(gmu.as_mut(), bw.as_ref(), g.transpose());
+        }
+        if let Some(gy) = grads[2].as_mut() {
+            matmul(gy.as_mut(), Accum::Add, aw.as_ref(), g, 1.0, Par::Seq);
+        }
+        if let Some(gm) = grads[3].as_mut() {
+            sub_row_sums_times(gm.as_mut(), aw.as_ref(), g);
         }
         Ok(())
     }

@@ -55,12 +55,52 @@ pub fn spectrum(cov: MatRef<'_, f64>) -> std::result::Result<Spectrum, faer::lin
             condition_number: f64::NAN,
         });
     }
-    let ev = cov.self_adjoint_eigenvalues(Side::Lower)?;
-    let (min, max) = (ev[0], ev[n - 1]);
+    let (min, max) = match n {
+        1 => (cov[(0, 0)], cov[(0, 0)]),
+        // Closed form for 2 x 2 (mean of the diagonal plus or minus the
+        // hypotenuse), without the eigensolver's workspace.
+        2 => {
+            let (a, b, c) = (cov[(0, 0)], cov[(1, 0)], cov[(1, 1)]);
+            let mid = 0.5 * (a + c);
+            let r = (0.5 * (a - c)).hypot(b);
+            (mid - r, mid + r)
+        }
+        _ => {
+            let ev = cov.self_adjoint_eigenvalues(Side::Lower)?;
+            (ev[0], ev[n - 1])
+        }
+    };
     let condition_number = if min > 0.0 { max / min } else { f64::INFINITY };
     Ok(Spectrum {
         min,
         max,
         condition_number,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn closed_form_2x2_matches_the_eigensolver() {
+        for (a, b, c) in [(1.0, 0.3, 2.0), (1e-3, 0.0, 1e-3), (4.0, -1.9, 1.0), (1e-8, 1e-9, 5.0)] {
+            let s = faer::mat![[a, b], [b, c]];
+            let got = spectrum(s.as_ref()).unwrap();
+            let ev = s.self_adjoint_eigenvalues(Side::Lower).unwrap();
+            let scale = ev[1].abs();
+            assert!(
+                (got.min - ev[0]).abs() <= 1e-15 * scale,
+                "{a} {b} {c}: {} vs {}",
+                got.min,
+                ev[0]
+            );
+            assert!(
+                (got.max - ev[1]).abs() <= 1e-15 * scale,
+                "{a} {b} {c}: {} vs {}",
+                got.max,
+                ev[1]
+            );
+        }
+    }
 }

@@ -117,26 +117,40 @@ fn evaluate(
     linear: Option<(&[f64], f64)>,
     needs_grad: bool,
 ) -> Result<(f64, Mat<f64>, Mat<f64>)> {
+    // The `k x k` algebra on plain row-major buffers (`k` is a handful of
+    // dimensions), faer matrices only where the LU needs them: a call makes
+    // a few small allocations instead of one per intermediate product.
     let d = m_full.ncols();
     let idx = active_dims(d, comps, linear);
     let k = idx.len();
-    // Restrict everything to the active dimensions.
-    let m = Mat::from_fn(k, 1, |i, _| m_full[(0, idx[i])]);
-    let s = Mat::from_fn(k, k, |i, j| 0.5 * (s_full[(idx[i], idx[j])] + s_full[(idx[j], idx[i])]));
-    let mut a = Mat::<f64>::zeros(k, k);
-    let mut b = Mat::<f64>::zeros(k, 1);
+    let m: Vec<f64> = idx.iter().map(|&i| m_full[(0, i)]).collect();
+    let mut s = vec![0.0; k * k];
+    for i in 0..k {
+        for j in 0..k {
+            s[i * k + j] = 0.5 * (s_full[(idx[i], idx[j])] + s_full[(idx[j], idx[i])]);
+        }
+    }
+    let mut a = vec![0.0; k * k];
+    let mut b = vec![0.0; k];
     let mut c0 = 0.0;
     for c in comps {
-        let w = Mat::from_fn(k, k, |i, j| {
-            0.5 * (c.weight[(idx[i], idx[j])] + c.weight[(idx[j], idx[i])])
-        });
-        let t = Mat::from_fn(k, 1, |i, _| c.target[idx[i]]);
-        let wt = &w * &t;
-        a += &w;
-        b += &wt;
-        c0 += (t.transpose() * &wt)[(0, 0)];
+        for i in 0..k {
+            // (W t)_i with the symmetric part of W.
+            let mut wt = 0.0;
+            for j in 0..k {
+                let w = 0.5 * (c.weight[(idx[i], idx[j])] + c.weight[(idx[j], idx[i])]);
+                a[i * k + j] += w;
+                wt += w * c.target[idx[j]];
+            }
+            b[i] += wt;
+            c0 += c.target[idx[i]] * wt;
+        }
     }
-    let bmat = Mat::<f64>::identity(k, k) + &s * &a;
+    let row_dot = |x: &[f64], i: usize, y: &[f64]| -> f64 { (0..k).map(|l| x[i * k + l] * y[l]).sum() };
+    let bmat = Mat::from_fn(k, k, |i, j| {
+        let sa: f64 = (0..k).map(|l| s[i * k + l] * a[l * k + j]).sum();
+        if i == j { 1.0 + sa } else { sa }
+    });
     let lu = SmallLu::new(bmat.as_ref());
     let det = lu.det();
     if !(det > 0.0 && det.is_finite()) {
@@ -146,20 +160,28 @@ fn evaluate(
         }
         .into());
     }
-    let g = &b - &a * &m;
-    let mut v = g.clone();
-    lu.solve_transpose_in_place(&mut v)?;
-    let sv = &s * &v;
-    let quad = 0.5 * (g.transpose() * &sv)[(0, 0)]
-        - 0.5 * ((m.transpose() * &a * &m)[(0, 0)] - 2.0 * (b.transpose() * &m)[(0, 0)] + c0);
+    // g = b - A m, and one solve B^T [v | w] = [g | a] (w only with the
+    // linear factor).
+    let g: Vec<f64> = (0..k).map(|i| b[i] - row_dot(&a, i, &m)).collect();
+    let mut rhs = Mat::from_fn(k, if linear.is_some() { 2 } else { 1 }, |i, c| {
+        if c == 0 {
+            g[i]
+        } else {
+            linear.map_or(0.0, |(av, _)| av[idx[i]])
+        }
+    });
+    lu.solve_transpose_in_place(&mut rhs)?;
+    let v: Vec<f64> = (0..k).map(|i| rhs[(i, 0)]).collect();
+    let sv: Vec<f64> = (0..k).map(|i| row_dot(&s, i, &v)).collect();
+    let g_sv: f64 = (0..k).map(|i| g[i] * sv[i]).sum();
+    let mam: f64 = (0..k).map(|i| m[i] * row_dot(&a, i, &m)).sum();
+    let bm: f64 = (0..k).map(|i| b[i] * m[i]).sum();
+    let quad = 0.5 * g_sv - 0.5 * (mam - 2.0 * bm + c0);
     let e0 = det.powf(-0.5) * quad.exp();
     let (h, w) = match linear {
         Some((av, c)) => {
-            let acol = Mat::from_fn(k, 1, |i, _| av[idx[i]]);
-            let h = (acol.transpose() * (&m + &sv))[(0, 0)] + c;
-            let mut w = acol;
-            lu.solve_transpose_in_place(&mut w)?;
-            (h, Some(w))
+            let h = (0..k).map(|i| av[idx[i]] * (m[i] + sv[i])).sum::<f64>() + c;
+            (h, Some((0..k).map(|i| rhs[(i, 1)]).collect::<Vec<f64>>()))
         }
         None => (1.0, None),
     };
@@ -175,19 +197,19 @@ fn evaluate(
     let mut grad_s = Mat::<f64>::zeros(d, d);
     if needs_grad {
         // B^-T A, whose transpose is A B^-1.
-        let mut bta = a.clone();
+        let mut bta = Mat::from_fn(k, k, |i, j| a[i * k + j]);
         lu.solve_transpose_in_place(&mut bta)?;
         for i in 0..k {
-            let mut gm = h * v[(i, 0)];
+            let mut gm = h * v[i];
             if let Some(w) = &w {
-                gm += w[(i, 0)];
+                gm += w[i];
             }
             grad_m[(0, idx[i])] = e0 * gm;
             for j in 0..k {
                 let ab = 0.5 * (bta[(i, j)] + bta[(j, i)]);
-                let mut gs = h * 0.5 * (v[(i, 0)] * v[(j, 0)] - ab);
+                let mut gs = h * 0.5 * (v[i] * v[j] - ab);
                 if let Some(w) = &w {
-                    gs += 0.5 * (w[(i, 0)] * v[(j, 0)] + v[(i, 0)] * w[(j, 0)]);
+                    gs += 0.5 * (w[i] * v[j] + v[i] * w[j]);
                 }
                 grad_s[(idx[i], idx[j])] = e0 * gs;
             }

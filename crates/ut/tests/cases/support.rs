@@ -162,6 +162,13 @@ impl SeGp {
 
     /// Puts the model's constants on `tape`.
     pub fn vars(&self, tape: &mut Tape) -> GpVars {
+        self.vars_for(tape, true)
+    }
+
+    /// Puts the model's constants on `tape`; the `n x n` factors only when
+    /// `variance` (a mean-only model never reads them, and copying them is
+    /// most of the cost of putting the model on the tape).
+    pub fn vars_for(&self, tape: &mut Tape, variance: bool) -> GpVars {
         GpVars {
             x: tape.constant_ref(self.x.as_ref()),
             outputs: self
@@ -170,7 +177,7 @@ impl SeGp {
                 .map(|o| GpOutputVars {
                     inv_l2: tape.constant_ref(o.inv_l2.as_ref()),
                     sf2: o.sf2,
-                    chol: tape.constant_ref(o.chol.as_ref()),
+                    chol: variance.then(|| tape.constant_ref(o.chol.as_ref())),
                     beta: tape.constant_ref(o.beta.as_ref()),
                 })
                 .collect(),
@@ -210,7 +217,8 @@ impl SeGp {
 pub struct GpOutputVars {
     inv_l2: Var,
     sf2: f64,
-    chol: Var,
+    /// `None` when put on the tape for the mean only.
+    chol: Option<Var>,
     beta: Var,
 }
 
@@ -223,20 +231,22 @@ pub struct GpVars {
 
 impl GpVars {
     /// Means `n x D` and (when asked) latent variances `n x D` at the rows
-    /// of `xs`, with ad-core ops: `k = sf2 exp(-d2 / 2)`, `m = k beta`,
-    /// `v = sf2 - sum_rows((L^-1 k^T)^2)`.
+    /// of `xs`, with ad-core ops on the kernel in the `n x m` layout
+    /// `k* = k(X, xs)` (its loops run over the `n` training points):
+    /// `k* = sf2 exp(-d2 / 2)`, `m = k*^T beta`,
+    /// `v = sf2 - sum_rows((L^-1 k*)^2)`.
     pub fn predict(&self, t: &mut Tape, xs: Var, want_variance: bool) -> ut::Result<Prediction> {
         let mut means = Vec::with_capacity(self.outputs.len());
         let mut vars = Vec::with_capacity(self.outputs.len());
         for o in &self.outputs {
-            let d2 = t.sqdist(xs, self.x, Some(o.inv_l2))?;
+            let d2 = t.sqdist(self.x, xs, Some(o.inv_l2))?;
             let h = t.scale(d2, -0.5)?;
             let e = t.exp(h)?;
-            let k = t.scale(e, o.sf2)?;
-            means.push(t.matmul(k, o.beta)?);
+            let ks = t.scale(e, o.sf2)?;
+            means.push(t.matmul_tn(ks, o.beta)?);
             if want_variance {
-                let kt = t.transpose(k)?;
-                let v = t.solve_lower(o.chol, kt)?;
+                let chol = o.chol.ok_or(UtError::MissingVariance)?;
+                let v = t.solve_lower(chol, ks)?;
                 let sq = t.square(v)?;
                 let s = t.sum_rows(sq)?;
                 let st = t.transpose(s)?;
