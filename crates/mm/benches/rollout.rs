@@ -69,6 +69,40 @@ fn run<R>(g: &mut BenchmarkGroup<'_, WallTime>, id: BenchmarkId, mut f: impl FnM
     }
 }
 
+/// Whether the work outside criterion (the memory report of `mm_horizon`,
+/// the single timed runs of `mm_state_dim`) named `name` was asked for: no
+/// filter on the command line, or a filter that `name` contains or that
+/// names its group (criterion's own filters are regular expressions; these
+/// are plain substrings).
+fn wanted(name: &str) -> bool {
+    // Criterion's options that take a value (the value is not a filter).
+    const WITH_VALUE: [&str; 12] = [
+        "--profile-time",
+        "--warm-up-time",
+        "--measurement-time",
+        "--sample-size",
+        "--save-baseline",
+        "--baseline",
+        "--load-baseline",
+        "--output-format",
+        "--color",
+        "--noise-threshold",
+        "--significance-level",
+        "--nresamples",
+    ];
+    let mut filters = Vec::new();
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        if WITH_VALUE.contains(&a.as_str()) {
+            args.next();
+        } else if !a.starts_with('-') {
+            filters.push(a);
+        }
+    }
+    let group = name.split('/').next().unwrap_or(name);
+    filters.is_empty() || filters.iter().any(|f| name.contains(f.as_str()) || f.contains(group))
+}
+
 fn configure(g: &mut BenchmarkGroup<'_, WallTime>, seconds: u64) {
     g.warm_up_time(Duration::from_secs(1))
         .sampling_mode(SamplingMode::Flat)
@@ -199,6 +233,9 @@ fn bench_horizon(c: &mut Criterion) {
     g.finish();
     // Memory: the tape after a rollout of each length (it is cleared every
     // 8 steps, so it holds the same number of nodes whatever T is).
+    if !wanted("mm_horizon/memory") {
+        return;
+    }
     for horizon in [10usize, 100, 1000, 10000] {
         let mut t = Tape::new();
         predict(&mut t, &gp, &pol, horizon);
@@ -229,6 +266,9 @@ fn bench_state_dim(c: &mut Criterion) {
         dims.push(100);
     }
     for d in dims {
+        if !wanted(&format!("mm_state_dim/forward_T25/{d}")) {
+            continue;
+        }
         let (gp, pol) = (model(d, N_TRAIN), policy(d));
         let mut tape = Tape::new();
         let (c0, w0) = (thread_cpu_time(), std::time::Instant::now());

@@ -20,8 +20,10 @@
 //! ```
 //!
 //! For the diagonal pair (`a = b`, [`pair_sum_sym`]) the matrix is
-//! symmetric; only its lower triangle is computed and the optional
-//! constant `K = Ky_a^-1` enters the weights:
+//! symmetric; only its lower triangle is used (block-wise: the block of
+//! columns `j0..j0 + 64` is computed for the rows `j0..n`, and the entries
+//! of its leading square above the diagonal are masked to zero) and the
+//! optional constant `K = Ky_a^-1` enters the weights:
 //!
 //! ```text
 //! s = sum_{i >= j} c_ij (beta_i beta_j - K_ij) exp(l_ij),   c_ii = 1, c_ij = 2 (i > j)
@@ -32,8 +34,13 @@
 //!
 //! The exponent is evaluated as `u_i + v_j + (A M)_i . b_j` with
 //! `u_i = k_ai + 1/2 a_i^T M a_i`, `v_j = k_bj + 1/2 b_j^T M b_j`, a block of
-//! 64 columns of `Q` at a time (cache resident), exponentiated by the
-//! vectorised [`crate::exp`] kernel and contracted by dense products.
+//! 64 columns of `Q` at a time (cache resident): for `E <= 8` the cross term
+//! is `E` vectorised passes over each column, for larger `E` one dense
+//! product per block, then the vectorised [`crate::exp`] kernel. The
+//! general pair contracts each block with `beta_a` by a dense product; the
+//! diagonal pair forms the weights `beta_i beta_j - K_ij` entry by entry (so
+//! the two cancel before anything is summed) and adds the per-column sums
+//! with a compensated (Neumaier) sum.
 //!
 //! # Gradient (derived here, checked against finite differences in the tests)
 //!
@@ -62,9 +69,11 @@
 //!
 //! and `dP` goes to both rows `1 / l^2` (twice to the one row of a
 //! diagonal pair, whose `P = 2 Lambda^-1`). Nothing is stored between the
-//! passes: the backward pass recomputes each block of `E` (memory stays
-//! `O(n E)` per node however long the horizon), which costs one more
-//! forward pass.
+//! passes: the backward pass recomputes the geometry (`E x E`) and each
+//! block of `E` (memory stays `O(n E)` per node however long the horizon,
+//! besides the shared `Ky^-1` of a diagonal pair), which costs one more
+//! forward pass; its block products are dense products with `1 + E`
+//! columns.
 
 use std::sync::Arc;
 
@@ -811,8 +820,8 @@ impl CustomOp for PairOp {
 }
 
 /// `S_ab` before centring for an output pair `a != b` as one node (module
-/// docs): `c_ab beta_a^T Q beta_b / (sf2_a sf2_b)`-scaled, i.e.
-/// `exp(log_sf2 - 1/2 log|R|) sum_ij beta_ai beta_bj exp(l_ij)`, with
+/// docs): `beta_a^T Q_ab beta_b = exp(log_sf2 - 1/2 log|R|) sum_ij beta_ai
+/// beta_bj exp(l_ij)`, with
 /// `a`, `b` (`n_a x E`, `n_b x E`, rows `Lambda^-1 nu`), `k_a`, `k_b`, `beta_a`,
 /// `beta_b` columns, `cov` the input covariance `Sigma`, `il2_a`, `il2_b`
 /// the `1 x E` rows `1 / l^2`, and `log_sf2 = log sf2_a + log sf2_b`.
