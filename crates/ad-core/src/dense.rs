@@ -82,6 +82,9 @@ pub(crate) fn acc_zip3(
 /// `acc += c * g` entrywise for equal shapes (`=` when `fresh`).
 #[inline]
 pub(crate) fn acc_scaled(acc: &mut Mat<f64>, fresh: bool, g: &Mat<f64>, c: f64) {
+    if fresh && c == 1.0 {
+        return acc.copy_from(g);
+    }
     if fresh {
         return map_into(acc, g, |g| c * g);
     }

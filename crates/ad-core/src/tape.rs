@@ -145,7 +145,8 @@ pub(crate) enum Op {
         ky: usize,
         y: usize,
         factor: usize,
-        alpha: usize,
+        /// `L^-1 Y` (saved).
+        half: usize,
         jitter: f64,
     },
     Custom {
@@ -553,8 +554,8 @@ impl Tape {
             Op::SpdSolve { a, b, factor, .. } => ops::solve::vjp_spd_solve(&mut ctx, a, b, factor, i, g),
             Op::Det { a } => ops::det::vjp(&mut ctx, a, i, g)?,
             Op::Nlml {
-                ky, y, factor, alpha, ..
-            } => ops::nlml::vjp(&mut ctx, ky, y, factor, alpha, g),
+                ky, y, factor, half, ..
+            } => ops::nlml::vjp(&mut ctx, ky, y, factor, half, g),
             Op::Custom { start, len, op } => {
                 let custom = &self.customs[op];
                 crate::custom::vjp(&mut ctx, custom.as_ref(), start, len, i, g)?

@@ -14,29 +14,39 @@
 //!
 //! Forward: one Cholesky (`n^3 / 3` flops) of a copy of the lower triangle
 //! of `Ky` (the saved factor's strict upper triangle is never written or
-//! read) and two triangular solves. Backward: the lower triangle of
+//! read) and one triangular solve, `V = L^-1 Y`, since
+//! `y^T Ky^-1 y = |V|^2`. Backward: `alpha = L^-T V`; the lower triangle of
 //! `Ky^-1 = L^-T L^-1` from the factor (faer's triangular inverse and
-//! triangular product, `2 n^3 / 3` flops, about two Choleskys on one thread)
-//! written straight into the gradient buffer, the rank-`k` correction on the
-//! same lower triangle, mirrored onto the upper triangle panel by panel
-//! while each panel of columns is in cache. No
-//! other `n x n` buffer is used (the pool provides the gradient buffer, the
-//! tape's scratch the `L^-1` workspace). The two `O(n^3)` steps run with
-//! the tape's faer `Par` ([`Tape::set_par`]; sequential by default).
+//! triangular product, `2 n^3 / 3` flops, about two Choleskys on one
+//! thread), written straight into the gradient buffer; the rank-`k`
+//! correction on that lower triangle, mirrored onto the upper triangle panel
+//! by panel while each panel of columns is in cache. No other `n x n`
+//! buffer is used (the pool provides the gradient buffer, the tape's scratch
+//! the `L^-1` workspace). The two `O(n^3)` steps run with the tape's faer
+//! `Par` ([`Tape::set_par`]; sequential by default).
 
 use faer::Mat;
 use faer::linalg::cholesky::llt;
+use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 
 use crate::error::{AdError, Result};
-use crate::linalg::{PANEL, cholesky_lower_into, cholesky_solve_in_place, mirror_panel};
+use crate::linalg::{PANEL, cholesky_lower_into, mirror_panel};
 use crate::tape::{Ctx, Op, Tape, Var};
 use crate::vexp::madd;
 
-pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, alpha: usize, g: &Mat<f64>) {
+pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, half: usize, g: &Mat<f64>) {
     let saved = ctx.saved;
-    let (l, al) = (&saved[factor], &saved[alpha]);
+    let l = &saved[factor];
     let s = g[(0, 0)];
-    let (n, k) = (al.nrows(), al.ncols());
+    let (n, k) = (saved[half].nrows(), saved[half].ncols());
+    if !(ctx.wants(ky) || ctx.wants(y)) {
+        return;
+    }
+    // alpha = Ky^-1 Y = L^-T V.
+    let mut al = ctx.temp(n, k);
+    al.copy_from(&saved[half]);
+    solve_upper_triangular_in_place(l.as_ref().transpose(), al.as_mut(), ctx.par);
+    let al = al;
     if ctx.wants(ky) {
         // W = Ky^-1, lower triangle, straight into the gradient buffer; then
         // dKy = s/2 (k W - alpha alpha^T) on the lower triangle, mirrored.
@@ -87,6 +97,7 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, alpha: 
             }
         }
     }
+    ctx.give(al);
 }
 
 impl Tape {
@@ -125,21 +136,19 @@ impl Tape {
                 return Err(e);
             }
         };
-        let mut alpha = self.pool.take(sy.0, sy.1);
-        alpha.copy_from(&self.values[iy]);
-        cholesky_solve_in_place(l.as_ref(), alpha.as_mut(), self.par);
-        let vy = &self.values[iy];
-        let mut quad = 0.0;
-        for c in 0..sy.1 {
-            for i in 0..n {
-                quad += vy[(i, c)] * alpha[(i, c)];
-            }
-        }
+        // V = L^-1 Y: the quadratic form is |V|^2; the backward pass finishes
+        // alpha = L^-T V (so a forward-only evaluation reads L once).
+        let mut half = self.pool.take(sy.0, sy.1);
+        half.copy_from(&self.values[iy]);
+        solve_lower_triangular_in_place(l.as_ref(), half.as_mut(), self.par);
+        let quad: f64 = (0..sy.1)
+            .map(|c| half.col_as_slice(c).iter().map(|v| v * v).sum::<f64>())
+            .sum();
         let logdet: f64 = 2.0 * (0..n).map(|i| l[(i, i)].ln()).sum::<f64>();
         let k = sy.1 as f64;
         let value = 0.5 * quad + 0.5 * k * logdet + 0.5 * (n as f64) * k * (2.0 * std::f64::consts::PI).ln();
         let factor = self.save(l);
-        let alpha = self.save(alpha);
+        let half = self.save(half);
         let mut out = self.pool.take(1, 1);
         out[(0, 0)] = value;
         Ok(self.push(
@@ -147,7 +156,7 @@ impl Tape {
                 ky: ik,
                 y: iy,
                 factor,
-                alpha,
+                half,
                 jitter,
             },
             out,

@@ -232,6 +232,41 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, l: usize, sf2: usize, o
     }
 }
 
+/// `panel[i, j - jb] = G_ij + G_ji` for `i > j` and `G_jj` for `i = j`, for
+/// the columns `j` in `jb..je` (at most [`PANEL`]); rows above the diagonal
+/// are left as they were. The upper part of `G` is read tile by tile: the
+/// short contiguous segments `G_{jb..je, i}` of a tile of columns `i` go
+/// into a stack buffer, which is then added to the panel by contiguous
+/// column slices.
+fn symmetrised_panel(panel: &mut Mat<f64>, g: &Mat<f64>, jb: usize, je: usize) {
+    const TILE: usize = PANEL;
+    let n = g.nrows();
+    let w = je - jb;
+    debug_assert!(w <= TILE);
+    // The diagonal tile.
+    for j in jb..je {
+        let col = panel.col_as_slice_mut(j - jb);
+        col[j..je].copy_from_slice(&g.col_as_slice(j)[j..je]);
+        for i in (j + 1)..je {
+            col[i] += g[(j, i)];
+        }
+    }
+    let mut buf = [0.0f64; TILE * TILE];
+    for ib in (je..n).step_by(TILE) {
+        let ie = (ib + TILE).min(n);
+        for (ii, i) in (ib..ie).enumerate() {
+            buf[ii * TILE..ii * TILE + w].copy_from_slice(&g.col_as_slice(i)[jb..je]);
+        }
+        for jj in 0..w {
+            let dst = &mut panel.col_as_slice_mut(jj)[ib..ie];
+            let src = &g.col_as_slice(jb + jj)[ib..ie];
+            for (ii, (d, &v)) in dst.iter_mut().zip(src).enumerate() {
+                *d = v + buf[ii * TILE + jj];
+            }
+        }
+    }
+}
+
 /// The backward pass of a Gram matrix `K = k(X, X)`, on its lower triangle.
 ///
 /// `K` is symmetric and `D_jik = -D_ijk`, so every sum of the module docs
@@ -239,9 +274,8 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, a: usize, b: usize, l: usize, sf2: usize, o
 /// `S_ij = G_ij + G_ji` (the diagonal, where `D = 0`, only feeds `dsf2`).
 /// A pair `i > j` with `w = S_ij K_ij D_ijk` adds `-s_k w` to `dX_ik` and
 /// `+s_k w` to `dX_jk`. `S` is built one panel of [`PANEL`] columns at a
-/// time (rows `jb..n`): the lower part of `G` by columns, its upper part by
-/// the short contiguous row segments `G_{jb..je, i}` of each column `i`, so
-/// `G` is read once, `K` only on its lower triangle.
+/// time (rows `jb..n`, [`symmetrised_panel`]), so `G` is read once and `K`
+/// only on its lower triangle.
 fn vjp_gram(ctx: &mut Ctx<'_>, x: usize, l: usize, sf2: usize, out: usize, g: &Mat<f64>) {
     let values = ctx.values;
     let (vx, vl, kmat) = (&values[x], &values[l], &values[out]);
@@ -263,16 +297,7 @@ fn vjp_gram(ctx: &mut Ctx<'_>, x: usize, l: usize, sf2: usize, out: usize, g: &M
     let mut gc_sum = 0.0;
     for jb in (0..n).step_by(PANEL) {
         let je = (jb + PANEL).min(n);
-        // panel[i, j - jb] = G_ij + G_ji for i > j, G_jj on the diagonal.
-        for j in jb..je {
-            panel.col_as_slice_mut(j - jb)[j..].copy_from_slice(&g.col_as_slice(j)[j..]);
-        }
-        for i in (jb + 1)..n {
-            let seg = &g.col_as_slice(i)[jb..je.min(i)];
-            for (jj, &v) in seg.iter().enumerate() {
-                panel[(i, jj)] += v;
-            }
-        }
+        symmetrised_panel(&mut panel, g, jb, je);
         for j in jb..je {
             let pcol = &panel.col_as_slice(j - jb)[j..];
             let c = match r.as_mut() {
