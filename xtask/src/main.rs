@@ -45,6 +45,9 @@ enum Task {
         /// Reduced sizes (every experiment in a few minutes in total).
         #[arg(long)]
         quick: bool,
+        /// Repeat the learning runs even when `<out>/_runs/` holds them.
+        #[arg(long)]
+        fresh: bool,
         /// Seeds of the learning experiments (default 10, quick 2).
         #[arg(long)]
         seeds: Option<usize>,
@@ -71,12 +74,18 @@ fn ci() -> Result<()> {
     cargo(&["fmt", "--all", "--", "--check"])?;
     cargo(&["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"])?;
     cargo(&["test", "--workspace"])?;
-    experiments::reproduce("all", true, None, None)
+    experiments::reproduce("all", true, true, None, None)
 }
 
 fn main() -> Result<()> {
     match Cli::parse().task {
         Task::Ci => ci(),
-        Task::Reproduce { id, quick, seeds, out } => experiments::reproduce(&id, quick, seeds, out),
+        Task::Reproduce {
+            id,
+            quick,
+            fresh,
+            seeds,
+            out,
+        } => experiments::reproduce(&id, quick, fresh, seeds, out),
     }
 }

@@ -226,8 +226,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     body.push_str(&figure("training and validation loss (Figure 4-27)", "loss_curves.png"));
     body.push_str(&format!(
         "The thesis shows these curves without numbers; for the mountain car it reports no \
-         overfitting in any scenario, and on the swimmer (Figure 4-28, not reproduced: see \
-         swimmer-prediction) that mini-batching together with batch norm is needed to prevent it. \
+         overfitting in any scenario, and on the swimmer (Figure 4-28, not reproduced here) that mini-batching together with batch norm is needed to prevent it. \
          The \"overfits\" column above is our test (final validation loss more than 0.1 above its \
          minimum). Losses are per point and summed over the two outputs; {epochs} epochs of 320 \
          training points (5 mini-batch steps or 1 full-batch step per epoch). The GP with \

@@ -28,6 +28,7 @@ pub mod mc_reward;
 pub mod mc_robust_init;
 pub mod mc_robust_noise;
 pub mod runs;
+pub mod swimmer_prediction;
 pub mod ut_vs_mc;
 
 /// What every experiment can see.
@@ -40,6 +41,10 @@ pub struct Ctx {
     pub out_root: PathBuf,
     /// The workspace root (configs are read from there).
     pub root: PathBuf,
+    /// Ignore the run files of earlier invocations.
+    pub fresh: bool,
+    /// Wall times (s) of the learning runs reused from earlier invocations.
+    pub reused: Mutex<Vec<f64>>,
     /// Finished learning runs by (method, start, seed).
     pub cache: Mutex<HashMap<(runs::Method, runs::Start, u64), Arc<runs::RunOutcome>>>,
 }
@@ -76,17 +81,34 @@ pub const EXPERIMENTS: &[(&str, Run)] = &[
     ("mc-policy-maps", mc_policy_maps::run),
     ("mc-prediction", mc_prediction::run),
     ("condition", condition::run),
+    ("swimmer-prediction", swimmer_prediction::run),
     ("loss-curves", loss_curves::run),
     ("complexity", complexity::run),
 ];
 
-/// Experiments of SPEC section 9 that are not implemented, and why.
-pub const NOT_DONE: &[(&str, &str)] = &[(
-    "swimmer-prediction",
-    "Figures 4-18 to 4-26 (one-step and multi-step predictions and condition numbers on the \
-     swimmer) are not reproduced: the native swimmer exists in `envs`, but this harness does not \
-     yet run the model comparison on it.",
-)];
+/// Thesis figures of chapter 4 that no experiment reproduces, and why.
+pub const NOT_DONE: &[(&str, &str)] = &[
+    (
+        "Figure 4-5",
+        "the SAC and TD3 policies: we have neither agent (the thesis took trained agents from a public baseline).",
+    ),
+    (
+        "Figure 4-11",
+        "single trajectories under action and observation noise: the noise sweep of mc-robust-noise measures the same effect as rewards, the trajectories themselves are not drawn.",
+    ),
+    (
+        "Figure 4-17",
+        "the failed swimmer policy: no swimmer policy is learned here (swimmer-prediction compares the models only).",
+    ),
+    (
+        "Figure 4-28",
+        "loss curves on the swimmer: loss-curves runs the mountain car only.",
+    ),
+    (
+        "Figure 4-27, GP with mini-batching",
+        "the `gp` crate trains on the full data set only.",
+    ),
+];
 
 /// Runs one experiment, timing it and writing its `section.md`.
 pub fn run_one(ctx: &Ctx, id: &str) -> Result<Section> {
@@ -97,8 +119,20 @@ pub fn run_one(ctx: &Ctx, id: &str) -> Result<Section> {
     let out = OutDir::create(ctx.out_root.join(id))?;
     eprintln!("== reproduce {id}");
     let t0 = Instant::now();
+    ctx.reused.lock().expect("reuse log").clear();
     let mut section = run(ctx, &out).with_context(|| format!("experiment {id} failed"))?;
     section.seconds = t0.elapsed().as_secs_f64();
+    let reused = ctx.reused.lock().expect("reuse log").clone();
+    if !reused.is_empty() {
+        section.body.push_str(&format!(
+            "\n(This section reused {} learning runs of an earlier invocation with the identical \
+             config, from `{}/_runs/`; they took {:.0} s of wall time when made, not included \
+             above. `--fresh` repeats them.)\n",
+            reused.len(),
+            ctx.out_root.display(),
+            reused.iter().sum::<f64>()
+        ));
+    }
     section.command = ctx.command(id);
     write(&out.path("section.md"), &section.markdown("."))?;
     eprintln!("   {id} done in {:.1} s", section.seconds);
@@ -169,18 +203,14 @@ fn assemble(ctx: &Ctx, sections: &[Section], total: f64) -> String {
             sec.seconds
         ));
     }
-    for (id, why) in NOT_DONE {
-        s.push_str(&format!("| {id} | not done | |\n"));
-        let _ = why;
-    }
     s.push('\n');
     for sec in sections {
         s.push_str(&sec.markdown(&format!("experiments/{}", sec.id)));
         s.push('\n');
     }
     s.push_str("## Not done\n\n");
-    for (id, why) in NOT_DONE {
-        s.push_str(&format!("- `{id}`: {why}\n"));
+    for (what, why) in NOT_DONE {
+        s.push_str(&format!("- {what}: {why}\n"));
     }
     s
 }
@@ -199,13 +229,15 @@ fn anchor(sec: &Section) -> String {
 }
 
 /// Entry point of `cargo xtask reproduce`.
-pub fn reproduce(id: &str, quick: bool, seeds: Option<usize>, out: Option<PathBuf>) -> Result<()> {
+pub fn reproduce(id: &str, quick: bool, fresh: bool, seeds: Option<usize>, out: Option<PathBuf>) -> Result<()> {
     let root = workspace_root();
     let ctx = Ctx {
         quick,
         seeds: seeds.unwrap_or_else(|| default_seeds(quick)),
         out_root: out.unwrap_or_else(|| root.join("target").join("experiments")),
         root,
+        fresh,
+        reused: Mutex::new(Vec::new()),
         cache: Mutex::new(HashMap::new()),
     };
     if ctx.seeds == 0 {
@@ -219,8 +251,15 @@ pub fn reproduce(id: &str, quick: bool, seeds: Option<usize>, out: Option<PathBu
     }
 }
 
-/// The workspace root (the parent of `xtask/`).
+/// The workspace root: the current directory when it holds `xtask/`
+/// (`cargo xtask` runs from the root), else the parent of this crate's
+/// manifest directory.
 pub fn workspace_root() -> PathBuf {
+    if let Ok(cwd) = std::env::current_dir()
+        && cwd.join("xtask").join("Cargo.toml").exists()
+    {
+        return cwd;
+    }
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .map(Path::to_path_buf)

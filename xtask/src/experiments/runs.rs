@@ -22,6 +22,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pilco::{Features, IterationMetrics, Learner, ModelConfig, OptimiserConfig, PredictedTrajectory, RunConfig};
 use policies::AnyPolicy;
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use super::Ctx;
 
@@ -98,6 +99,8 @@ pub struct RunOutcome {
     pub method: Method,
     /// The seed.
     pub seed: u64,
+    /// Where it trained from.
+    pub start: Start,
     /// The config actually run.
     pub config: RunConfig,
     /// Per-iteration metrics (0 = the random trial).
@@ -216,6 +219,7 @@ pub fn run_one(method: Method, start: Start, config: RunConfig) -> Result<RunOut
     Ok(RunOutcome {
         method,
         seed,
+        start,
         config,
         metrics: learner.metrics().to_vec(),
         policies,
@@ -225,8 +229,113 @@ pub fn run_one(method: Method, start: Start, config: RunConfig) -> Result<RunOut
     })
 }
 
-/// The runs of `method` from `start` for seeds `0..ctx.seeds` (memoised),
-/// or why they cannot be made (config missing).
+/// A predicted trajectory on file: means, covariances (row by row), rewards.
+type CachedPrediction = (Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>, Vec<f64>);
+
+/// The file form of a [`RunOutcome`] (`<out>/_runs/*.json`), so that a
+/// later `reproduce` with the identical config reuses the run instead of
+/// repeating it (the loop is deterministic given the config, so the
+/// outcome is the same; the report then says the runs were reused).
+#[derive(Serialize, Deserialize)]
+struct CachedRun {
+    config_toml: String,
+    metrics: Vec<IterationMetrics>,
+    policies: Vec<String>,
+    trials: Vec<envs::Trajectory>,
+    predicted: Option<CachedPrediction>,
+    seconds: f64,
+}
+
+fn cache_path(ctx: &Ctx, method: Method, start: Start, seed: u64) -> std::path::PathBuf {
+    let m = match method {
+        Method::Dkl => "dkl",
+        Method::Pilco => "pilco",
+    };
+    let s = match start {
+        Start::Valley => "valley",
+        Start::Centre => "centre",
+    };
+    let q = if ctx.quick { "_quick" } else { "" };
+    ctx.out_root.join("_runs").join(format!("{m}_{s}_{seed}{q}.json"))
+}
+
+fn save_cached(ctx: &Ctx, r: &RunOutcome) -> Result<()> {
+    let path = cache_path(ctx, r.method, r.start, r.seed);
+    let dir = path.parent().context("cache directory")?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let c = CachedRun {
+        config_toml: r.config.to_toml().context("config as TOML")?,
+        metrics: r.metrics.clone(),
+        policies: r
+            .policies
+            .iter()
+            .map(|p| p.to_json().map_err(|e| anyhow!("policy as JSON: {e}")))
+            .collect::<Result<_>>()?,
+        trials: r.trials.clone(),
+        predicted: r.predicted.as_ref().map(|p| {
+            (
+                p.means.clone(),
+                p.covs
+                    .iter()
+                    .map(|c| {
+                        (0..c.nrows())
+                            .map(|i| (0..c.ncols()).map(|j| c[(i, j)]).collect())
+                            .collect()
+                    })
+                    .collect(),
+                p.rewards.clone(),
+            )
+        }),
+        seconds: r.seconds,
+    };
+    let text = serde_json::to_string(&c).context("serialising a run")?;
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn load_cached(ctx: &Ctx, method: Method, start: Start, config: &RunConfig) -> Option<RunOutcome> {
+    let path = cache_path(ctx, method, start, config.seed);
+    let text = std::fs::read_to_string(path).ok()?;
+    let c: CachedRun = serde_json::from_str(&text).ok()?;
+    if c.config_toml != config.to_toml().ok()? {
+        return None;
+    }
+    let policies = c
+        .policies
+        .iter()
+        .map(|p| AnyPolicy::from_json(p).ok())
+        .collect::<Option<Vec<_>>>()?;
+    let predicted = c.predicted.map(|(means, covs, rewards)| {
+        let covs: Vec<ad_core::Mat<f64>> = covs
+            .iter()
+            .map(|c| ad_core::Mat::from_fn(c.len(), c.len(), |i, j| c[i][j]))
+            .collect();
+        let condition_numbers = covs
+            .iter()
+            .map(|c| ut::spectrum::spectrum(c.as_ref()).map_or(f64::NAN, |s| s.condition_number))
+            .collect();
+        PredictedTrajectory {
+            means,
+            covs,
+            rewards,
+            condition_numbers,
+        }
+    });
+    Some(RunOutcome {
+        method,
+        seed: config.seed,
+        start,
+        config: config.clone(),
+        metrics: c.metrics,
+        policies,
+        trials: c.trials,
+        predicted,
+        seconds: c.seconds,
+    })
+}
+
+/// The runs of `method` from `start` for seeds `0..ctx.seeds` (memoised,
+/// and reused from `<out>/_runs/` when the config is identical), or why
+/// they cannot be made (config missing).
 pub fn runs(ctx: &Ctx, method: Method, start: Start) -> Result<std::result::Result<Vec<Arc<RunOutcome>>, String>> {
     let configs: Vec<RunConfig> = match (0..ctx.seeds as u64)
         .map(|s| run_config(ctx, method, start, s))
@@ -235,15 +344,27 @@ pub fn runs(ctx: &Ctx, method: Method, start: Start) -> Result<std::result::Resu
         Ok(c) => c,
         Err(why) => return Ok(Err(why)),
     };
-    let missing: Vec<RunConfig> = configs
-        .into_iter()
-        .filter(|c| {
-            !ctx.cache
-                .lock()
-                .expect("run cache")
-                .contains_key(&(method, start, c.seed))
-        })
-        .collect();
+    let mut missing = Vec::new();
+    for c in configs {
+        if ctx
+            .cache
+            .lock()
+            .expect("run cache")
+            .contains_key(&(method, start, c.seed))
+        {
+            continue;
+        }
+        match load_cached(ctx, method, start, &c).filter(|_| !ctx.fresh) {
+            Some(r) => {
+                ctx.reused.lock().expect("reuse log").push(r.seconds);
+                ctx.cache
+                    .lock()
+                    .expect("run cache")
+                    .insert((method, start, r.seed), Arc::new(r));
+            }
+            None => missing.push(c),
+        }
+    }
     if !missing.is_empty() {
         let bar = ProgressBar::new(missing.len() as u64);
         bar.set_style(
@@ -264,6 +385,7 @@ pub fn runs(ctx: &Ctx, method: Method, start: Start) -> Result<std::result::Resu
         let mut cache = ctx.cache.lock().expect("run cache");
         for r in done {
             let r = r?;
+            save_cached(ctx, &r)?;
             cache.insert((method, start, r.seed), Arc::new(r));
         }
     }
