@@ -94,7 +94,46 @@ fn main() -> Result<(), ad_core::AdError> {
             *b = b.min(m);
         }
     }
+    // The backward pass split by node: the likelihood alone (Ky a leaf),
+    // with add_diag (K a leaf), and the whole chain (as above).
+    let mut best_bwd = [f64::INFINITY; 2];
+    let kmat = {
+        t.clear();
+        let xv = t.constant_ref(x.as_ref());
+        let ls = t.param_slice(1, 3, &[0.8, 1.2, 1.0])?;
+        let sf2 = t.param_scalar(1.5);
+        let k = t.se_ard_kernel(xv, xv, ls, sf2)?;
+        t.value(k)?.to_owned()
+    };
+    for _ in 0..reps {
+        for (which, b) in best_bwd.iter_mut().enumerate() {
+            t.clear();
+            let yv = t.constant_ref(y.as_ref());
+            let sn2 = t.param_scalar(0.05);
+            let kv = t.param_ref(kmat.as_ref());
+            let kyv = if which == 0 {
+                ky.copy_from(&kmat);
+                for i in 0..n {
+                    ky[(i, i)] += 0.05;
+                }
+                t.param_ref(ky.as_ref())
+            } else {
+                t.add_diag(kv, sn2)?
+            };
+            let nl = t.neg_log_marginal_likelihood(kyv, yv)?;
+            let t0 = Instant::now();
+            t.backward(nl)?;
+            *b = b.min(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
     let chol = best[4];
+    println!(
+        "backward of the likelihood node alone {:.3} ms ({:.2} Choleskys), with add_diag {:.3} ms ({:.2})",
+        best_bwd[0],
+        best_bwd[0] / chol,
+        best_bwd[1],
+        best_bwd[1] / chol
+    );
     println!("n = {n}, fastest of {reps}:");
     for (name, ms) in names.iter().zip(best) {
         println!("{name:>14}: {ms:9.3} ms  {:5.2} Choleskys", ms / chol);

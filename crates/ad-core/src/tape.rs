@@ -521,7 +521,6 @@ impl Tape {
             pool: &mut self.pool,
             saved: &self.saved,
             extra: &self.extra,
-            scratch: &mut self.scratch,
             par: self.par,
         };
         match op {
@@ -566,7 +565,7 @@ impl Tape {
 }
 
 /// What a vector-Jacobian product may touch: the values (read), the gradients
-/// of the parents (accumulate), the pool and scratch (for temporaries).
+/// of the parents (accumulate), the pool (for temporaries).
 pub(crate) struct Ctx<'t> {
     pub(crate) nodes: &'t [Node],
     pub(crate) values: &'t [Mat<f64>],
@@ -574,7 +573,6 @@ pub(crate) struct Ctx<'t> {
     pub(crate) pool: &'t mut Pool,
     pub(crate) saved: &'t [Mat<f64>],
     pub(crate) extra: &'t [usize],
-    pub(crate) scratch: &'t mut Scratch,
     pub(crate) par: Par,
 }
 

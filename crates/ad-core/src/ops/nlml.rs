@@ -20,17 +20,15 @@
 //! triangular product, `2 n^3 / 3` flops, about two Choleskys on one
 //! thread), written straight into the gradient buffer; the rank-`k`
 //! correction on that lower triangle, mirrored onto the upper triangle panel
-//! by panel while each panel of columns is in cache. No other `n x n`
-//! buffer is used (the pool provides the gradient buffer, the tape's scratch
-//! the `L^-1` workspace). The two `O(n^3)` steps run with the tape's faer
+//! by panel while each panel of columns is in cache. Besides the gradient
+//! buffer one `n x n` workspace holds `L^-1` (both from the tape's pool). The two `O(n^3)` steps run with the tape's faer
 //! `Par` ([`Tape::set_par`]; sequential by default).
 
 use faer::Mat;
-use faer::linalg::cholesky::llt;
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
 
 use crate::error::{AdError, Result};
-use crate::linalg::{PANEL, cholesky_lower_into, mirror_panel};
+use crate::linalg::{PANEL, cholesky_lower_into, inverse_lower_from_factor, mirror_panel};
 use crate::tape::{Ctx, Op, Tape, Var};
 use crate::vexp::madd;
 
@@ -51,8 +49,9 @@ pub(crate) fn vjp(ctx: &mut Ctx<'_>, ky: usize, y: usize, factor: usize, half: u
         // W = Ky^-1, lower triangle, straight into the gradient buffer; then
         // dKy = s/2 (k W - alpha alpha^T) on the lower triangle, mirrored.
         let mut w = ctx.temp(n, n);
-        let req = llt::inverse::inverse_scratch::<f64>(n, ctx.par);
-        llt::inverse::inverse(w.as_mut(), l.as_ref(), ctx.par, ctx.scratch.stack(req));
+        let mut z = ctx.temp(n, n);
+        inverse_lower_from_factor(&mut w, l.as_ref(), &mut z, ctx.par);
+        ctx.give(z);
         let (half, kf) = (0.5 * s, k as f64);
         for jb in (0..n).step_by(PANEL) {
             let je = (jb + PANEL).min(n);

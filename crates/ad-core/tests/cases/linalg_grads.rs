@@ -113,35 +113,42 @@ proptest! {
 
 #[test]
 fn fused_and_composed_nlml_agree() {
-    let mut r = rng(7);
-    let ky = random_spd(&mut r, 12, 0.3);
-    let y = random_matrix(&mut r, 12, 1);
-    let mut t = Tape::new();
-    let kv = t.param(ky.clone());
-    let yv = t.constant(y.clone());
-    let fused = t.neg_log_marginal_likelihood(kv, yv).unwrap();
-    t.backward(fused).unwrap();
-    let gf = t.grad(kv).unwrap().to_owned();
-    let vf = t.scalar_value(fused).unwrap();
+    // 150 spans two blocks of the blocked inverse and several mirror panels.
+    for (n, seed) in [(12, 7), (150, 8)] {
+        let mut r = rng(seed);
+        let ky = random_spd(&mut r, n, 0.3);
+        let y = random_matrix(&mut r, n, 1);
+        let mut t = Tape::new();
+        let kv = t.param(ky.clone());
+        let yv = t.constant(y.clone());
+        let fused = t.neg_log_marginal_likelihood(kv, yv).unwrap();
+        t.backward(fused).unwrap();
+        let gf = t.grad(kv).unwrap().to_owned();
+        let vf = t.scalar_value(fused).unwrap();
 
-    let mut t2 = Tape::new();
-    let kv2 = t2.param(ky);
-    let yv2 = t2.constant(y);
-    let l = t2.cholesky(kv2).unwrap();
-    let alpha = t2.chol_solve(l, yv2).unwrap();
-    let quad = t2.dot(yv2, alpha).unwrap();
-    let ld = t2.logdet_chol(l).unwrap();
-    let s = t2.add(quad, ld).unwrap();
-    let s = t2.scale(s, 0.5).unwrap();
-    let s = t2.shift(s, 6.0 * (2.0 * std::f64::consts::PI).ln()).unwrap();
-    t2.backward(s).unwrap();
-    let gc = t2.grad(kv2).unwrap().to_owned();
-    assert!((t2.scalar_value(s).unwrap() - vf).abs() < 1e-12 * vf.abs().max(1.0));
-    // The composed path reads only the lower triangle; compare symmetrised.
-    for i in 0..12 {
-        for j in 0..12 {
-            let sym = 0.5 * (gc[(i, j)] + gc[(j, i)]);
-            assert!((sym - gf[(i, j)]).abs() < 1e-10, "{i},{j}: {sym} vs {}", gf[(i, j)]);
+        let mut t2 = Tape::new();
+        let kv2 = t2.param(ky);
+        let yv2 = t2.constant(y);
+        let l = t2.cholesky(kv2).unwrap();
+        let alpha = t2.chol_solve(l, yv2).unwrap();
+        let quad = t2.dot(yv2, alpha).unwrap();
+        let ld = t2.logdet_chol(l).unwrap();
+        let s = t2.add(quad, ld).unwrap();
+        let s = t2.scale(s, 0.5).unwrap();
+        let s = t2.shift(s, 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln()).unwrap();
+        t2.backward(s).unwrap();
+        let gc = t2.grad(kv2).unwrap().to_owned();
+        assert!((t2.scalar_value(s).unwrap() - vf).abs() < 1e-12 * vf.abs().max(1.0));
+        // The composed path reads only the lower triangle; compare symmetrised.
+        for i in 0..n {
+            for j in 0..n {
+                let sym = 0.5 * (gc[(i, j)] + gc[(j, i)]);
+                assert!(
+                    (sym - gf[(i, j)]).abs() < 1e-10,
+                    "n = {n} {i},{j}: {sym} vs {}",
+                    gf[(i, j)]
+                );
+            }
         }
     }
 }
