@@ -71,6 +71,14 @@ pub enum PilcoError {
         /// Why.
         message: String,
     },
+    /// A figure that could not be drawn or written.
+    #[error("figure {}: {message}", path.display())]
+    Figure {
+        /// The file.
+        path: PathBuf,
+        /// What plotters said.
+        message: String,
+    },
     /// A failure inside an iteration; every file written before it is kept.
     #[error("iteration {iteration}, {stage}: {message}")]
     Stage {

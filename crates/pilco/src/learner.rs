@@ -159,6 +159,17 @@ impl Learner {
                     ),
                 });
             }
+            // The model the current policy was optimised with.
+            if learner.next_iteration >= 2 {
+                let name = format!("model_{:03}.json", learner.next_iteration - 1);
+                let text = dir.read_text(&name)?;
+                let model =
+                    DynamicsModel::from_json(&learner.config.model, &text).map_err(|e| PilcoError::CorruptFile {
+                        path: dir.file(&name),
+                        message: e.to_string(),
+                    })?;
+                learner.model = Some(model);
+            }
         }
         learner.run_dir = Some(dir);
         Ok(learner)
@@ -184,9 +195,15 @@ impl Learner {
         &self.trials
     }
 
-    /// The last trained model, if any iteration trained one in this process.
+    /// The last trained model (in a resumed run: the one saved by the last
+    /// iteration), if any.
     pub fn model(&self) -> Option<&DynamicsModel> {
         self.model.as_ref()
+    }
+
+    /// The run directory, if the run writes one.
+    pub fn run_dir(&self) -> Option<&RunDir> {
+        self.run_dir.as_ref()
     }
 
     /// The observation features.

@@ -33,16 +33,20 @@
 //! - `faer`: the matrices they exchange.
 //! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
 //! - `thiserror`: the [`PilcoError`] type.
+//! - `plotters`: the figures of a run ([`figures`]: return per iteration,
+//!   predicted against real trajectories with the 95% band).
 //! - `clap`, `indicatif`, `anyhow`: the `pilco` program's command line,
 //!   progress bars and top-level error plumbing (not used by the library).
 
 mod config;
 mod error;
 mod features;
+pub mod figures;
 mod learner;
 mod metrics;
 mod model;
 mod planner;
+mod prediction;
 mod run_dir;
 mod success;
 
@@ -56,5 +60,6 @@ pub use learner::{Event, Learner, run_policy_on};
 pub use metrics::IterationMetrics;
 pub use model::{DynamicsModel, ModelReport};
 pub use planner::{ObjectiveError, PlanReport, Planner, PredictedTrajectory};
+pub use prediction::PredictionComparison;
 pub use run_dir::{RUN_FORMAT, RUN_VERSION, RunDir, RunInfo};
 pub use success::succeeded;

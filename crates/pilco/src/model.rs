@@ -100,6 +100,14 @@ impl DynamicsModel {
         }
     }
 
+    /// A model saved by [`to_json`](Self::to_json), of the kind `config` names.
+    pub fn from_json(config: &ModelConfig, json: &str) -> Result<Self> {
+        Ok(match config {
+            ModelConfig::SeGp(_) => DynamicsModel::SeGp(gp::MultiOutputGp::from_json(json)?),
+            ModelConfig::Dkl(_) => DynamicsModel::Dkl(dkl::MultiDkl::from_json(json)?),
+        })
+    }
+
     /// The model as JSON, for the run directory.
     pub fn to_json(&self) -> Result<String> {
         match self {

@@ -1,4 +1,5 @@
-//! The `pilco` program: `pilco run`, `pilco eval`, `pilco predict`.
+//! The `pilco` program: `pilco run` (also draws `returns.{png,svg}` in the
+//! run directory), `pilco eval`, `pilco predict`.
 //!
 //! Any error is one line on standard error and exit code 2.
 
@@ -58,6 +59,20 @@ enum Command {
         #[arg(long, num_args = 2)]
         init_range: Option<Vec<f64>>,
     },
+    /// Multi-step prediction of a run's model and policy against fresh real
+    /// rollouts: writes `prediction.csv` and `prediction.{png,svg}` into the
+    /// run directory.
+    Predict {
+        /// The run directory.
+        #[arg(long)]
+        run: PathBuf,
+        /// Number of real rollouts.
+        #[arg(long, default_value_t = 5)]
+        episodes: usize,
+        /// Seed of the real rollouts.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -76,6 +91,7 @@ fn main() -> ExitCode {
             obs_noise,
             init_range,
         } => eval(run, episodes, action_noise, obs_noise, init_range),
+        Command::Predict { run, episodes, seed } => predict(run, episodes, seed),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -153,12 +169,40 @@ fn run(config: Option<PathBuf>, seed: Option<u64>, out: Option<PathBuf>, resume:
     };
     learner.run(None, &mut observer)?;
     bar.finish_and_clear();
+    if let Some(dir) = learner.run_dir() {
+        pilco::figures::returns_figure(&dir.file("returns"), learner.metrics())?;
+    }
     let solved = learner.metrics().iter().skip(1).filter(|m| m.success).count();
     println!(
         "done: {} iterations, {} successful trials, {:.1} s wall time",
         learner.metrics().len().saturating_sub(1),
         solved,
         started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn predict(run: PathBuf, episodes: usize, seed: u64) -> Result<(), PilcoError> {
+    let dir = RunDir::open(&run)?;
+    let mut learner = Learner::resume(dir)?;
+    let cmp = learner.compare_prediction(episodes, seed)?;
+    let dir = RunDir::open(&run)?;
+    dir.write_atomic("prediction.csv", cmp.to_csv().as_bytes())?;
+    let d = cmp.predicted.means.first().map_or(0, Vec::len);
+    let labels: Vec<String> = (0..d).map(|k| format!("observation {k}")).collect();
+    pilco::figures::prediction_figure(
+        &dir.file("prediction"),
+        &labels,
+        &cmp.predicted,
+        &cmp.real_observations(),
+        cmp.dt,
+    )?;
+    println!(
+        "{} steps predicted; {:.1}% of the real observations of {} rollouts inside the 95% band; wrote {}",
+        cmp.predicted.means.len().saturating_sub(1),
+        100.0 * cmp.coverage(),
+        cmp.real.len(),
+        dir.file("prediction.{csv,png,svg}").display()
     );
     Ok(())
 }

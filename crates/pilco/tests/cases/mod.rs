@@ -1,4 +1,5 @@
 //! The test modules.
 
 mod bad_input;
+mod moment_matching;
 mod resume;
