@@ -51,9 +51,10 @@
 //! - `ops/`: one file per family of operations, each with its forward
 //!   kernel and vector-Jacobian product: elementwise with broadcasting,
 //!   elementwise functions, matrix products, reductions, reshaping, the fused
-//!   ARD squared distance, Cholesky, triangular and SPD solves,
+//!   ARD squared distance, the fused SE-ARD kernel matrix
+//!   ([`Tape::se_ard_kernel`]), Cholesky, triangular and SPD solves,
 //!   log-determinants and determinants, and the fused negative log marginal
-//!   likelihood.
+//!   likelihood ([`Tape::neg_log_marginal_likelihood`]).
 //! - [`linalg`]: the project's single Cholesky jitter policy and shared dense
 //!   kernels, usable off the tape.
 //! - [`optim`]: Adam and L-BFGS over flat parameter vectors.
