@@ -84,3 +84,62 @@ fn predicting_without_a_model_is_an_error() {
     let err = resumed.compare_prediction(1, 0).unwrap_err();
     assert!(err.to_string().contains("no trained model"), "{err}");
 }
+
+/// The planner's gradient (moment matching in the scaled state, rewards on
+/// the trig features for the cart-pole; the UT with the feature map)
+/// against central differences. The rule: `h = 1e-4 (1 + |theta_i|)`, and
+/// agreement to `1e-3` relative or `1e-7` absolute. (Moment matching's `J`
+/// carries rounding noise of about `1e-12` relative from `Ky`'s condition
+/// number, about 1e5 here, so smaller steps measure the noise: at
+/// `h = 1e-6` the differences disagree with each other by 1e-2.)
+#[test]
+fn planner_gradients_match_finite_differences() {
+    let mut ut_cartpole = shipped("cartpole_pilco.toml");
+    ut_cartpole.propagation = PropagationConfig::Ut(Default::default());
+    ut_cartpole.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
+        num_basis: 5,
+        squash: policies::Squash::Tanh,
+        ..policies::RbfConfig::default()
+    });
+    let mut mm_cartpole = shipped("cartpole_pilco.toml");
+    mm_cartpole.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
+        num_basis: 5,
+        squash: policies::Squash::Sin,
+        ..policies::RbfConfig::default()
+    });
+    for (name, mut config) in [
+        ("mountain car, moment matching", shipped("mountain_car_pilco.toml")),
+        ("cart-pole, moment matching", mm_cartpole),
+        ("cart-pole, UT", ut_cartpole),
+    ] {
+        config.planning.horizon = 5;
+        config.task.random_rollout_steps = 20;
+        let mut learner = Learner::new(config.clone(), None).expect("learner");
+        learner.run(Some(1), &mut |_| Control::Continue).expect("random trial");
+        let (x, y) = learner.training_data().expect("data");
+        let (model, _) = DynamicsModel::train(&config.model, &x, &y, 1).expect("model");
+        let planner = learner.planner(&model);
+        let policy = learner.policy().clone();
+        let theta = policies::Policy::params(&policy);
+        let mut g = vec![0.0; theta.len()];
+        let mut tape = Tape::new();
+        planner
+            .objective(&mut tape, &policy, &theta, Some(&mut g))
+            .expect("objective");
+        for i in (0..theta.len()).step_by(3) {
+            let h = 1e-4 * (1.0 + theta[i].abs());
+            let mut t = theta.clone();
+            t[i] += h;
+            let jp = planner.objective(&mut tape, &policy, &t, None).expect("objective");
+            t[i] -= 2.0 * h;
+            let jm = planner.objective(&mut tape, &policy, &t, None).expect("objective");
+            let fd = (jp - jm) / (2.0 * h);
+            let err = (fd - g[i]).abs();
+            assert!(
+                err <= 1e-7 || err <= 1e-3 * fd.abs().max(g[i].abs()),
+                "{name}: parameter {i}: reverse mode {} against {fd}",
+                g[i]
+            );
+        }
+    }
+}
