@@ -254,7 +254,9 @@ pub fn zero_lower(mut a: MatMut<'_, f64>) {
 pub(crate) const PANEL: usize = 32;
 
 /// Copies the strict lower triangle of a square matrix onto its upper
-/// triangle, panel by panel (see [`mirror_panel`]).
+/// triangle, in panels of 32 columns: each `32 x 32` tile is read by
+/// contiguous column slices into a small buffer and written out by contiguous
+/// column slices, so both sides stream.
 pub fn mirror_lower_to_upper(a: &mut Mat<f64>) {
     let n = a.nrows();
     for jb in (0..n).step_by(PANEL) {

@@ -3,7 +3,7 @@
 //! Both take an objective closure `f(x, grad) -> value` that writes the
 //! gradient into `grad` and returns the value, so one forward and backward
 //! pass on the tape serves both. Errors of the objective pass through
-//! unchanged (any error type that can hold an [`AdError`]).
+//! unchanged (any error type that can hold an [`AdError`](crate::AdError)).
 //!
 //! Progress is reported to an observer closure, never printed.
 
