@@ -237,6 +237,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let (mut d_ut, mut d_mm) = (Vec::new(), Vec::new());
     let mut d_rows = Vec::new();
     let (mut ut_alive, mut mm_alive) = (true, true);
+    let mut failures: Vec<String> = Vec::new();
     for &d in &dims {
         if !ut_alive && !mm_alive {
             break;
@@ -244,20 +245,36 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let gp = model(d)?;
         let ut_t = if ut_alive {
             let p = policy(d, Squash::Tanh)?;
-            let v = time_ut(&gp, &p, d, 25, true)?;
-            ut_alive = v <= budget;
-            d_ut.push((d as f64, v));
-            Some(v)
+            match time_ut(&gp, &p, d, 25, true) {
+                Ok(v) => {
+                    ut_alive = v <= budget;
+                    d_ut.push((d as f64, v));
+                    Some(v)
+                }
+                Err(e) => {
+                    failures.push(format!("UT at D = {d}: {e}"));
+                    ut_alive = false;
+                    None
+                }
+            }
         } else {
             None
         };
         let mm_t = if mm_alive {
             let m = SeGpModel::try_from(&gp).map_err(|e| anyhow!("moment-matching model D = {d}: {e}"))?;
             let p = policy(d, Squash::Sin)?;
-            let v = time_mm(&m, &p, d, 25)?;
-            mm_alive = v <= budget;
-            d_mm.push((d as f64, v));
-            Some(v)
+            match time_mm(&m, &p, d, 25) {
+                Ok(v) => {
+                    mm_alive = v <= budget;
+                    d_mm.push((d as f64, v));
+                    Some(v)
+                }
+                Err(e) => {
+                    failures.push(format!("moment matching at D = {d}: {e}"));
+                    mm_alive = false;
+                    None
+                }
+            }
         } else {
             None
         };
@@ -272,7 +289,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 ]);
             }
         }
-        let f = |v: Option<f64>| v.map_or("not run (budget)".to_string(), |v| format!("{v:.4}"));
+        let f = |v: Option<f64>| v.map_or("not run (budget or failure)".to_string(), |v| format!("{v:.4}"));
         d_rows.push(vec![
             d.to_string(),
             f(ut_t),
@@ -381,6 +398,9 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         slope(&d_ut),
         slope(&d_mm)
     ));
+    for f in &failures {
+        body.push_str(&format!("- Failed: {f}.\n"));
+    }
     Ok(Section {
         id: "complexity".into(),
         title: "Time complexity of multi-step prediction".into(),

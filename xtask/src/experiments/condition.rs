@@ -70,12 +70,18 @@ fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
     let (mut tape, mut tape2) = (Tape::new(), Tape::new());
     let mut out = Vec::new();
     for it in 0..adam.max_iters {
-        let j = learner
+        let j = match learner
             .planner(&model)
             .objective(&mut tape, &policy, &theta, Some(&mut grad))
-            .map_err(|e| anyhow!("objective at step {it}: {e}"))?;
+        {
+            Ok(j) => j,
+            Err(e) => return Ok(Err(format!("the objective failed at step {it}: {e}"))),
+        };
         policy.set_params(&theta).context("setting policy parameters")?;
-        let c = max_condition(&learner, &model, &policy, &mut tape2)?;
+        let c = match max_condition(&learner, &model, &policy, &mut tape2) {
+            Ok(c) => c,
+            Err(e) => return Ok(Err(format!("the prediction failed at step {it}: {e}"))),
+        };
         out.push((it as f64, c, j));
         grad.iter_mut().for_each(|g| *g = -*g);
         state
@@ -86,7 +92,11 @@ fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
 }
 
 /// Figure 4-15: condition numbers along the horizon for fixed noise levels.
-fn versus_noise(ctx: &Ctx, r: &RunOutcome, levels: &[f64]) -> Result<Vec<(f64, Vec<f64>)>> {
+/// Per noise level: the condition numbers along the horizon, or why the
+/// prediction failed (a failure is a finding here, not an error).
+type NoiseSweep = Vec<(f64, std::result::Result<Vec<f64>, String>)>;
+
+fn versus_noise(ctx: &Ctx, r: &RunOutcome, levels: &[f64]) -> Result<NoiseSweep> {
     let learner = {
         let mut l = Learner::new(r.config.clone(), None).context("building the learner")?;
         // Only the features, reward and planning settings are used: the
@@ -122,8 +132,9 @@ fn versus_noise(ctx: &Ctx, r: &RunOutcome, levels: &[f64]) -> Result<Vec<(f64, V
         let pred = learner
             .planner(&model)
             .predict(&mut tape, r.policy())
-            .map_err(|e| anyhow!("prediction with noise variance {level:e}: {e}"))?;
-        out.push((level, pred.condition_numbers));
+            .map(|p| p.condition_numbers)
+            .map_err(|e| e.to_string());
+        out.push((level, pred));
     }
     Ok(out)
 }
@@ -228,7 +239,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 v.iter().map(|p| p.1).fold(f64::NAN, f64::max)
             }
             Err(why) => {
-                notes.push(format!("{} during optimisation: not run, {why}.", method.name()));
+                notes.push(format!("{} during optimisation: {why}.", method.name()));
                 f64::NAN
             }
         };
@@ -248,6 +259,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let vs = versus_noise(ctx, &rs[0], &levels)?;
         let mut series = Vec::new();
         for (k, (level, cs)) in vs.iter().enumerate() {
+            let Ok(cs) = cs else { continue };
             series.push(Series::line(
                 format!("noise variance {level:.0e}"),
                 cs.iter().enumerate().map(|(t, c)| (t as f64, *c)).collect(),
@@ -256,8 +268,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         }
         let worst = vs
             .iter()
-            .map(|(l, cs)| (l, cs.iter().skip(1).copied().fold(f64::NAN, f64::max)))
-            .map(|(l, c)| format!("{l:.0e}: {c:.1}"))
+            .map(|(l, cs)| match cs {
+                Ok(cs) => format!("{l:.0e}: {:.1}", cs.iter().skip(1).copied().fold(f64::NAN, f64::max)),
+                Err(why) => format!("{l:.0e}: the prediction failed ({why})"),
+            })
             .collect::<Vec<_>>()
             .join(", ");
         notes.push(format!(

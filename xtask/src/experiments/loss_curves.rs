@@ -167,6 +167,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut csv = Vec::new();
     let mut rows = Vec::new();
     let mut panels = Vec::new();
+    let mut verdicts = Vec::new();
     for c in &curves {
         for (t, v) in c.train.iter().zip(&c.validation) {
             csv.push(vec![c.name.clone(), t.0.to_string(), t.1.to_string(), v.1.to_string()]);
@@ -175,6 +176,15 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let last_v = c.validation.last().map_or(f64::NAN, |p| p.1);
         let best_v = c.validation.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
         let best_at = c.validation.iter().find(|p| p.1 == best_v).map_or(f64::NAN, |p| p.0);
+        verdicts.push(format!(
+            "{} {}",
+            c.name,
+            if last_v > best_v + 0.1 {
+                "overfits"
+            } else {
+                "does not overfit"
+            }
+        ));
         rows.push(vec![
             c.name.clone(),
             format!("{last_t:.3}"),
@@ -225,13 +235,17 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     );
     body.push_str(&figure("training and validation loss (Figure 4-27)", "loss_curves.png"));
     body.push_str(&format!(
-        "The thesis shows these curves without numbers; for the mountain car it reports no \
-         overfitting in any scenario, and on the swimmer (Figure 4-28, not reproduced here) that mini-batching together with batch norm is needed to prevent it. \
-         The \"overfits\" column above is our test (final validation loss more than 0.1 above its \
-         minimum). Losses are per point and summed over the two outputs; {epochs} epochs of 320 \
-         training points (5 mini-batch steps or 1 full-batch step per epoch). The GP with \
-         mini-batching is not reproduced (the `gp` crate trains on the full data set only); the \
-         GP is trained by maximum likelihood on standardised data, like the DKL.\n"
+        "The thesis shows these curves without numbers. On the mountain car it finds the DKL \
+         without batch norm overfitting in full batch (the validation loss oscillates while the \
+         training loss falls), partly mitigated by mini-batching, batch norm removing it (and \
+         allowing the larger learning rate), and the regular GP not overfitting. Ours, by the test \
+         of the \"overfits\" column (final validation loss more than 0.1 above its minimum): {}. \
+         Losses are per point and summed over the two outputs; {epochs} epochs of 320 training \
+         points (5 mini-batch steps or 1 full-batch step per epoch). The GP with mini-batching is \
+         not reproduced (the `gp` crate trains on the full data set only); the GP is trained by \
+         maximum likelihood on standardised data, like the DKL. The swimmer's curves (Figure \
+         4-28) are not reproduced.\n",
+        verdicts.join("; ")
     ));
     Ok(Section {
         id: "loss-curves".into(),

@@ -186,7 +186,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          into two zones, full push left or full push right depending on the velocity, and PILCO's as \
          more complex. The table's shares of grid cells with a saturated action measure how close \
          ours is to such a bang-bang split (the rest of the plane has intermediate actions). Our \
-         policies are those of seed 0; other seeds learn other (equally successful) maps, so the \
+         policies are those of seed 0; other seeds learn other maps, so the \
          shapes are not expected to match the thesis's cell for cell.\n",
     );
     Ok(Section {

@@ -44,16 +44,18 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             }
             Ok(rs) => rs,
         };
-        let iterations = rs[0].policies.len() - 1;
+        // policies[k + 1] is the policy after learning iteration k (k = 0:
+        // the random trial, which leaves the initial policy unchanged).
+        let iterations = rs[0].policies.len() - 2;
         // (run, iteration) jobs.
         let jobs: Vec<(usize, usize)> = (0..rs.len())
-            .flat_map(|i| (1..=iterations).map(move |k| (i, k)))
+            .flat_map(|i| (0..=iterations).map(move |k| (i, k)))
             .collect();
         let results = par_returns(&jobs, |&(i, k)| {
             let r = &rs[i];
             evaluate(
                 &r.config,
-                &r.policies[k],
+                &r.policies[k + 1],
                 Start::Valley,
                 Noise::default(),
                 EPISODES,
@@ -90,7 +92,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             format!("{successes_final} of {}", per_iter[iterations].len()),
             format!("{tm} +- {ts}"),
         ]);
-        let curve: Vec<(f64, f64, f64)> = (1..=iterations)
+        let curve: Vec<(f64, f64, f64)> = (0..=iterations)
             .map(|k| {
                 let (m, s) = mean_sd(&per_iter[k]);
                 (k as f64, m, s)
@@ -108,7 +110,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         series.push(
             Series::line(
                 format!("thesis {} after {iterations}", method.name()),
-                vec![(1.0, tm), (iterations as f64, tm)],
+                vec![(0.0, tm), (iterations as f64, tm)],
                 method.colour(),
             )
             .with_style(Style::Dashed),
@@ -153,7 +155,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     if !series.is_empty() {
         Figure::single(Panel::Line(LinePlot {
             title: "environment reward after each iteration".into(),
-            x_label: "iteration (policy optimisations)".into(),
+            x_label: "learning iteration (0: the initial policy)".into(),
             y_label: "episode reward".into(),
             series,
             ..LinePlot::default()

@@ -187,11 +187,20 @@ fn assemble(ctx: &Ctx, sections: &[Section], total: f64) -> String {
          labelled as such. Each section gives its command, its wall time and, for every thesis \
          table or figure, our number beside the thesis's with a sentence on each difference.\n\n",
     );
+    let (n_runs, run_seconds) = {
+        let cache = ctx.cache.lock().expect("run cache");
+        (cache.len(), cache.values().map(|r| r.seconds).sum::<f64>())
+    };
     s.push_str(&format!(
-        "Settings: {} seeds per learning experiment{}; total wall time {:.0} s.\n\n",
+        "Settings: {} seeds per learning experiment{}; total wall time of this invocation {:.0} s. \
+         The {n_runs} mountain-car learning runs it uses (DKL-PILCO and PILCO, from two start \
+         ranges, one per seed; `configs/mountain_car_dkl.toml` and `configs/mountain_car_pilco.toml`) \
+         took {:.0} s of wall time in all, two at a time (a section that reused them from \
+         `target/experiments/_runs/` says so; `--fresh` repeats them).\n\n",
         ctx.seeds,
         if ctx.quick { ", quick (reduced) sizes" } else { "" },
-        total
+        total,
+        run_seconds
     ));
     s.push_str("| id | thesis | wall time (s) |\n| --- | --- | --- |\n");
     for sec in sections {

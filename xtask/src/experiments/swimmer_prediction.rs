@@ -26,7 +26,7 @@
 
 use ad_core::Tape;
 use ad_core::optim::Control;
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result};
 use envs::{EnvConfig, SwimmerConfig, SystemConfig, derive_seed};
 use pilco::{DynamicsModel, Learner, RunConfig};
 use policies::{PolicyConfig, RbfConfig, Squash};
@@ -234,10 +234,20 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 .collect();
         }
         let mut tape = Tape::new();
-        let pred = learner
-            .planner(&model)
-            .predict(&mut tape, &pol)
-            .map_err(|e| anyhow!("{} multi-step prediction on the swimmer: {e}", method.name()))?;
+        let pred = match learner.planner(&model).predict(&mut tape, &pol) {
+            Ok(p) => p,
+            Err(e) => {
+                notes.push(format!("{}: the multi-step prediction failed: {e}.", method.name()));
+                msa_rows.push(vec![
+                    method.name().into(),
+                    "failed".into(),
+                    "".into(),
+                    "".into(),
+                    "".into(),
+                ]);
+                continue;
+            }
+        };
         let steps = pred.means.len().min(real_mean.len());
         let mut inside = 0usize;
         let mut abs_err = 0.0;

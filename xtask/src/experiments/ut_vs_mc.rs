@@ -248,14 +248,15 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         "Ours against the thesis: the UT's residuals are {} (mean) and {} (covariance) against the \
          thesis's {} and {}. They are of the same order but not equal: the thesis does not give its UT \
          parameters (we use the SPEC defaults; the (1, 2, -1) row shows the variant its text suggests) \
-         and the residual is measured against a sampled truth whose own error (the exact-moments row) \
-         is of the order of the UT's mean residual, so the last digits are sampling noise. {} The \
+         and the residual is measured against a sampled truth whose own error (the exact-moments row, {:.0}% of the UT's mean residual) \
+         makes the last digits sampling noise. {} The \
          thesis's MC rows are single draws; ours are means over {reps} draws, which is why we do not \
          compare them digit for digit: {}\n",
         sci(ut_rm),
         sci(ut_rc),
         sci(THESIS_UT.0),
         sci(THESIS_UT.1),
+        100.0 * res_mean(&tm, &em) / ut_rm,
         match ut_beats {
             Some(n) => format!(
                 "On average the UT's 5 points beat Monte Carlo on both residuals up to {n} samples, the \
