@@ -83,7 +83,7 @@ mod pool;
 mod tape;
 #[cfg(feature = "testing")]
 pub mod testing;
-mod vexp;
+pub mod vexp;
 
 pub use custom::CustomOp;
 pub use error::{AdError, Result, Shape};

@@ -1,4 +1,5 @@
-//! A branch-free `exp` that the compiler can vectorise.
+//! A branch-free `exp` that the compiler can vectorise (public: the `gp`
+//! crate's kernels use it too).
 //!
 //! A kernel matrix spends most of its time in `exp` (`n^2 / 2` calls for a
 //! Gram matrix). `f64::exp` is a call into libm, one value at a time; this
@@ -42,7 +43,7 @@ const C: [f64; 13] = [
 /// workspace builds for x86-64-v3), a separate multiply and add otherwise
 /// (where `mul_add` would be a slow library call).
 #[inline(always)]
-pub(crate) fn madd(a: f64, b: f64, c: f64) -> f64 {
+pub fn madd(a: f64, b: f64, c: f64) -> f64 {
     #[cfg(target_feature = "fma")]
     {
         a.mul_add(b, c)
@@ -55,7 +56,7 @@ pub(crate) fn madd(a: f64, b: f64, c: f64) -> f64 {
 
 /// `exp(x)`; see the module docs for the accuracy.
 #[inline(always)]
-pub(crate) fn exp(x: f64) -> f64 {
+pub fn exp(x: f64) -> f64 {
     let xc = x.clamp(-708.0, 709.0);
     let kf = madd(xc, LOG2E, SHIFT);
     let k = kf - SHIFT;

@@ -22,7 +22,6 @@
 //! - `dsf2 = sum_ij G_ij r(t_ij)`
 
 pub(crate) mod dense;
-mod exp;
 pub(crate) mod op;
 mod profiles;
 

@@ -11,9 +11,9 @@
 //! with respect to the distance `sqrt(t)` vanish there), which is why the
 //! kernels are differentiated through `t` and never through a square root.
 //!
-//! The exponential is the vectorisable one of [`super::exp`].
+//! The exponential is the vectorisable one of [`ad_core::vexp`].
 
-use super::exp::exp;
+use ad_core::vexp::exp;
 
 /// SE: `exp(-t/2)`.
 #[inline]
