@@ -45,7 +45,8 @@ enum Task {
         /// Reduced sizes (every experiment in a few minutes in total).
         #[arg(long)]
         quick: bool,
-        /// Repeat the learning runs even when `<out>/_runs/` holds them.
+        /// Repeat the learning runs even when `<out>/_runs/` holds them
+        /// (always so with `--quick`).
         #[arg(long)]
         fresh: bool,
         /// Seeds of the learning experiments (default 10, quick 2).

@@ -196,7 +196,8 @@ fn assemble(ctx: &Ctx, sections: &[Section], total: f64) -> String {
          The {n_runs} mountain-car learning runs it uses (DKL-PILCO and PILCO, from two start \
          ranges, one per seed; `configs/mountain_car_dkl.toml` and `configs/mountain_car_pilco.toml`) \
          took {:.0} s of wall time in all, two at a time (a section that reused them from \
-         `target/experiments/_runs/` says so; `--fresh` repeats them).\n\n",
+         `target/experiments/_runs/` says so; the cache is keyed by the config only, so after a change \
+         to the library crates `--fresh` repeats them).\n\n",
         ctx.seeds,
         if ctx.quick { ", quick (reduced) sizes" } else { "" },
         total,
@@ -245,7 +246,9 @@ pub fn reproduce(id: &str, quick: bool, fresh: bool, seeds: Option<usize>, out: 
         seeds: seeds.unwrap_or_else(|| default_seeds(quick)),
         out_root: out.unwrap_or_else(|| root.join("target").join("experiments")),
         root,
-        fresh,
+        // Quick runs (CI) never reuse earlier runs: the cache is keyed by
+        // the config only, not by the library code that ran it.
+        fresh: fresh || quick,
         reused: Mutex::new(Vec::new()),
         cache: Mutex::new(HashMap::new()),
     };
