@@ -632,18 +632,28 @@ mod tests {
 mod shipped {
     use super::RunConfig;
 
-    /// Every shipped config parses and validates.
+    /// Every shipped config parses and validates. Validating a Gymnasium
+    /// config starts its Python environment, so without `PILCO_PYTHON` (an
+    /// interpreter with gymnasium, made by `.ci/python-env`) those are only
+    /// parsed.
     #[test]
     fn shipped_configs_parse() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs");
+        let python = std::env::var_os("PILCO_PYTHON").is_some();
         let mut seen = 0;
         for entry in std::fs::read_dir(dir).expect("configs directory") {
             let path = entry.expect("entry").path();
             if path.extension().is_some_and(|e| e == "toml") {
-                RunConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                let text = std::fs::read_to_string(&path).expect("readable");
+                let parsed: RunConfig = toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                if python || !matches!(parsed.env.system, envs::SystemConfig::Gymnasium(_)) {
+                    RunConfig::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                } else {
+                    eprintln!("{}: parsed only (PILCO_PYTHON is not set)", path.display());
+                }
                 seen += 1;
             }
         }
-        assert!(seen >= 1);
+        assert!(seen >= 7);
     }
 }
