@@ -24,7 +24,7 @@ use crate::config::RunConfig;
 use crate::error::{PilcoError, Result, Stage};
 use crate::features::Features;
 use crate::metrics::IterationMetrics;
-use crate::model::DynamicsModel;
+use crate::model::{DynamicsModel, ModelProgress};
 use crate::planner::{PlanReport, Planner, PredictedTrajectory};
 use crate::run_dir::RunDir;
 use crate::success::succeeded;
@@ -68,6 +68,9 @@ struct LoopState {
     next_iteration: usize,
 }
 
+/// A model-training observer the learner keeps (thread-safe, owned).
+type SharedModelObserver = Box<dyn Fn(&ModelProgress) + Send + Sync>;
+
 /// A learning run.
 pub struct Learner {
     config: RunConfig,
@@ -81,6 +84,7 @@ pub struct Learner {
     next_iteration: usize,
     run_dir: Option<RunDir>,
     tape: Tape,
+    model_observer: Option<SharedModelObserver>,
 }
 
 impl std::fmt::Debug for Learner {
@@ -131,6 +135,7 @@ impl Learner {
             next_iteration: 0,
             run_dir,
             tape: Tape::new(),
+            model_observer: None,
         })
     }
 
@@ -201,6 +206,13 @@ impl Learner {
         self.model.as_ref()
     }
 
+    /// Shows every model-training step to `observer` (from the training
+    /// threads; the loop's own [`Event`] observer is not thread-safe, so
+    /// model progress has this separate channel). Replaces any earlier one.
+    pub fn set_model_observer(&mut self, observer: impl Fn(&ModelProgress) + Send + Sync + 'static) {
+        self.model_observer = Some(Box::new(observer));
+    }
+
     /// The run directory, if the run writes one.
     pub fn run_dir(&self) -> Option<&RunDir> {
         self.run_dir.as_ref()
@@ -266,9 +278,19 @@ impl Learner {
             let (x, y) = self
                 .training_data()
                 .map_err(|e| PilcoError::at(k, Stage::ModelTraining, e))?;
-            let (model, _) =
-                DynamicsModel::train(&self.config.model, &x, &y, derive_seed(seed, stream::MODEL + k as u64))
-                    .map_err(|e| PilcoError::at(k, Stage::ModelTraining, e))?;
+            let silent = |_: &ModelProgress| {};
+            let observe: &(dyn Fn(&ModelProgress) + Sync) = match &self.model_observer {
+                Some(o) => o.as_ref(),
+                None => &silent,
+            };
+            let (model, _) = DynamicsModel::train_observed(
+                &self.config.model,
+                &x,
+                &y,
+                derive_seed(seed, stream::MODEL + k as u64),
+                observe,
+            )
+            .map_err(|e| PilcoError::at(k, Stage::ModelTraining, e))?;
             model_seconds = t0.elapsed().as_secs_f64();
             observer(Event::Stage {
                 iteration: k,

@@ -58,7 +58,7 @@ pub use error::{PilcoError, Result, Stage};
 pub use features::Features;
 pub use learner::{Event, Learner, run_policy_on};
 pub use metrics::IterationMetrics;
-pub use model::{DynamicsModel, ModelReport};
+pub use model::{DynamicsModel, ModelObserver, ModelProgress, ModelReport};
 pub use planner::{ObjectiveError, PlanReport, Planner, PredictedTrajectory};
 pub use prediction::PredictionComparison;
 pub use run_dir::{RUN_FORMAT, RUN_VERSION, RunDir, RunInfo};

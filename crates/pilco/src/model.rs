@@ -1,6 +1,7 @@
 //! The dynamics model of a run, chosen by config: a Gaussian belief over the
 //! state difference `Delta = x_{t+1} - x_t` given `[z(x), u]`.
 
+use ad_core::optim::Control;
 use ad_core::{Mat, Tape, Var};
 use gp::{Predictive, VarianceKind};
 use serde::{Deserialize, Serialize};
@@ -17,6 +18,22 @@ pub enum DynamicsModel {
     Dkl(dkl::MultiDkl),
 }
 
+/// One step of model training, as a progress display sees it (called
+/// from the training threads, one output per thread).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelProgress {
+    /// The output (state dimension) being trained.
+    pub output: usize,
+    /// The optimiser evaluation (SE-GP) or epoch (DKL), from its start.
+    pub step: usize,
+    /// The objective there (negative log marginal likelihood, or the
+    /// epoch's mean training loss).
+    pub objective: f64,
+}
+
+/// An observer of model training; it must be callable from several threads.
+pub type ModelObserver<'a> = &'a (dyn Fn(&ModelProgress) + Sync);
+
 /// A summary of one model training.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelReport {
@@ -30,13 +47,31 @@ impl DynamicsModel {
     /// Trains a model of the configured kind on inputs `x` (`n x (Z + F)`)
     /// and targets `y` (`n x D`); `seed` seeds the restarts.
     pub fn train(config: &ModelConfig, x: &Mat<f64>, y: &Mat<f64>, seed: u64) -> Result<(Self, ModelReport)> {
+        Self::train_observed(config, x, y, seed, &|_| {})
+    }
+
+    /// [`train`](Self::train), showing every training step to `observer`.
+    pub fn train_observed(
+        config: &ModelConfig,
+        x: &Mat<f64>,
+        y: &Mat<f64>,
+        seed: u64,
+        observer: ModelObserver<'_>,
+    ) -> Result<(Self, ModelReport)> {
         match config {
             ModelConfig::SeGp(c) => {
                 let (x, y) = most_recent(x, y, c.max_points);
                 let mut gpc = c.gp.clone();
                 gpc.training.seed = gpc.training.seed.wrapping_add(seed);
                 let mut model = gp::MultiOutputGp::new(gpc, x.as_ref(), y.as_ref())?;
-                let reports = model.fit()?;
+                let reports = model.fit_observed(&|p: &gp::TrainProgress| {
+                    observer(&ModelProgress {
+                        output: p.output,
+                        step: p.evaluation,
+                        objective: p.objective,
+                    });
+                    Control::Continue
+                })?;
                 let report = ModelReport {
                     objectives: reports.iter().map(|r| r.objective).collect(),
                     iterations: reports.iter().map(|r| r.iterations).collect(),
@@ -49,7 +84,14 @@ impl DynamicsModel {
                 dc.network.seed = dc.network.seed.wrapping_add(seed);
                 dc.training.seed = dc.training.seed.wrapping_add(seed);
                 let mut model = dkl::MultiDkl::new(dc, x.as_ref(), y.as_ref())?;
-                let reports = model.fit()?;
+                let reports = model.fit_observed(&|r: &dkl::EpochRecord| {
+                    observer(&ModelProgress {
+                        output: r.output,
+                        step: r.epoch,
+                        objective: r.train_loss,
+                    });
+                    Control::Continue
+                })?;
                 let report = ModelReport {
                     objectives: reports
                         .iter()

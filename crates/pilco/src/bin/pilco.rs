@@ -145,6 +145,16 @@ fn run(config: Option<PathBuf>, seed: Option<u64>, out: Option<PathBuf>, resume:
     } else {
         bar
     };
+    // Model training runs on worker threads: its progress reaches the bar
+    // (which is thread-safe) through the learner's model observer.
+    let model_bar = bar.clone();
+    learner.set_model_observer(move |p| {
+        model_bar.set_message(format!(
+            "model training: output {} step {:>4}: objective {:.4}",
+            p.output, p.step, p.objective
+        ));
+        model_bar.tick();
+    });
     let mut observer = |e: Event<'_>| {
         match e {
             Event::Stage { iteration, stage } => {
