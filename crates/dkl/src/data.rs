@@ -70,21 +70,9 @@ pub(crate) fn validate_test(x: MatRef<'_, f64>, dim: usize) -> Result<()> {
     check_finite("test inputs", x)
 }
 
-/// SplitMix64: one step of the seed mixer.
-#[inline]
-fn splitmix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// A seed derived from a base seed and a path of indices (output, purpose),
-/// so each stream is fixed by its indices and not by thread scheduling.
-pub(crate) fn derive_seed(base: u64, path: &[u64]) -> u64 {
-    path.iter()
-        .fold(splitmix64(base), |s, &i| splitmix64(s ^ splitmix64(i)))
-}
+/// Seeds of independent streams: `gp`'s derivation (SplitMix64 along a path
+/// of indices), so that the two crates agree.
+pub(crate) use gp::derive_seed;
 
 /// Streams of the training seed.
 pub(crate) mod stream {

@@ -125,3 +125,4 @@ pub use predict::{Prediction, Predictive, TapePrediction, VarianceKind};
 pub use prior::{GammaPrior, HyperPriors, Prior};
 pub use train::{OptimizerConfig, StartReport, TrainProgress, TrainReport, TrainingConfig};
 pub use transform::PositiveTransform;
+pub use util::derive_seed;

@@ -56,8 +56,9 @@ fn splitmix64(mut z: u64) -> u64 {
 
 /// A seed derived from a base seed and a path of indices (output dimension,
 /// restart...), so that every stream is fixed by its indices alone and not by
-/// the order in which threads run.
-pub(crate) fn derive_seed(base: u64, path: &[u64]) -> u64 {
+/// the order in which threads run. Public so that crates built on this one
+/// (`dkl`) derive their streams the same way.
+pub fn derive_seed(base: u64, path: &[u64]) -> u64 {
     path.iter()
         .fold(splitmix64(base), |s, &i| splitmix64(s ^ splitmix64(i)))
 }
