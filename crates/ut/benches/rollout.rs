@@ -37,14 +37,10 @@ fn cpu_clock() -> bool {
     std::env::var("UT_BENCH_CLOCK").is_ok_and(|v| v == "cpu")
 }
 
-/// CPU time of this thread so far, from `/proc/thread-self/stat` (fields 14
-/// and 15, in clock ticks of 10 ms).
+/// CPU time of this thread so far (`ad_core::testing::thread_cpu_time`:
+/// `/proc/thread-self/stat`, clock ticks of 10 ms).
 fn thread_cpu_time() -> Duration {
-    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
-    let after = &stat[stat.rfind(')').expect("stat format") + 2..];
-    let f: Vec<&str> = after.split_whitespace().collect();
-    let ticks: u64 = f[11].parse::<u64>().unwrap() + f[12].parse::<u64>().unwrap();
-    Duration::from_millis(ticks * 10)
+    ad_core::testing::thread_cpu_time().expect("/proc/thread-self/stat (the CPU clock needs Linux)")
 }
 
 /// Benchmarks `f` with the wall clock, or with thread CPU time.
