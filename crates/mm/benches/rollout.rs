@@ -3,10 +3,12 @@
 //! (`D = 2`, `F = 1`, `E = 3`) and a 25-basis RBF policy with sine
 //! squashing.
 //!
-//! - `mm_rollout`: forward, and forward + backward (the gradient of
-//!   `J = sum E[r(x_t)]` with respect to the 77 policy parameters), at
-//!   `T = 25, 100`; the rollout is kept on the tape in both, so the ratio is
-//!   the cost of the reverse sweep.
+//! - `mm_rollout`: forward (the rollout on the tape with the policy's
+//!   parameters as constants, as a prediction runs), and value + gradient
+//!   (parameters, then the reverse sweep to the gradient of
+//!   `J = sum E[r(x_t)]` with respect to the 77 policy parameters; the
+//!   pair nodes then also form their unit gradients in the forward pass), at
+//!   `T = 25, 100`.
 //! - `mm_horizon`: forward only, `T = 10 .. 10000`, with the tape's size
 //!   bounded ([`mm::rollout_values`], cleared every 8 steps).
 //! - `mm_state_dim`: forward only, `T = 25`, `D = 2, 10` (`E = D + 1`,
@@ -161,12 +163,15 @@ fn opts() -> RolloutOptions {
     }
 }
 
-/// One pass on the tape: policy parameters and model constants, `horizon`
-/// steps, optionally the reverse sweep and the flat gradient.
+/// One pass on the tape: `horizon` steps with the model's constants and the
+/// policy's parameters, either as constants (a prediction: no node keeps
+/// anything for a gradient) or as parameters followed by the reverse sweep
+/// and the flat gradient.
 fn pass(tape: &mut Tape, gp: &SeGpModel, pol: &AnyPolicy, horizon: usize, backward: bool, grad: &mut [f64]) -> f64 {
     tape.clear();
     let d = gp.num_outputs();
-    let vars = pol.current_vars(tape, Leaf::Param).unwrap();
+    let leaf = if backward { Leaf::Param } else { Leaf::Constant };
+    let vars = pol.current_vars(tape, leaf).unwrap();
     let step = MmPropagator::build(tape, gp, pol, &vars, &MmConfig::default()).unwrap();
     let (m0, s0) = init(d);
     let b0 = Belief::constant(tape, m0.as_ref(), s0.as_ref()).unwrap();

@@ -68,12 +68,15 @@
 //! ```
 //!
 //! and `dP` goes to both rows `1 / l^2` (twice to the one row of a
-//! diagonal pair, whose `P = 2 Lambda^-1`). Nothing is stored between the
-//! passes: the backward pass recomputes the geometry (`E x E`) and each
-//! block of `E` (memory stays `O(n E)` per node however long the horizon,
-//! besides the shared `Ky^-1` of a diagonal pair), which costs one more
-//! forward pass; its block products are dense products with `1 + E`
-//! columns.
+//! diagonal pair, whose `P = 2 Lambda^-1`). The node's output is a scalar,
+//! so its whole gradient is `g_out` times the gradient for a unit cotangent.
+//! When an input takes a gradient, the forward pass computes that unit
+//! gradient from each block of `E` while the block is in cache (its block
+//! products are dense products with `1 + E` columns) and keeps it in the
+//! node (`O(n E)`: the `n x n` blocks are never stored); the backward pass
+//! only scales it, so no exponential is computed twice. A node recorded
+//! without any input that takes a gradient keeps nothing and would
+//! recompute the gradient if asked.
 
 use std::sync::Arc;
 
@@ -332,31 +335,8 @@ fn rows_combine(g: &mut Mat<f64>, s: &[f64], w: &[f64], x: MatRef<'_, f64>) {
 
 // ----- the general pair ----------------------------------------------------------
 
-/// `s = sum_j beta_bj (E^T beta_a)_j`, block by block.
-fn forward_pair(prep: &Prep, beta_a: MatRef<'_, f64>, beta_b: &[f64]) -> f64 {
-    let (na, nb) = (prep.u.len(), prep.v.len());
-    let mut buf = Scratch::take(na);
-    let mut t = Mat::<f64>::zeros(BLOCK, 1);
-    let mut s = 0.0;
-    for j0 in (0..nb).step_by(BLOCK) {
-        let w = BLOCK.min(nb - j0);
-        prep.block(0, j0, w, &mut buf);
-        gemm(
-            t.as_mut().subrows_mut(0, w),
-            Accum::Replace,
-            buf.as_ref().submatrix(0, 0, na, w).transpose(),
-            beta_a,
-            1.0,
-        );
-        for c in 0..w {
-            s += beta_b[j0 + c] * t[(c, 0)];
-        }
-    }
-    s
-}
-
 /// Gradients of the general sum `s(A, B, k_a, k_b, Ms, beta_a, beta_b)` for
-/// the cotangent `g`; `dms` is symmetric.
+/// a unit cotangent; `dms` is symmetric.
 struct GeneralGrads {
     da: Mat<f64>,
     db: Mat<f64>,
@@ -367,73 +347,128 @@ struct GeneralGrads {
     dbeta_b: Vec<f64>,
 }
 
-/// Block by block, with `E` the block of exponentials, `w_j = g beta_bj`:
-/// `E^T [beta_a | diag(beta_a) A]` gives `dbeta_b = g E^T beta_a` and
+/// What the gradient of the general sum collects block by block, with `E`
+/// the block of exponentials and `w_j = beta_bj` (unit cotangent):
+/// `E^T [beta_a | diag(beta_a) A]` gives `dbeta_b = E^T beta_a` and
 /// `G^T A = diag(w) E^T diag(beta_a) A`; `E [w | diag(w) B]` accumulates
-/// `dbeta_a = g E beta_b` and `P`, with `G B = diag(beta_a) P`.
-fn general_backward(
+/// `dbeta_a = E beta_b` and `P`, with `G B = diag(beta_a) P`.
+struct GeneralAcc {
+    rhs: Mat<f64>,
+    tg: Mat<f64>,
+    wm: Mat<f64>,
+    acc: Mat<f64>,
+    dbeta_b: Vec<f64>,
+    gta: Mat<f64>,
+}
+
+impl GeneralAcc {
+    fn new(a: MatRef<'_, f64>, nb: usize, beta_a: &[f64]) -> Self {
+        let (na, e) = (a.nrows(), a.ncols());
+        let ab = Mat::from_fn(na, e, |i, k| beta_a[i] * a[(i, k)]);
+        Self {
+            rhs: with_first(Some(beta_a), ab.as_ref()),
+            tg: Mat::zeros(BLOCK, 1 + e),
+            wm: Mat::zeros(BLOCK, 1 + e),
+            acc: Mat::zeros(na, 1 + e),
+            dbeta_b: vec![0.0; nb],
+            gta: Mat::zeros(nb, e),
+        }
+    }
+
+    /// Adds the block of columns `j0..j0 + w` (`blk`, `n_a x w`).
+    fn add_block(&mut self, j0: usize, blk: MatRef<'_, f64>, b: MatRef<'_, f64>, beta_b: &[f64]) {
+        let (w, e) = (blk.ncols(), b.ncols());
+        gemm(
+            self.tg.as_mut().subrows_mut(0, w),
+            Accum::Replace,
+            blk.transpose(),
+            self.rhs.as_ref(),
+            1.0,
+        );
+        for c in 0..w {
+            let j = j0 + c;
+            let wj = beta_b[j];
+            self.dbeta_b[j] = self.tg[(c, 0)];
+            self.wm[(c, 0)] = wj;
+            for k in 0..e {
+                self.gta[(j, k)] = wj * self.tg[(c, 1 + k)];
+                self.wm[(c, 1 + k)] = wj * b[(j, k)];
+            }
+        }
+        gemm(self.acc.as_mut(), Accum::Add, blk, self.wm.as_ref().subrows(0, w), 1.0);
+    }
+
+    fn finish(
+        self,
+        prep: &Prep,
+        a: MatRef<'_, f64>,
+        b: MatRef<'_, f64>,
+        beta_a: &[f64],
+        beta_b: &[f64],
+    ) -> GeneralGrads {
+        let (na, nb, e) = (a.nrows(), b.nrows(), a.ncols());
+        let dbeta_a = col_vec(self.acc.as_ref().subcols(0, 1));
+        let p = self.acc.as_ref().subcols(1, e).to_owned();
+        // r = G 1 = beta_a * dbeta_a, c = G^T 1 = beta_b * dbeta_b.
+        let r: Vec<f64> = (0..na).map(|i| beta_a[i] * dbeta_a[i]).collect();
+        let c: Vec<f64> = (0..nb).map(|j| beta_b[j] * self.dbeta_b[j]).collect();
+        // X = diag(r) A + G B = diag(r) A + diag(beta_a) P,  Y = diag(c) B + G^T A.
+        let mut x = p;
+        rows_combine(&mut x, beta_a, &r, a);
+        let mut y = self.gta;
+        rows_combine(&mut y, &vec![1.0; nb], &c, b);
+        // dMs = 1/2 (A^T X + B^T Y), symmetrised.
+        let mut dms = Mat::<f64>::zeros(e, e);
+        gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
+        gemm(dms.as_mut(), Accum::Add, b.transpose(), y.as_ref(), 0.5);
+        GeneralGrads {
+            da: times(x.as_ref(), &prep.ms),
+            db: times(y.as_ref(), &prep.ms),
+            dka: r,
+            dkb: c,
+            dms: sym_part(dms.as_ref()),
+            dbeta_a,
+            dbeta_b: self.dbeta_b,
+        }
+    }
+}
+
+/// `s = sum_j beta_bj (E^T beta_a)_j`, block by block, and with `grad` its
+/// gradient for a unit cotangent from the same blocks while they are in
+/// cache (so the backward pass computes no exponentials).
+fn general_pass(
     prep: &Prep,
     a: MatRef<'_, f64>,
     b: MatRef<'_, f64>,
-    beta_a: &[f64],
+    beta_a: MatRef<'_, f64>,
     beta_b: &[f64],
-    g: f64,
-) -> GeneralGrads {
-    let (na, nb, e) = (a.nrows(), b.nrows(), a.ncols());
-    let ab = Mat::from_fn(na, e, |i, k| beta_a[i] * a[(i, k)]);
-    let rhs = with_first(Some(beta_a), ab.as_ref());
+    grad: bool,
+) -> (f64, Option<GeneralGrads>) {
+    let (na, nb) = (prep.u.len(), prep.v.len());
+    let beta_a_v = col_vec(beta_a);
+    let mut acc = grad.then(|| GeneralAcc::new(a, nb, &beta_a_v));
     let mut buf = Scratch::take(na);
-    let mut tg = Mat::<f64>::zeros(BLOCK, 1 + e);
-    let mut wm = Mat::<f64>::zeros(BLOCK, 1 + e);
-    let mut acc = Mat::<f64>::zeros(na, 1 + e);
-    let mut dbeta_b = vec![0.0; nb];
-    let mut gta = Mat::<f64>::zeros(nb, e);
+    let mut t = Mat::<f64>::zeros(BLOCK, 1);
+    let mut s = 0.0;
     for j0 in (0..nb).step_by(BLOCK) {
         let w = BLOCK.min(nb - j0);
         prep.block(0, j0, w, &mut buf);
         let blk = buf.as_ref().submatrix(0, 0, na, w);
         gemm(
-            tg.as_mut().subrows_mut(0, w),
+            t.as_mut().subrows_mut(0, w),
             Accum::Replace,
             blk.transpose(),
-            rhs.as_ref(),
+            beta_a,
             1.0,
         );
         for c in 0..w {
-            let j = j0 + c;
-            let wj = g * beta_b[j];
-            dbeta_b[j] = g * tg[(c, 0)];
-            wm[(c, 0)] = wj;
-            for k in 0..e {
-                gta[(j, k)] = wj * tg[(c, 1 + k)];
-                wm[(c, 1 + k)] = wj * b[(j, k)];
-            }
+            s += beta_b[j0 + c] * t[(c, 0)];
         }
-        gemm(acc.as_mut(), Accum::Add, blk, wm.as_ref().subrows(0, w), 1.0);
+        if let Some(acc) = acc.as_mut() {
+            acc.add_block(j0, blk, b, beta_b);
+        }
     }
-    let dbeta_a = col_vec(acc.as_ref().subcols(0, 1));
-    let p = acc.as_ref().subcols(1, e).to_owned();
-    // r = G 1 = beta_a * dbeta_a, c = G^T 1 = beta_b * dbeta_b.
-    let r: Vec<f64> = (0..na).map(|i| beta_a[i] * dbeta_a[i]).collect();
-    let c: Vec<f64> = (0..nb).map(|j| beta_b[j] * dbeta_b[j]).collect();
-    // X = diag(r) A + G B = diag(r) A + diag(beta_a) P,  Y = diag(c) B + G^T A.
-    let mut x = p;
-    rows_combine(&mut x, beta_a, &r, a);
-    let mut y = gta;
-    rows_combine(&mut y, &vec![1.0; nb], &c, b);
-    // dMs = 1/2 (A^T X + B^T Y), symmetrised.
-    let mut dms = Mat::<f64>::zeros(e, e);
-    gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
-    gemm(dms.as_mut(), Accum::Add, b.transpose(), y.as_ref(), 0.5);
-    GeneralGrads {
-        da: times(x.as_ref(), &prep.ms),
-        db: times(y.as_ref(), &prep.ms),
-        dka: r,
-        dkb: c,
-        dms: sym_part(dms.as_ref()),
-        dbeta_a,
-        dbeta_b,
-    }
+    (s, acc.map(|acc| acc.finish(prep, a, b, &beta_a_v, beta_b)))
 }
 
 fn check(tape: &Tape, v: Var, what: &'static str, shape: (usize, usize)) -> Result<()> {
@@ -445,28 +480,6 @@ fn check(tape: &Tape, v: Var, what: &'static str, shape: (usize, usize)) -> Resu
 }
 
 // ----- the symmetric (diagonal) pair ---------------------------------------------------
-
-/// `s = 2 sum over the masked blocks of (beta_i beta_j - K_ij) E_ij`.
-fn forward_sym(prep: &Prep, beta: &[f64], k: Option<&Mat<f64>>) -> f64 {
-    let n = prep.u.len();
-    let mut buf = Scratch::take(n);
-    let mut s = Neumaier::default();
-    for j0 in (0..n).step_by(BLOCK) {
-        let (w, m) = (BLOCK.min(n - j0), n - j0);
-        prep.block(j0, j0, w, &mut buf);
-        mask_lower(&mut buf, w);
-        dispatch(SymContract {
-            buf: &buf,
-            beta,
-            k,
-            r0: j0,
-            rows: m,
-            cols: w,
-            sum: &mut s,
-        });
-    }
-    2.0 * s.total()
-}
 
 /// A compensated (Neumaier) running sum: the per-column terms of the
 /// symmetric contraction cancel (`beta beta^T` against `Ky^-1`, both large
@@ -582,7 +595,7 @@ impl Kernel for SymCotangent<'_> {
     }
 }
 
-/// Gradients of the symmetric sum `s(A, k, Ms, beta)` for the cotangent `g`.
+/// Gradients of the symmetric sum `s(A, k, Ms, beta)` for a unit cotangent.
 struct SymGrads {
     da: Mat<f64>,
     dk: Vec<f64>,
@@ -590,87 +603,140 @@ struct SymGrads {
     dbeta: Vec<f64>,
 }
 
-/// Block by block, with the masked exponentials `E'` (`2 E' = C`) and
-/// `H = 2 g (beta beta^T - K) o E'`: `H [1 | A_blk]` and `H^T [1 | A_rows]`
-/// give `q = (H + H^T) 1` and `S A = (H + H^T) A`; `E' beta_blk` and
-/// `E'^T beta_rows` give `dbeta = g (C + C^T) beta`.
-fn sym_backward(prep: &Prep, a: MatRef<'_, f64>, beta: MatRef<'_, f64>, kinv: Option<&Mat<f64>>, g: f64) -> SymGrads {
-    let (n, e) = (a.nrows(), a.ncols());
-    let beta_v = col_vec(beta);
-    let one_a = with_first(None, a);
-    let mut buf = Scratch::take(n);
-    let mut h = Scratch::take(n);
-    let mut t = Mat::<f64>::zeros(BLOCK, 1 + e);
-    let mut tb = Mat::<f64>::zeros(BLOCK, 1);
-    // Columns: [q | S A] (n x (1 + E)), and dbeta.
-    let mut acc = Mat::<f64>::zeros(n, 1 + e);
-    let mut dbeta = Mat::<f64>::zeros(n, 1);
-    for j0 in (0..n).step_by(BLOCK) {
-        let (w, rows) = (BLOCK.min(n - j0), n - j0);
-        prep.block(j0, j0, w, &mut buf);
-        mask_lower(&mut buf, w);
+/// What the gradient of the symmetric sum collects block by block, with the
+/// masked exponentials `E'` (`2 E' = C`) and `H = 2 (beta beta^T - K) o E'`
+/// (unit cotangent): `H [1 | A_blk]` and `H^T [1 | A_rows]` give
+/// `q = (H + H^T) 1` and `S A = (H + H^T) A`; `E' beta_blk` and
+/// `E'^T beta_rows` give `dbeta = (C + C^T) beta`.
+struct SymAcc {
+    beta_v: Vec<f64>,
+    one_a: Mat<f64>,
+    h: Scratch,
+    t: Mat<f64>,
+    tb: Mat<f64>,
+    /// Columns: `[q | S A]` (`n x (1 + E)`).
+    acc: Mat<f64>,
+    dbeta: Mat<f64>,
+}
+
+impl SymAcc {
+    fn new(a: MatRef<'_, f64>, beta: MatRef<'_, f64>) -> Self {
+        let (n, e) = (a.nrows(), a.ncols());
+        Self {
+            beta_v: col_vec(beta),
+            one_a: with_first(None, a),
+            h: Scratch::take(n),
+            t: Mat::zeros(BLOCK, 1 + e),
+            tb: Mat::zeros(BLOCK, 1),
+            acc: Mat::zeros(n, 1 + e),
+            dbeta: Mat::zeros(n, 1),
+        }
+    }
+
+    /// Adds the masked block of columns `j0..j0 + w`, rows `j0..n` (`buf`).
+    fn add_block(&mut self, j0: usize, w: usize, buf: &Mat<f64>, beta: MatRef<'_, f64>, kinv: Option<&Mat<f64>>) {
+        let (n, e) = (self.acc.nrows(), self.acc.ncols() - 1);
+        let rows = n - j0;
         dispatch(SymCotangent {
-            buf: &buf,
-            h: &mut h,
-            beta: &beta_v,
+            buf,
+            h: &mut self.h,
+            beta: &self.beta_v,
             k: kinv,
-            g,
+            g: 1.0,
             r0: j0,
             rows,
             cols: w,
         });
-        let hb = h.as_ref().submatrix(0, 0, rows, w);
+        let hb = self.h.as_ref().submatrix(0, 0, rows, w);
         let eb = buf.as_ref().submatrix(0, 0, rows, w);
         // Rows r0..: H [1 | A_blk];  columns of the block: H^T [1 | A_rows].
         gemm(
-            acc.as_mut().subrows_mut(j0, rows),
+            self.acc.as_mut().subrows_mut(j0, rows),
             Accum::Add,
             hb,
-            one_a.as_ref().subrows(j0, w),
+            self.one_a.as_ref().subrows(j0, w),
             1.0,
         );
         gemm(
-            t.as_mut().subrows_mut(0, w),
+            self.t.as_mut().subrows_mut(0, w),
             Accum::Replace,
             hb.transpose(),
-            one_a.as_ref().subrows(j0, rows),
+            self.one_a.as_ref().subrows(j0, rows),
             1.0,
         );
         for c in 0..w {
             for q in 0..=e {
-                acc[(j0 + c, q)] += t[(c, q)];
+                self.acc[(j0 + c, q)] += self.t[(c, q)];
             }
         }
-        // dbeta_i += 2 g (E' beta_blk)_i,  dbeta_j += 2 g (E'^T beta_rows)_j.
+        // dbeta_i += 2 (E' beta_blk)_i,  dbeta_j += 2 (E'^T beta_rows)_j.
         gemm(
-            dbeta.as_mut().subrows_mut(j0, rows),
+            self.dbeta.as_mut().subrows_mut(j0, rows),
             Accum::Add,
             eb,
             beta.subrows(j0, w),
-            2.0 * g,
+            2.0,
         );
         gemm(
-            tb.as_mut().subrows_mut(0, w),
+            self.tb.as_mut().subrows_mut(0, w),
             Accum::Replace,
             eb.transpose(),
             beta.subrows(j0, rows),
-            2.0 * g,
+            2.0,
         );
         for c in 0..w {
-            dbeta[(j0 + c, 0)] += tb[(c, 0)];
+            self.dbeta[(j0 + c, 0)] += self.tb[(c, 0)];
         }
     }
-    let q = col_vec(acc.as_ref().subcols(0, 1));
-    let mut x = acc.as_ref().subcols(1, e).to_owned();
-    rows_combine(&mut x, &vec![1.0; n], &q, a);
-    let mut dms = Mat::<f64>::zeros(e, e);
-    gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
-    SymGrads {
-        da: times(x.as_ref(), &prep.ms),
-        dk: q,
-        dms: sym_part(dms.as_ref()),
-        dbeta: col_vec(dbeta.as_ref()),
+
+    fn finish(self, prep: &Prep, a: MatRef<'_, f64>) -> SymGrads {
+        let (n, e) = (a.nrows(), a.ncols());
+        let q = col_vec(self.acc.as_ref().subcols(0, 1));
+        let mut x = self.acc.as_ref().subcols(1, e).to_owned();
+        rows_combine(&mut x, &vec![1.0; n], &q, a);
+        let mut dms = Mat::<f64>::zeros(e, e);
+        gemm(dms.as_mut(), Accum::Replace, a.transpose(), x.as_ref(), 0.5);
+        SymGrads {
+            da: times(x.as_ref(), &prep.ms),
+            dk: q,
+            dms: sym_part(dms.as_ref()),
+            dbeta: col_vec(self.dbeta.as_ref()),
+        }
     }
+}
+
+/// `s = 2 sum over the masked blocks of (beta_i beta_j - K_ij) E_ij`, and
+/// with `grad` its gradient for a unit cotangent from the same blocks.
+fn sym_pass(
+    prep: &Prep,
+    a: MatRef<'_, f64>,
+    beta: MatRef<'_, f64>,
+    k: Option<&Mat<f64>>,
+    grad: bool,
+) -> (f64, Option<SymGrads>) {
+    let n = prep.u.len();
+    let beta_v = col_vec(beta);
+    let mut acc = grad.then(|| SymAcc::new(a, beta));
+    let mut buf = Scratch::take(n);
+    let mut s = Neumaier::default();
+    for j0 in (0..n).step_by(BLOCK) {
+        let (w, m) = (BLOCK.min(n - j0), n - j0);
+        prep.block(j0, j0, w, &mut buf);
+        mask_lower(&mut buf, w);
+        dispatch(SymContract {
+            buf: &buf,
+            beta: &beta_v,
+            k,
+            r0: j0,
+            rows: m,
+            cols: w,
+            sum: &mut s,
+        });
+        if let Some(acc) = acc.as_mut() {
+            acc.add_block(j0, w, &buf, beta, k);
+        }
+    }
+    (2.0 * s.total(), acc.map(|acc| acc.finish(prep, a)))
 }
 
 // ----- the pair's E x E geometry and the two tape nodes ------------------------------
@@ -740,80 +806,115 @@ impl Geometry {
     }
 }
 
-fn add_mat(dst: &mut MatMut<'_, f64>, x: &Mat<f64>) {
-    for j in 0..x.ncols() {
-        for i in 0..x.nrows() {
-            dst[(i, j)] += x[(i, j)];
+/// Adds `scale * part` to every gradient slot that is asked for.
+fn add_scaled(grads: &mut [Option<MatMut<'_, f64>>], parts: &[Mat<f64>], scale: f64) {
+    for (slot, part) in grads.iter_mut().zip(parts) {
+        if let Some(x) = slot.as_mut() {
+            for j in 0..part.ncols() {
+                for i in 0..part.nrows() {
+                    x[(i, j)] += scale * part[(i, j)];
+                }
+            }
         }
     }
 }
 
-fn add_col(dst: &mut MatMut<'_, f64>, x: &[f64], scale: f64) {
-    for (i, v) in x.iter().enumerate() {
-        dst[(i, 0)] += scale * v;
-    }
+fn column(x: &[f64], scale: f64) -> Mat<f64> {
+    Mat::from_fn(x.len(), 1, |i, _| scale * x[i])
 }
 
-fn add_row(dst: &mut MatMut<'_, f64>, x: &[f64], scale: f64) {
-    for (k, v) in x.iter().enumerate() {
-        dst[(0, k)] += scale * v;
-    }
+fn row(x: &[f64], scale: f64) -> Mat<f64> {
+    Mat::from_fn(1, x.len(), |_, k| scale * x[k])
 }
 
-/// `S_ab` before centring, `c_ab s` with `c_ab = exp(log sf2_a + log sf2_b -
-/// 1/2 log |R|)`; its backward chains the inner sum's gradient through the
-/// geometry ([`Geometry::chain`]).
-struct PairOp {
+fn scaled(x: &Mat<f64>, scale: f64) -> Mat<f64> {
+    Mat::from_fn(x.nrows(), x.ncols(), |i, j| scale * x[(i, j)])
+}
+
+/// The output `c s` of the general pair and, with `grad`, its gradient with
+/// respect to each of the nine inputs for a unit cotangent.
+fn general_node(
+    inputs: &[MatRef<'_, f64>; 9],
     log_sf2: f64,
+    grad: bool,
+) -> ad_core::Result<(f64, Option<Vec<Mat<f64>>>)> {
+    let [a, b, k_a, k_b, cov, il2_a, il2_b, beta_a, beta_b] = *inputs;
+    let geo = Geometry::new(cov, il2_a, il2_b)?;
+    let prep = Prep::new(a, k_a, Some((b, k_b)), geo.m.as_ref());
+    let (s, inner) = general_pass(&prep, a, b, beta_a, &col_vec(beta_b), grad);
+    let c = (log_sf2 - 0.5 * geo.logdet).exp();
+    let out = c * s;
+    let parts = inner.map(|g| {
+        // The sum's cotangent is c, log|R|'s is -1/2 out (module docs).
+        let (dcov, dp) = geo.chain(&scaled(&g.dms, c), -0.5 * out);
+        vec![
+            scaled(&g.da, c),
+            scaled(&g.db, c),
+            column(&g.dka, c),
+            column(&g.dkb, c),
+            dcov,
+            row(&dp, 1.0),
+            row(&dp, 1.0),
+            column(&g.dbeta_a, c),
+            column(&g.dbeta_b, c),
+        ]
+    });
+    Ok((out, parts))
+}
+
+/// The same for the diagonal pair's five inputs.
+fn sym_node(
+    inputs: &[MatRef<'_, f64>; 5],
+    log_sf2: f64,
+    ky_inv: Option<&Mat<f64>>,
+    grad: bool,
+) -> ad_core::Result<(f64, Option<Vec<Mat<f64>>>)> {
+    let [a, k, cov, il2, beta] = *inputs;
+    let geo = Geometry::new(cov, il2, il2)?;
+    let prep = Prep::new(a, k, None, geo.m.as_ref());
+    let (s, inner) = sym_pass(&prep, a, beta, ky_inv, grad);
+    let c = (log_sf2 - 0.5 * geo.logdet).exp();
+    let out = c * s;
+    let parts = inner.map(|g| {
+        let (dcov, dp) = geo.chain(&scaled(&g.dms, c), -0.5 * out);
+        vec![
+            scaled(&g.da, c),
+            column(&g.dk, c),
+            dcov,
+            // P = 2 / l^2.
+            row(&dp, 2.0),
+            column(&g.dbeta, c),
+        ]
+    });
+    Ok((out, parts))
+}
+
+/// A pair node's backward half. The output (`S_ab` before centring,
+/// `c_ab s` with `c_ab = exp(log sf2_a + log sf2_b - 1/2 log |R|)`) is a
+/// scalar, so its gradient for a unit cotangent, computed in the forward
+/// pass from the blocks of exponentials while they are in cache (`unit`,
+/// one matrix per input, `O(n E)`), is all the backward pass needs: it
+/// scales it. `unit` is `None` only when no input took a gradient at
+/// recording, and then the tape asks for none.
+struct PairOp {
+    name: &'static str,
+    unit: Option<Vec<Mat<f64>>>,
 }
 
 impl CustomOp for PairOp {
     fn name(&self) -> &'static str {
-        "mm_pair"
+        self.name
     }
 
     fn backward(
         &self,
-        inputs: &[MatRef<'_, f64>],
-        output: MatRef<'_, f64>,
+        _inputs: &[MatRef<'_, f64>],
+        _output: MatRef<'_, f64>,
         grad_output: MatRef<'_, f64>,
         grads: &mut [Option<MatMut<'_, f64>>],
     ) -> ad_core::Result<()> {
-        let [a, b, k_a, k_b, cov, il2_a, il2_b, beta_a, beta_b] = inputs else {
-            unreachable!("mm_pair has nine inputs")
-        };
-        let geo = Geometry::new(*cov, *il2_a, *il2_b)?;
-        let c = (self.log_sf2 - 0.5 * geo.logdet).exp();
-        let prep = Prep::new(*a, *k_a, Some((*b, *k_b)), geo.m.as_ref());
-        let go = grad_output[(0, 0)];
-        let inner = general_backward(&prep, *a, *b, &col_vec(*beta_a), &col_vec(*beta_b), go * c);
-        let (dcov, dp) = geo.chain(&inner.dms, -0.5 * go * output[(0, 0)]);
-        if let Some(x) = grads[0].as_mut() {
-            add_mat(x, &inner.da);
-        }
-        if let Some(x) = grads[1].as_mut() {
-            add_mat(x, &inner.db);
-        }
-        if let Some(x) = grads[2].as_mut() {
-            add_col(x, &inner.dka, 1.0);
-        }
-        if let Some(x) = grads[3].as_mut() {
-            add_col(x, &inner.dkb, 1.0);
-        }
-        if let Some(x) = grads[4].as_mut() {
-            add_mat(x, &dcov);
-        }
-        if let Some(x) = grads[5].as_mut() {
-            add_row(x, &dp, 1.0);
-        }
-        if let Some(x) = grads[6].as_mut() {
-            add_row(x, &dp, 1.0);
-        }
-        if let Some(x) = grads[7].as_mut() {
-            add_col(x, &inner.dbeta_a, 1.0);
-        }
-        if let Some(x) = grads[8].as_mut() {
-            add_col(x, &inner.dbeta_b, 1.0);
+        if let Some(parts) = &self.unit {
+            add_scaled(grads, parts, grad_output[(0, 0)]);
         }
         Ok(())
     }
@@ -848,72 +949,32 @@ pub(crate) fn pair_sum(
     check(tape, il2_b, "pair kernel: second inverse squared lengthscales", (1, e))?;
     check(tape, beta_a, "pair kernel: first weights", (na, 1))?;
     check(tape, beta_b, "pair kernel: second weights", (nb, 1))?;
-    let geo = Geometry::new(tape.value(cov)?, tape.value(il2_a)?, tape.value(il2_b)?)?;
-    let prep = Prep::new(
-        tape.value(a)?,
-        tape.value(k_a)?,
-        Some((tape.value(b)?, tape.value(k_b)?)),
-        geo.m.as_ref(),
-    );
-    let s = forward_pair(&prep, tape.value(beta_a)?, &col_vec(tape.value(beta_b)?));
-    let c = (log_sf2 - 0.5 * geo.logdet).exp();
-    let out = Mat::from_fn(1, 1, |_, _| c * s);
-    Ok(tape.custom(
-        &[a, b, k_a, k_b, cov, il2_a, il2_b, beta_a, beta_b],
-        out,
-        Box::new(PairOp { log_sf2 }),
-    )?)
+    let vars = [a, b, k_a, k_b, cov, il2_a, il2_b, beta_a, beta_b];
+    let grad = wants_gradient(tape, &vars)?;
+    let (out, unit) = {
+        let mut vals = Vec::with_capacity(9);
+        for v in vars {
+            vals.push(tape.value(v)?);
+        }
+        let vals: [MatRef<'_, f64>; 9] = vals.try_into().expect("nine values");
+        general_node(&vals, log_sf2, grad)?
+    };
+    let out = Mat::from_fn(1, 1, |_, _| out);
+    Ok(tape.custom(&vars, out, Box::new(PairOp { name: "mm_pair", unit }))?)
 }
 
-/// The diagonal pair `a = b`: `exp(log_sf2 - 1/2 log|R|) s_sym` with the
-/// symmetric sum of the module docs (`P = 2 Lambda_a^-1`).
-struct PairSymOp {
-    log_sf2: f64,
-    ky_inv: Option<Arc<Mat<f64>>>,
-}
-
-impl CustomOp for PairSymOp {
-    fn name(&self) -> &'static str {
-        "mm_pair_sym"
+/// Whether any of `vars` takes a gradient.
+fn wants_gradient(tape: &Tape, vars: &[Var]) -> Result<bool> {
+    for &v in vars {
+        if tape.requires_grad(v)? {
+            return Ok(true);
+        }
     }
-
-    fn backward(
-        &self,
-        inputs: &[MatRef<'_, f64>],
-        output: MatRef<'_, f64>,
-        grad_output: MatRef<'_, f64>,
-        grads: &mut [Option<MatMut<'_, f64>>],
-    ) -> ad_core::Result<()> {
-        let [a, k, cov, il2, beta] = inputs else {
-            unreachable!("mm_pair_sym has five inputs")
-        };
-        let geo = Geometry::new(*cov, *il2, *il2)?;
-        let c = (self.log_sf2 - 0.5 * geo.logdet).exp();
-        let prep = Prep::new(*a, *k, None, geo.m.as_ref());
-        let go = grad_output[(0, 0)];
-        let inner = sym_backward(&prep, *a, *beta, self.ky_inv.as_deref(), go * c);
-        let (dcov, dp) = geo.chain(&inner.dms, -0.5 * go * output[(0, 0)]);
-        if let Some(x) = grads[0].as_mut() {
-            add_mat(x, &inner.da);
-        }
-        if let Some(x) = grads[1].as_mut() {
-            add_col(x, &inner.dk, 1.0);
-        }
-        if let Some(x) = grads[2].as_mut() {
-            add_mat(x, &dcov);
-        }
-        if let Some(x) = grads[3].as_mut() {
-            // P = 2 / l^2.
-            add_row(x, &dp, 2.0);
-        }
-        if let Some(x) = grads[4].as_mut() {
-            add_col(x, &inner.dbeta, 1.0);
-        }
-        Ok(())
-    }
+    Ok(false)
 }
 
-/// The diagonal pair as one node: `a` (`n x E`), `k`, `beta` (`n x 1`),
+/// The diagonal pair `a = b` as one node (the symmetric sum of the module
+/// docs, `P = 2 Lambda_a^-1`): `a` (`n x E`), `k`, `beta` (`n x 1`),
 /// `cov` (`E x E`), `il2` (`1 x E`), `log_sf2 = 2 log sf2_a`, and `ky_inv` (if
 /// any) a symmetric `n x n` constant whose entries are subtracted from the
 /// weights (the variance term).
@@ -941,12 +1002,27 @@ pub(crate) fn pair_sum_sym(
             (kinv.nrows(), kinv.ncols()),
         ));
     }
-    let geo = Geometry::new(tape.value(cov)?, tape.value(il2)?, tape.value(il2)?)?;
-    let prep = Prep::new(tape.value(a)?, tape.value(k)?, None, geo.m.as_ref());
-    let s = forward_sym(&prep, &col_vec(tape.value(beta)?), ky_inv.as_deref());
-    let c = (log_sf2 - 0.5 * geo.logdet).exp();
-    let out = Mat::from_fn(1, 1, |_, _| c * s);
-    Ok(tape.custom(&[a, k, cov, il2, beta], out, Box::new(PairSymOp { log_sf2, ky_inv }))?)
+    let vars = [a, k, cov, il2, beta];
+    let grad = wants_gradient(tape, &vars)?;
+    let (out, unit) = {
+        let vals = [
+            tape.value(a)?,
+            tape.value(k)?,
+            tape.value(cov)?,
+            tape.value(il2)?,
+            tape.value(beta)?,
+        ];
+        sym_node(&vals, log_sf2, ky_inv.as_deref(), grad)?
+    };
+    let out = Mat::from_fn(1, 1, |_, _| out);
+    Ok(tape.custom(
+        &vars,
+        out,
+        Box::new(PairOp {
+            name: "mm_pair_sym",
+            unit,
+        }),
+    )?)
 }
 
 #[cfg(test)]
