@@ -5,9 +5,9 @@
 //! `ut::RewardConfig`, `ad_core::optim::{AdamConfig, LbfgsConfig}`); this
 //! module puts them together and checks the pairings no single crate can
 //! see (moment matching needs an SE-GP and sine squashing, dimensions must
-//! agree, ...). [`RunConfig::default`] is DKL-PILCO's mountain-car setup
-//! without a deep kernel until the `dkl` crate lands (see the note in
-//! `docs/results.md`); `configs/` holds the shipped files.
+//! agree, ...). [`RunConfig::default`] is DKL-PILCO's mountain-car setup,
+//! the same as `configs/mountain_car_dkl.toml` (a test keeps them equal);
+//! `configs/` holds the shipped files.
 
 use serde::{Deserialize, Serialize};
 
@@ -47,9 +47,12 @@ pub struct RunConfig {
     pub planning: PlanningConfig,
 }
 
+/// A 25-basis RBF policy, sine-squashed (so that the policy's moments have
+/// the closed form the mountain-car default uses).
 fn default_policy() -> policies::PolicyConfig {
     policies::PolicyConfig::Rbf(policies::RbfConfig {
         num_basis: 25,
+        squash: policies::Squash::Sin,
         ..policies::RbfConfig::default()
     })
 }
@@ -87,10 +90,25 @@ impl Default for RunConfig {
             task: TaskConfig::default(),
             features: FeatureConfig::default(),
             model: ModelConfig::default(),
-            propagation: PropagationConfig::default(),
+            // The UT with the policy stage by exact moments, one restart,
+            // the action cost and 300 Adam steps: the measured mountain-car
+            // setup of `configs/mountain_car_dkl.toml` (docs/results.md).
+            propagation: PropagationConfig::Ut(UtPropagationConfig {
+                policy_moments: PolicyMoments::Exact,
+                ..UtPropagationConfig::default()
+            }),
             policy: default_policy(),
             reward: default_reward(),
-            planning: PlanningConfig::default(),
+            planning: PlanningConfig {
+                restarts: 1,
+                action_cost: 0.05,
+                optimiser: OptimiserConfig::Adam(ad_core::optim::AdamConfig {
+                    learning_rate: 0.05,
+                    max_iters: 300,
+                    ..ad_core::optim::AdamConfig::default()
+                }),
+                ..PlanningConfig::default()
+            },
         }
     }
 }
@@ -284,9 +302,75 @@ impl Default for PropagationConfig {
 pub struct UtPropagationConfig {
     /// The step (scheme, UT parameters per stage, model variance).
     pub step: ut::StepConfig,
-    /// The UT parameters for moving the belief into feature space (angles)
-    /// to evaluate the reward.
+    /// How the belief over the state becomes a belief over the features
+    /// (angles as `sin, cos`) when the reward acts on the features
+    /// (default [`RewardFeatures::Exact`]).
+    pub reward_features: RewardFeatures,
+    /// The UT parameters for moving the belief into feature space when
+    /// `reward_features = "unscented"`.
     pub feature_ut: ut::UtParams,
+    /// How the policy stage of the two-stage step forms the joint belief
+    /// over state and action (default [`PolicyMoments::Unscented`]).
+    pub policy_moments: PolicyMoments,
+    /// Where the model stage draws its sigma points (default
+    /// [`ModelStageSpace::State`]).
+    pub model_stage: ModelStageSpace,
+}
+
+/// The space of the UT model stage's sigma points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModelStageSpace {
+    /// The Gaussian over `(x, u)`; the feature map (angles to `sin, cos`)
+    /// is applied to each sigma point (SPEC 4.1). The default.
+    #[default]
+    State,
+    /// The Gaussian over the model's inputs `[z, u]` (the features as
+    /// PILCO approximates them, jointly Gaussian, from the exact
+    /// `(sin, cos)` moments), and `cov(x, Delta)` by linear regression
+    /// through that Gaussian, as moment matching forms it. Needs
+    /// `policy_moments = "exact"` (the joint over the features comes from
+    /// it).
+    Features,
+}
+
+/// The policy stage of the two-stage UT step: how `m_u`, `S_u` and
+/// `cov(x, u)` are computed from the state belief.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyMoments {
+    /// Sigma points through the policy (SPEC 4.1 step 1, the thesis's
+    /// choice). The default.
+    #[default]
+    Unscented,
+    /// The policy's exact moments under the Gaussian (SPEC 6.1-6.3, crate
+    /// `mm`: angles as `(sin, cos)`, RBF or linear policy, sine squashing);
+    /// the model stage stays the unscented transform, so any model (the
+    /// deep kernel included) can follow. With sigma points the optimiser
+    /// only sees the policy at `2D + 1` states per step and the gradient
+    /// reaches only the basis functions near them; the exact moments
+    /// integrate over the whole belief (on the cart-pole swing-up the
+    /// sigma-point policy stage found no swing-up, see docs/results.md).
+    /// Needs an RBF or linear policy with sine squashing or none.
+    Exact,
+}
+
+/// How the expected reward on features is computed from a Gaussian belief
+/// over the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardFeatures {
+    /// The exact mean and covariance of `(x_others, sin th, cos th)` under
+    /// the Gaussian (SPEC 6.3, the moments moment matching uses), then the
+    /// reward's closed form on that Gaussian. The default: with a wide
+    /// angle belief the unscented transform puts single sigma points near
+    /// the upright angle and reports reward the belief does not hold (the
+    /// cart-pole optimiser learned to widen the belief instead of swinging
+    /// up), while the exact moments shrink `E[cos th]` by `exp(-s2 / 2)`.
+    #[default]
+    Exact,
+    /// The unscented transform with [`UtPropagationConfig::feature_ut`].
+    Unscented,
 }
 
 /// Policy optimisation through the predicted trajectory.
@@ -308,6 +392,12 @@ pub struct PlanningConfig {
     pub restarts: usize,
     /// Settings of the predicted rollout (PSD tolerance...).
     pub rollout: ut::RolloutOptions,
+    /// Weight `c` of the expected squared action in the objective (default
+    /// 0): `J = sum_{t=1..T} E[r(x_t)] - c sum_{t=0..T-1} E[|u_t|^2]`, with
+    /// `E[|u|^2] = |m_u|^2 + tr S_u` from the policy stage. Environments
+    /// that charge for energy (Gymnasium's mountain car: `0.1 a^2` a step)
+    /// reward policies that do not saturate when they need not.
+    pub action_cost: f64,
 }
 
 impl Default for PlanningConfig {
@@ -319,6 +409,7 @@ impl Default for PlanningConfig {
             optimiser: OptimiserConfig::default(),
             restarts: 0,
             rollout: ut::RolloutOptions::default(),
+            action_cost: 0.0,
         }
     }
 }
@@ -413,6 +504,12 @@ impl RunConfig {
         if p.horizon == 0 {
             return Err(PilcoError::value("planning.horizon", "must be at least 1"));
         }
+        if !(p.action_cost >= 0.0 && p.action_cost.is_finite()) {
+            return Err(PilcoError::value(
+                "planning.action_cost",
+                format!("is {}; it must be finite and non-negative", p.action_cost),
+            ));
+        }
         let d = p.initial_mean.len();
         if d == 0 || p.initial_cov.len() != d || p.initial_cov.iter().any(|r| r.len() != d) {
             return Err(PilcoError::value(
@@ -481,6 +578,20 @@ impl RunConfig {
                 u.feature_ut
                     .validate("feature")
                     .map_err(|e| PilcoError::value("propagation.feature_ut", e.to_string()))?;
+                if u.policy_moments == PolicyMoments::Exact {
+                    if u.step.scheme != ut::Scheme::TwoStage {
+                        return Err(PilcoError::value(
+                            "propagation.policy_moments",
+                            "is \"exact\", which replaces the policy stage of the two-stage step: needs propagation.step.scheme = \"two_stage\"",
+                        ));
+                    }
+                    self.check_policy_has_moments("propagation.policy_moments = \"exact\"")?;
+                } else if u.model_stage == ModelStageSpace::Features {
+                    return Err(PilcoError::value(
+                        "propagation.model_stage",
+                        "is \"features\", which needs the joint over the features from propagation.policy_moments = \"exact\"",
+                    ));
+                }
             }
             PropagationConfig::MomentMatching(m) => {
                 if !(m.psd_tolerance >= 0.0 && m.psd_tolerance.is_finite()) {
@@ -545,20 +656,27 @@ impl RunConfig {
                 ));
             }
         }
+        self.check_policy_has_moments(WHY)
+    }
+
+    /// The policy's exact moments exist for an RBF or linear policy with
+    /// sine squashing or none (SPEC 6.1, 6.2); `why` names the setting that
+    /// needs them.
+    fn check_policy_has_moments(&self, why: &str) -> Result<()> {
         let squash = match &self.policy {
             policies::PolicyConfig::Rbf(r) => r.squash,
             policies::PolicyConfig::Linear(l) => l.squash,
             policies::PolicyConfig::Mlp(_) => {
                 return Err(PilcoError::value(
                     "policy.kind",
-                    format!("is \"mlp\"; {WHY} needs the \"rbf\" or the \"linear\" policy"),
+                    format!("is \"mlp\"; {why} needs the \"rbf\" or the \"linear\" policy"),
                 ));
             }
         };
         if squash == policies::Squash::Tanh {
             return Err(PilcoError::value(
                 "policy.squash",
-                format!("is \"tanh\"; {WHY} needs \"sin\" (PILCO's gSin) or \"none\""),
+                format!("is \"tanh\"; {why} needs \"sin\" (PILCO's gSin) or \"none\""),
             ));
         }
         Ok(())
@@ -609,14 +727,35 @@ mod tests {
         let err = RunConfig::from_toml(mm, "x.toml").unwrap_err().to_string();
         assert!(err.contains("model.kind") && err.contains("se_gp"), "{err}");
         let se = format!("{mm}[model]\nkind = \"se_gp\"\n");
-        // The default policy squashes with tanh: not allowed.
-        let err = RunConfig::from_toml(&se, "x.toml").unwrap_err().to_string();
+        // tanh squashing: not allowed.
+        let tanh = format!("{se}[policy]\nkind = \"rbf\"\nsquash = \"tanh\"\n");
+        let err = RunConfig::from_toml(&tanh, "x.toml").unwrap_err().to_string();
         assert!(err.contains("policy.squash") && err.contains("sin"), "{err}");
         let ok = format!("{se}[policy]\nkind = \"rbf\"\nsquash = \"sin\"\n");
         RunConfig::from_toml(&ok, "x.toml").unwrap();
         let mlp = format!("{se}[policy]\nkind = \"mlp\"\n");
         let err = RunConfig::from_toml(&mlp, "x.toml").unwrap_err().to_string();
         assert!(err.contains("policy.kind"), "{err}");
+    }
+
+    #[test]
+    fn exact_policy_moments_need_a_policy_with_moments_and_two_stages() {
+        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
+        // tanh squashing: no closed form.
+        let tanh = format!("{exact}[policy]\nkind = \"rbf\"\nsquash = \"tanh\"\n");
+        let err = RunConfig::from_toml(&tanh, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("policy.squash") && err.contains("policy_moments"), "{err}");
+        let ok = format!("{exact}[policy]\nkind = \"rbf\"\nsquash = \"sin\"\n");
+        RunConfig::from_toml(&ok, "x.toml").unwrap();
+        let single = ok.replace(
+            "kind = \"ut\"\n",
+            "kind = \"ut\"\nstep = { scheme = \"single_stage\" }\n",
+        );
+        let err = RunConfig::from_toml(&single, "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("propagation.policy_moments") && err.contains("two_stage"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -655,5 +794,13 @@ mod shipped {
             }
         }
         assert!(seen >= 7);
+    }
+
+    /// `pilco run` without a config is the shipped mountain-car DKL config.
+    #[test]
+    fn the_default_is_the_shipped_mountain_car_config() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/mountain_car_dkl.toml");
+        let shipped = RunConfig::from_file(std::path::Path::new(path)).expect("shipped config");
+        assert_eq!(shipped, RunConfig::default());
     }
 }

@@ -262,6 +262,8 @@ mod tests {
             policy_seconds: 0.0,
             seconds: 0.0,
             covariance_repairs: 0,
+            policy_iterations: 0,
+            policy_stop: String::new(),
         };
         let stem = dir.path().join("returns");
         returns_figure(&stem, &[m(0, -3.0, None), m(1, 5.0, Some(4.0))]).unwrap();

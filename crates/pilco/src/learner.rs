@@ -251,7 +251,7 @@ impl Learner {
         let seed = self.config.seed;
         let mut model_seconds = 0.0;
         let mut policy_seconds = 0.0;
-        let (trial, predicted, repairs, random) = if k == 0 {
+        let (trial, predicted, repairs, random, policy_iterations, policy_stop) = if k == 0 {
             observer(Event::Stage {
                 iteration: 0,
                 stage: Stage::Interaction,
@@ -268,7 +268,7 @@ impl Learner {
                 last = Some(t);
             }
             let trial = last.ok_or_else(|| PilcoError::value("task.initial_rollouts", "must be at least 1"))?;
-            (trial, None, 0, true)
+            (trial, None, 0, true, 0, String::new())
         } else {
             observer(Event::Stage {
                 iteration: k,
@@ -311,7 +311,14 @@ impl Learner {
                 )
                 .map_err(|e| PilcoError::at(k, Stage::Interaction, e))?;
             self.trials.push(trial.clone());
-            (trial, Some(report.predicted_return), report.repairs, false)
+            (
+                trial,
+                Some(report.predicted_return),
+                report.repairs,
+                false,
+                report.iterations,
+                report.stop,
+            )
         };
         let steps: usize = self.trials.iter().map(|t| t.len()).sum();
         let metrics = IterationMetrics {
@@ -328,6 +335,8 @@ impl Learner {
             policy_seconds,
             seconds: start.elapsed().as_secs_f64(),
             covariance_repairs: repairs,
+            policy_iterations,
+            policy_stop,
         };
         self.metrics.push(metrics);
         self.next_iteration = k + 1;

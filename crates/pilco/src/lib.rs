@@ -51,8 +51,9 @@ mod run_dir;
 mod success;
 
 pub use config::{
-    DklModelConfig, FeatureConfig, MmPropagationConfig, ModelConfig, OptimiserConfig, PlanningConfig,
-    PropagationConfig, RunConfig, SeGpModelConfig, SuccessConfig, TaskConfig, UtPropagationConfig,
+    DklModelConfig, FeatureConfig, MmPropagationConfig, ModelConfig, ModelStageSpace, OptimiserConfig, PlanningConfig,
+    PolicyMoments, PropagationConfig, RewardFeatures, RunConfig, SeGpModelConfig, SuccessConfig, TaskConfig,
+    UtPropagationConfig,
 };
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;

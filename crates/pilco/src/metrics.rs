@@ -36,16 +36,24 @@ pub struct IterationMetrics {
     /// always 0 with the unscented transform).
     #[serde(default)]
     pub covariance_repairs: usize,
+    /// Iterations of the policy optimiser, all starts (0 for the random
+    /// trials).
+    #[serde(default)]
+    pub policy_iterations: usize,
+    /// Why the winning policy optimisation stopped (empty for the random
+    /// trials).
+    #[serde(default)]
+    pub policy_stop: String,
 }
 
 impl IterationMetrics {
     /// The CSV header matching [`to_csv_row`](Self::to_csv_row).
-    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs";
+    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop";
 
     /// One CSV row.
     pub fn to_csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{}",
             self.iteration,
             self.trials,
             self.random_trials,
@@ -58,7 +66,10 @@ impl IterationMetrics {
             self.model_seconds,
             self.policy_seconds,
             self.seconds,
-            self.covariance_repairs
+            self.covariance_repairs,
+            self.policy_iterations,
+            // The stop reasons are short phrases; keep the CSV one field.
+            self.policy_stop.replace(',', ";")
         )
     }
 

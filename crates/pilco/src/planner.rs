@@ -1,11 +1,17 @@
 //! Policy evaluation and improvement in prediction: the belief over the
 //! state is propagated `T` steps through the policy and the learned model
 //! on one tape, the expected rewards summed (SPEC section 7:
-//! `J = sum_{t=1..T} E[r(x_t)]`), and one reverse sweep gives `dJ/dtheta`.
+//! `J = sum_{t=1..T} E[r(x_t)]`, minus
+//! [`PlanningConfig::action_cost`] times `sum_{t=0..T-1} E[|u_t|^2]` when
+//! that is set), and one reverse sweep gives `dJ/dtheta`.
 //!
 //! Two propagators, chosen by [`PropagationConfig`]:
 //! - the unscented transform (crate `ut`) works in observation coordinates,
 //!   with the feature map on the tape inside the policy and model closures;
+//!   its policy stage is sigma points through the policy or, with
+//!   [`PolicyMoments::Exact`], the policy's exact moments (crate `mm`, in
+//!   the scaled state below) followed by the UT model stage
+//!   ([`ut::model_stage`]);
 //! - moment matching (crate `mm`) works in the *scaled* state
 //!   `x' = c * x` ([`Features::state_scaling`]), where the features are
 //!   exactly `mm`'s `[x'_others, sin, cos]`: the SE-GP is re-expressed for
@@ -19,9 +25,12 @@ use ad_core::{AdError, Mat, Tape, Var};
 use policies::{AnyPolicy, Leaf, Policy, PolicyVars};
 use std::cell::{Cell, OnceCell};
 
-use ut::{Belief, Propagate, Reward, UtError, UtPropagator};
+use ut::{Belief, Reward, UtError};
 
-use crate::config::{MmPropagationConfig, OptimiserConfig, PlanningConfig, PropagationConfig, UtPropagationConfig};
+use crate::config::{
+    MmPropagationConfig, ModelStageSpace, OptimiserConfig, PlanningConfig, PolicyMoments, PropagationConfig,
+    RewardFeatures, UtPropagationConfig,
+};
 use crate::features::Features;
 use crate::model::DynamicsModel;
 
@@ -118,15 +127,23 @@ impl Planner<'_> {
             && crate::config::reward_dim(self.reward) == Some(self.features.dim())
     }
 
-    /// `E[r]` under the state belief `b` (UT path: the belief over the
-    /// features by the unscented transform when the reward acts on them).
+    /// `E[r]` under the state belief `b` (UT path: when the reward acts on
+    /// the features, their belief by exact moments or by the unscented
+    /// transform, [`RewardFeatures`]).
     fn expected_reward_ut(&self, tape: &mut Tape, u: &UtPropagationConfig, b: &Belief) -> ut::Result<Var> {
-        if self.reward_on_features() {
-            let f = self.features;
-            let tr = ut::unscented_transform(tape, b.mean, b.cov, &u.feature_ut, |t, pts| Ok(f.on_tape(t, pts)?))?;
-            self.reward.expected(tape, &Belief::new(tape, tr.mean, tr.cov)?)
-        } else {
-            self.reward.expected(tape, b)
+        if !self.reward_on_features() {
+            return self.reward.expected(tape, b);
+        }
+        match u.reward_features {
+            RewardFeatures::Exact => {
+                let scaled = rescaled(tape, b, &self.features.state_scaling())?;
+                self.expected_reward_mm(tape, &scaled, b)
+            }
+            RewardFeatures::Unscented => {
+                let f = self.features;
+                let tr = ut::unscented_transform(tape, b.mean, b.cov, &u.feature_ut, |t, pts| Ok(f.on_tape(t, pts)?))?;
+                self.reward.expected(tape, &Belief::new(tape, tr.mean, tr.cov)?)
+            }
         }
     }
 
@@ -152,6 +169,110 @@ impl Planner<'_> {
             .collect();
         let (m, s) = joint.marginal(tape, &idx).map_err(into)?;
         self.reward.expected(tape, &Belief::new(tape, m, s)?)
+    }
+
+    /// The joint Gaussian `[x', trig, u]` from the state belief `b` with the
+    /// policy's exact moments ([`PolicyMoments::Exact`]): in the scaled
+    /// state `x' = c x`, angles as `(sin, cos)` by their exact moments, the
+    /// policy's moments at the marginal of its features. Returns the joint
+    /// and the indices of the model's inputs in it (the features `z` of the
+    /// state, then `u`).
+    fn exact_policy_features(
+        &self,
+        tape: &mut Tape,
+        policy: &mm::MmPolicy,
+        b: &Belief,
+    ) -> ut::Result<(mm::Joint, Vec<usize>)> {
+        let f = self.features;
+        let c = f.state_scaling();
+        let d = c.len();
+        let into = mm::MmError::into_ut;
+        let scaled = rescaled(tape, b, &c)?;
+        let mut joint = mm::Joint::new(tape, &scaled).map_err(into)?;
+        if !f.angles().is_empty() {
+            let (m, s) = joint.marginal(tape, f.angles()).map_err(into)?;
+            let trig = mm::trig_moments(tape, m, s).map_err(into)?;
+            joint = joint.append(tape, f.angles(), &trig).map_err(into)?;
+        }
+        let inputs: Vec<usize> = (0..d)
+            .filter(|i| !f.angles().contains(i))
+            .chain(d..d + 2 * f.angles().len())
+            .collect();
+        let (m, s) = joint.marginal(tape, &inputs).map_err(into)?;
+        let action = policy.moments(tape, m, s).map_err(into)?;
+        let before_u = joint.dim();
+        joint = joint.append(tape, &inputs, &action).map_err(into)?;
+        let model_idx = inputs
+            .into_iter()
+            .chain(before_u..before_u + policy.action_dim())
+            .collect();
+        Ok((joint, model_idx))
+    }
+
+    /// The joint belief over `(x, u)` (observation coordinates) from
+    /// [`Self::exact_policy_features`].
+    fn exact_policy_joint(&self, tape: &mut Tape, policy: &mm::MmPolicy, b: &Belief) -> ut::Result<Belief> {
+        let c = self.features.state_scaling();
+        let d = c.len();
+        let fdim = policy.action_dim();
+        let (joint, _) = self.exact_policy_features(tape, policy, b)?;
+        let before_u = joint.dim() - fdim;
+        let idx: Vec<usize> = (0..d).chain(before_u..before_u + fdim).collect();
+        let (mean, cov) = joint.marginal(tape, &idx).map_err(mm::MmError::into_ut)?;
+        let back: Vec<f64> = c
+            .iter()
+            .map(|v| 1.0 / v)
+            .chain(std::iter::repeat_n(1.0, fdim))
+            .collect();
+        rescaled(tape, &Belief { mean, cov }, &back)
+    }
+
+    /// One step with the exact policy stage and the UT model stage in the
+    /// model's own input space ([`ModelStageSpace::Features`]): sigma points
+    /// of the Gaussian over `[z, u]` (PILCO's Gaussian over the features)
+    /// straight into the model; `cov(x, Delta)` by the joint's linear
+    /// regression `cov(x', [z, u]) S_zu^-1 cov([z, u], Delta)`, as moment
+    /// matching forms it. Returns the successor and `(m_u, S_u)`.
+    fn feature_space_step(
+        &self,
+        tape: &mut Tape,
+        u: &UtPropagationConfig,
+        policy: &mm::MmPolicy,
+        b: &Belief,
+    ) -> ut::Result<(Belief, (Var, Var))> {
+        let c = self.features.state_scaling();
+        let d = c.len();
+        let fdim = policy.action_dim();
+        let into = mm::MmError::into_ut;
+        let (joint, model_idx) = self.exact_policy_features(tape, policy, b)?;
+        let (mz, sz) = joint.marginal(tape, &model_idx).map_err(into)?;
+        let want_variance = u.step.model_variance;
+        let sp = ut::SigmaPoints::new(tape, mz, sz, &u.step.model_ut, "model")?;
+        let pred = self.model.predict_on_tape(tape, sp.points)?;
+        let m_d = sp.weighted_mean(tape, pred.mean)?;
+        let s_mu = sp.covariance(tape, pred.mean, m_d)?;
+        let s_d = match (want_variance, pred.variance) {
+            (true, Some(v)) => {
+                let vbar = sp.weighted_mean(tape, v)?;
+                let dv = tape.diag_mat(vbar)?;
+                ut::sym_sum(tape, &[(s_mu, 1.0), (dv, 1.0)])?
+            }
+            (true, None) => return Err(UtError::MissingVariance),
+            (false, _) => s_mu,
+        };
+        let c_zd = sp.cross_covariance(tape, pred.mean, m_d)?;
+        let v = tape.spd_solve(sz, c_zd)?;
+        // cov(x', Delta), then rows divided by c for cov(x, Delta).
+        let cross = joint.cross(tape, 0..d, &model_idx, v).map_err(into)?;
+        let inv = tape.constant(Mat::from_fn(d, d, |i, _| 1.0 / c[i]));
+        let cross = tape.mul(cross, inv)?;
+        let mean = tape.add(b.mean, m_d)?;
+        let cov = ut::sym_sum(tape, &[(b.cov, 1.0), (s_d, 1.0), (cross, 2.0)])?;
+        let before_u = joint.dim() - fdim;
+        let (m_u, s_u) = joint
+            .marginal(tape, &(before_u..before_u + fdim).collect::<Vec<_>>())
+            .map_err(into)?;
+        Ok((Belief { mean, cov }, (m_u, s_u)))
     }
 
     /// The SE-GP of the run in scaled-state units (module docs).
@@ -230,8 +351,15 @@ impl Planner<'_> {
         let raw = to_raw(tape, &scaled)?;
         let mut beliefs = vec![raw];
         let mut rewards = vec![self.expected_reward_mm(tape, &scaled, &raw)?];
+        let mut energies = Vec::new();
         for t in 1..=p.horizon {
-            scaled = prop.propagate(tape, &scaled).map_err(|e| e.at_step(t))?;
+            let step = prop
+                .step(tape, &scaled)
+                .map_err(|e| mm::MmError::into_ut(e).at_step(t))?;
+            if p.action_cost > 0.0 {
+                energies.push(expected_squared_norm(tape, step.action.mean, step.action.cov)?);
+            }
+            scaled = step.next;
             // Checked in the scaled units, where the coordinates are of one
             // magnitude: the relative test would otherwise compare the
             // rounding of a 1e-6 velocity variance with a 1e-3 position one.
@@ -255,8 +383,7 @@ impl Planner<'_> {
             rewards.push(self.expected_reward_mm(tape, &scaled, &raw).map_err(|e| e.at_step(t))?);
             beliefs.push(raw);
         }
-        let row = tape.hcat(&rewards[1..])?;
-        let total = tape.sum(row)?;
+        let total = self.objective_total(tape, &rewards[1..], &energies)?;
         Ok((total, beliefs, rewards))
     }
 
@@ -287,20 +414,82 @@ impl Planner<'_> {
             };
             model.predict_on_tape(t, input)
         };
-        let prop = UtPropagator::new(u.step, policy_fn, model_fn);
+        let exact_policy = match u.policy_moments {
+            PolicyMoments::Exact => Some(mm::MmPolicy::from_any(policy, vars).map_err(mm::MmError::into_ut)?),
+            PolicyMoments::Unscented => None,
+        };
+        let costly = self.planning.action_cost > 0.0;
+        // One step from `b`: the successor and, when the objective charges
+        // for actions, `E[|u|^2]` of the action taken at `b`.
+        let step = |tape: &mut Tape, b: &Belief| -> ut::Result<(Belief, Option<Var>)> {
+            let (next, action) = match &exact_policy {
+                Some(pol) if u.model_stage == ModelStageSpace::Features => {
+                    let (next, action) = self.feature_space_step(tape, u, pol, b)?;
+                    (next, Some(action))
+                }
+                Some(pol) => {
+                    let joint = self.exact_policy_joint(tape, pol, b)?;
+                    let next = ut::model_stage(tape, b, &joint, &u.step, &model_fn)?.next;
+                    let (_, e) = tape.shape(joint.mean)?;
+                    let action = if costly {
+                        let m = tape.cols(joint.mean, d, e - d)?;
+                        let s = tape.block(joint.cov, d, d, e - d, e - d)?;
+                        Some((m, s))
+                    } else {
+                        None
+                    };
+                    (next, action)
+                }
+                None => {
+                    let detail = ut::ut_step(tape, b, &u.step, &policy_fn, &model_fn)?;
+                    let action = match (detail.action_mean, detail.action_cov) {
+                        (Some(m), Some(s)) => Some((m, s)),
+                        // The single stage forms no action belief: one UT of the policy.
+                        _ if costly => {
+                            let tr = ut::unscented_transform(tape, b.mean, b.cov, &u.step.policy_ut, |t, x| {
+                                policy_fn(t, x)
+                            })?;
+                            Some((tr.mean, tr.cov))
+                        }
+                        _ => None,
+                    };
+                    (detail.next, action)
+                }
+            };
+            let energy = match action {
+                Some((m, s)) if costly => Some(expected_squared_norm(tape, m, s)?),
+                _ => None,
+            };
+            Ok((next, energy))
+        };
         let mut b = self.initial_belief(tape)?;
         let mut beliefs = vec![b];
         let mut rewards = vec![self.expected_reward_ut(tape, u, &b)?];
+        let mut energies = Vec::new();
         for t in 1..=self.planning.horizon {
-            b = prop.propagate(tape, &b).map_err(|e| e.at_step(t))?;
+            let (next, energy) = step(tape, &b).map_err(|e| e.at_step(t))?;
+            b = next;
+            energies.extend(energy);
             let (m, s) = b.values(tape)?;
             ut::spectrum::check_belief(t, m.as_ref(), s.as_ref(), self.planning.rollout.psd_tolerance)?;
             rewards.push(self.expected_reward_ut(tape, u, &b).map_err(|e| e.at_step(t))?);
             beliefs.push(b);
         }
-        let row = tape.hcat(&rewards[1..])?;
-        let total = tape.sum(row)?;
+        let total = self.objective_total(tape, &rewards[1..], &energies)?;
         Ok((total, beliefs, rewards))
+    }
+
+    /// `J = sum E[r] - action_cost sum E[|u|^2]` ([`PlanningConfig::action_cost`]).
+    fn objective_total(&self, tape: &mut Tape, rewards: &[Var], energies: &[Var]) -> ut::Result<Var> {
+        let row = tape.hcat(rewards)?;
+        let total = tape.sum(row)?;
+        if energies.is_empty() {
+            return Ok(total);
+        }
+        let row = tape.hcat(energies)?;
+        let energy = tape.sum(row)?;
+        let charged = tape.scale(energy, -self.planning.action_cost)?;
+        Ok(tape.add(total, charged)?)
     }
 
     /// `J(theta)` and, when `grad` is given, `dJ/dtheta` into it.
@@ -389,4 +578,25 @@ impl Planner<'_> {
             repairs: self.repairs.get(),
         })
     }
+}
+
+/// `b` in the coordinates `y = k x` (`k` one factor per dimension): mean
+/// times `k`, covariance times `k k^T`; `b` itself when every factor is 1.
+fn rescaled(tape: &mut Tape, b: &Belief, k: &[f64]) -> ut::Result<Belief> {
+    if k.iter().all(|&v| v == 1.0) {
+        return Ok(*b);
+    }
+    let d = k.len();
+    let row = tape.constant(Mat::from_fn(1, d, |_, j| k[j]));
+    let outer = tape.constant(Mat::from_fn(d, d, |i, j| k[i] * k[j]));
+    let mean = tape.mul(b.mean, row)?;
+    let cov = tape.mul(b.cov, outer)?;
+    Ok(Belief { mean, cov })
+}
+
+/// `E[|u|^2] = |m|^2 + tr S` for `u ~ N(m, S)`.
+fn expected_squared_norm(tape: &mut Tape, mean: Var, cov: Var) -> ut::Result<Var> {
+    let m2 = tape.dot(mean, mean)?;
+    let tr = tape.trace(cov)?;
+    Ok(tape.add(m2, tr)?)
 }

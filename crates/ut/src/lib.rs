@@ -126,5 +126,7 @@ pub use ops::{sym_sum, symmetrize};
 pub use rewards::{ExponentialReward, LinearReward, Reward, RewardConfig, RewardMoments, WeightedRewardConfig};
 pub use rollout::{RolloutOptions, TapeRollout, Trajectory, rollout, rollout_values};
 pub use sigma::{SigmaPoints, SigmaWeights, UtParams};
-pub use step::{ModelFn, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, tanh_squash, ut_step};
+pub use step::{
+    ModelFn, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, model_stage, tanh_squash, ut_step,
+};
 pub use transform::{Transformed, unscented_transform};

@@ -294,8 +294,63 @@ where
     let bottom = tape.hcat(&[off_t, s_u])?;
     let s_joint = tape.vcat(&[top, bottom])?;
     let m_joint = tape.hcat(&[belief.mean, m_u])?;
-    // 3. Model stage.
-    let sp2 = SigmaPoints::new(tape, m_joint, s_joint, &config.model_ut, "model")?;
+    let joint = Belief {
+        mean: m_joint,
+        cov: s_joint,
+    };
+    let mut detail = model_stage_inner(tape, belief, &joint, config, model, thesis.then_some(top))?;
+    detail.action_mean = Some(m_u);
+    detail.action_cov = Some(s_u);
+    detail.c_xu = Some(c_xu);
+    Ok(detail)
+}
+
+/// The model stage of the corrected two-stage step (SPEC 4.1, items 3 and
+/// 4) from a joint belief `N(m~, S~)` over `(x, u)` (`E = D + F`
+/// dimensions, `x` first) however its policy stage was computed, e.g. by
+/// exact moments of the policy: sigma points of the joint through the
+/// model, then `m' = m + m_D`, `S' = sym(S + S_D + C + C^T)` with `C` the
+/// top `D` rows of `C_xD`. `belief` is the state belief the joint extends.
+/// The action fields of the returned detail are `None`.
+pub fn model_stage<M>(
+    tape: &mut Tape,
+    belief: &Belief,
+    joint: &Belief,
+    config: &StepConfig,
+    model: &M,
+) -> Result<StepDetail>
+where
+    M: ModelFn + ?Sized,
+{
+    config.validate()?;
+    let d = belief.dim(tape)?;
+    let e = joint.dim(tape)?;
+    if e <= d {
+        return Err(UtError::Shape {
+            what: "joint state-action belief",
+            expected: format!("more than {d} dimensions (the state's, then the actions)"),
+            got: (1, e),
+        });
+    }
+    model_stage_inner(tape, belief, joint, config, model, None)
+}
+
+/// Items 3 and 4 of the two-stage step; `thesis_top = Some([S, S C_xu])`
+/// multiplies the cross term as the uncorrected Algorithm 3 does.
+fn model_stage_inner<M>(
+    tape: &mut Tape,
+    belief: &Belief,
+    joint: &Belief,
+    config: &StepConfig,
+    model: &M,
+    thesis_top: Option<Var>,
+) -> Result<StepDetail>
+where
+    M: ModelFn + ?Sized,
+{
+    let d = belief.dim(tape)?;
+    let want_variance = config.model_variance;
+    let sp2 = SigmaPoints::new(tape, joint.mean, joint.cov, &config.model_ut, "model")?;
     let pred = model.predict(tape, sp2.points, want_variance)?;
     let (mu, v) = prediction_parts(tape, pred, sp2.count(), d, want_variance)?;
     let m_d = sp2.weighted_mean(tape, mu)?;
@@ -311,10 +366,9 @@ where
     let c_xd = sp2.cross_covariance(tape, mu, m_d)?;
     // 4. Successor state.
     let m_next = tape.add(belief.mean, m_d)?;
-    let c = if thesis {
-        tape.matmul(top, c_xd)?
-    } else {
-        tape.rows(c_xd, 0, d)?
+    let c = match thesis_top {
+        Some(top) => tape.matmul(top, c_xd)?,
+        None => tape.rows(c_xd, 0, d)?,
     };
     let s_next = sym_sum(tape, &[(belief.cov, 1.0), (s_d, 1.0), (c, 2.0)])?;
     Ok(StepDetail {
@@ -322,13 +376,10 @@ where
             mean: m_next,
             cov: s_next,
         },
-        action_mean: Some(m_u),
-        action_cov: Some(s_u),
-        c_xu: Some(c_xu),
-        joint: Some(Belief {
-            mean: m_joint,
-            cov: s_joint,
-        }),
+        action_mean: None,
+        action_cov: None,
+        c_xu: None,
+        joint: Some(*joint),
         delta_mean: m_d,
         delta_cov: Some(s_d),
         c_xdelta: Some(c_xd),

@@ -207,8 +207,9 @@ fn predict(run: PathBuf, episodes: usize, seed: u64) -> Result<(), PilcoError> {
         &cmp.real_observations(),
         cmp.dt,
     )?;
+    let predicted_return: f64 = cmp.predicted.rewards.iter().skip(1).sum();
     println!(
-        "{} steps predicted; {:.1}% of the real observations of {} rollouts inside the 95% band; wrote {}",
+        "{} steps predicted (predicted return {predicted_return:.3}); {:.1}% of the real observations of {} rollouts inside the 95% band; wrote {}",
         cmp.predicted.means.len().saturating_sub(1),
         100.0 * cmp.coverage(),
         cmp.real.len(),

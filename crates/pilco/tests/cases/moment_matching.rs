@@ -3,7 +3,10 @@
 
 use ad_core::Tape;
 use ad_core::optim::Control;
-use pilco::{DynamicsModel, Learner, OptimiserConfig, PropagationConfig, RunConfig, RunDir};
+use pilco::{
+    DynamicsModel, Learner, ModelStageSpace, OptimiserConfig, PolicyMoments, PropagationConfig, RewardFeatures,
+    RunConfig, RunDir, UtPropagationConfig,
+};
 
 fn shipped(name: &str) -> RunConfig {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -86,8 +89,15 @@ fn predicting_without_a_model_is_an_error() {
 }
 
 /// The planner's gradient (moment matching in the scaled state, rewards on
-/// the trig features for the cart-pole; the UT with the feature map)
-/// against central differences. The rule: `h = 1e-4 (1 + |theta_i|)`, and
+/// the trig features for the cart-pole; the UT with the feature map, with
+/// the policy stage by sigma points or by exact moments, the model stage
+/// over the state or over the features, the reward's features by exact
+/// moments or by the UT; with and without an action cost) against central
+/// differences. The rule: the fourth-order central stencil with
+/// `h = 1e-4 (1 + |theta_i|)` (`1e-3` for moment matching with an action
+/// cost: there `J` is noisy at about `2e-9` absolute, measured from its
+/// second differences at `h = 1e-4`, which at that step swamps the
+/// difference quotient by 0.2%), and
 /// agreement to `1e-3` relative or `1e-7` absolute. (Moment matching's `J`
 /// carries rounding noise of about `1e-12` relative from `Ky`'s condition
 /// number, about 1e5 here, so smaller steps measure the noise: at
@@ -101,16 +111,55 @@ fn planner_gradients_match_finite_differences() {
         squash: policies::Squash::Tanh,
         ..policies::RbfConfig::default()
     });
+    // The policy stage by exact moments (sine squashing), the model stage
+    // by the UT; and the reward's features by the UT instead of exactly.
+    let mut exact_policy = shipped("cartpole_pilco.toml");
+    exact_policy.propagation = PropagationConfig::Ut(UtPropagationConfig {
+        policy_moments: PolicyMoments::Exact,
+        ..Default::default()
+    });
+    exact_policy.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
+        num_basis: 5,
+        squash: policies::Squash::Sin,
+        ..policies::RbfConfig::default()
+    });
+    // The model stage in the features' space, and an action cost.
+    let mut feature_stage = exact_policy.clone();
+    feature_stage.propagation = PropagationConfig::Ut(UtPropagationConfig {
+        policy_moments: PolicyMoments::Exact,
+        model_stage: ModelStageSpace::Features,
+        ..Default::default()
+    });
+    feature_stage.planning.action_cost = 0.1;
+    let mut mm_cost = shipped("mountain_car_pilco.toml");
+    mm_cost.planning.action_cost = 1.0;
+    let mut ut_features = ut_cartpole.clone();
+    ut_features.propagation = PropagationConfig::Ut(UtPropagationConfig {
+        reward_features: RewardFeatures::Unscented,
+        ..Default::default()
+    });
     let mut mm_cartpole = shipped("cartpole_pilco.toml");
     mm_cartpole.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
         num_basis: 5,
         squash: policies::Squash::Sin,
         ..policies::RbfConfig::default()
     });
-    for (name, mut config) in [
-        ("mountain car, moment matching", shipped("mountain_car_pilco.toml")),
-        ("cart-pole, moment matching", mm_cartpole),
-        ("cart-pole, UT", ut_cartpole),
+    for (name, mut config, step) in [
+        (
+            "mountain car, moment matching",
+            shipped("mountain_car_pilco.toml"),
+            1e-4,
+        ),
+        ("cart-pole, moment matching", mm_cartpole, 1e-4),
+        ("cart-pole, UT", ut_cartpole, 1e-4),
+        ("cart-pole, UT with exact policy moments", exact_policy, 1e-4),
+        ("cart-pole, UT with unscented reward features", ut_features, 1e-4),
+        (
+            "cart-pole, UT model stage over the features, action cost",
+            feature_stage,
+            1e-4,
+        ),
+        ("mountain car, moment matching, action cost", mm_cost, 1e-3),
     ] {
         config.planning.horizon = 5;
         config.task.random_rollout_steps = 20;
@@ -127,13 +176,14 @@ fn planner_gradients_match_finite_differences() {
             .objective(&mut tape, &policy, &theta, Some(&mut g))
             .expect("objective");
         for i in (0..theta.len()).step_by(3) {
-            let h = 1e-4 * (1.0 + theta[i].abs());
-            let mut t = theta.clone();
-            t[i] += h;
-            let jp = planner.objective(&mut tape, &policy, &t, None).expect("objective");
-            t[i] -= 2.0 * h;
-            let jm = planner.objective(&mut tape, &policy, &t, None).expect("objective");
-            let fd = (jp - jm) / (2.0 * h);
+            let h = step * (1.0 + theta[i].abs());
+            let mut at = |k: f64| {
+                let mut t = theta.clone();
+                t[i] += k * h;
+                planner.objective(&mut tape, &policy, &t, None).expect("objective")
+            };
+            // The fourth-order central stencil: truncation error O(h^4).
+            let fd = (8.0 * (at(1.0) - at(-1.0)) - (at(2.0) - at(-2.0))) / (12.0 * h);
             let err = (fd - g[i]).abs();
             assert!(
                 err <= 1e-7 || err <= 1e-3 * fd.abs().max(g[i].abs()),

@@ -162,3 +162,27 @@ fn corrections_move_the_ut_towards_the_truth() {
     );
     assert!(e(&corrected) < e(&no_var));
 }
+
+/// The model stage alone, given the joint the UT policy stage formed,
+/// is the two-stage step; a joint no wider than the state is an error.
+#[test]
+fn model_stage_on_the_policy_stage_joint_is_the_two_stage_step() {
+    for seed in 0..3 {
+        let c = case(seed, 2, 1);
+        let mut tape = Tape::new();
+        let gpv = c.gp.vars(&mut tape);
+        let (_, pol) = rbf_on_tape(&mut tape, &c.policy, false);
+        let model = move |t: &mut Tape, x, w: bool| gpv.predict(t, x, w);
+        let b = Belief::constant(&mut tape, c.m.as_ref(), c.s.as_ref()).unwrap();
+        let config = StepConfig::default();
+        let full = ut_step(&mut tape, &b, &config, &pol, &model).unwrap();
+        let joint = full.joint.expect("two-stage joint");
+        let alone = ut::model_stage(&mut tape, &b, &joint, &config, &model).unwrap();
+        let (m1, s1) = full.next.values(&tape).unwrap();
+        let (m2, s2) = alone.next.values(&tape).unwrap();
+        assert_eq!(m1, m2);
+        assert_eq!(s1, s2);
+        let err = ut::model_stage(&mut tape, &b, &b, &config, &model).unwrap_err();
+        assert!(err.to_string().contains("joint state-action belief"), "{err}");
+    }
+}
