@@ -29,7 +29,8 @@
 //!
 //! Dependencies:
 //! - `ad-core`, `gp`, `dkl`, `ut`, `mm`, `policies`, `envs`: the parts being tied together
-//!   (`ut` and `mm` are the two propagators a config chooses between).
+//!   (`ut` and `mm` are the two propagators a config chooses between, or
+//!   combines: `mm`'s exact policy moments before `ut`'s model stage).
 //! - `faer`: the matrices they exchange.
 //! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
 //! - `thiserror`: the [`PilcoError`] type.

@@ -20,6 +20,7 @@ use crate::output::{OutDir, Section, write};
 
 pub mod complexity;
 pub mod condition;
+pub mod gait;
 pub mod loss_curves;
 pub mod mc_efficiency;
 pub mod mc_policy_maps;

@@ -8,21 +8,18 @@
 //! and the SE-GP with those of `configs/mountain_car_pilco.toml`. Then:
 //!
 //! - Figure 4-20: one-step MAE and MSE per state dimension over fresh
-//!   random-action rollouts (mean over rollouts);
+//!   rollouts of the fixed policy (mean over rollouts);
 //! - Figures 4-21, 4-22: Q-Q plots of the one-step residuals;
-//! - Figures 4-23 to 4-25: the multi-step prediction of one fixed RBF policy
-//!   (50 basis functions, sine squashing, its random initialisation: the
-//!   same network for both, as the thesis used one network for both)
+//! - Figures 4-23 to 4-25: the multi-step prediction of the fixed policy
 //!   through each model, DKL by the unscented transform and the SE-GP by
 //!   moment matching (`pilco::Planner::predict`), against the empirical
 //!   mean of rollouts of that policy on the system from the reset
 //!   distribution;
 //! - Figure 4-26: the condition number of `S_t` along that prediction.
 //!
-//! Differences from the thesis: it evaluated on rollouts of a SAC policy
-//! cloned into a 150-basis RBF network, which we do not have; our one-step
-//! errors are on random-action rollouts and the multi-step prediction uses
-//! an untrained RBF policy.
+//! The fixed policy is a travelling-wave gait cloned into a 50-basis RBF
+//! network (module `gait`); the thesis cloned a SAC policy into a
+//! 150-basis one, which we do not have.
 
 use ad_core::Tape;
 use ad_core::optim::Control;
@@ -32,6 +29,7 @@ use pilco::{DynamicsModel, Learner, RunConfig};
 use policies::{PolicyConfig, RbfConfig, Squash};
 
 use super::Ctx;
+use super::gait::{self, Gait};
 use super::runs::{Method, base_config};
 use crate::output::{OutDir, Section, figure, mean_sd, sci, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style, qq_points};
@@ -145,13 +143,51 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         Ok(c) => configs.push((Method::Pilco, swimmer_config(c, &sizes))),
         Err(why) => notes.push(format!("PILCO: not run, PILCO config not available ({why}).")),
     }
-    // Fresh random-action test rollouts.
+    // The fixed policy: the fastest travelling wave of a small grid, cloned
+    // into a 50-basis RBF network (module `gait`).
     let mut env = configs[0].1.env.build().context("building the swimmer")?;
+    // Chosen and cloned over 100 steps (4 s) in every mode: a few thousand
+    // steps of the simulator.
+    const GAIT_STEPS: usize = 100;
+    let (wave, wave_return) = Gait::fastest(env.as_mut(), GAIT_STEPS)?;
+    let wave_runs: Vec<envs::Trajectory> = (0..10)
+        .map(|k| wave.rollout(env.as_mut(), GAIT_STEPS, derive_seed(55, k as u64)))
+        .collect::<Result<_>>()?;
+    let action_max = env.action_bounds().high.to_vec();
+    // The phase is read from the joints (angles 1, 2 and their velocities
+    // 6, 7): the torso's heading and the world-frame velocities drift.
+    let clone = gait::clone_rbf(&wave_runs, 50, &action_max, &[1, 2, 6, 7], 1.0)?;
+    let clone_rms = gait::clone_error(&clone, &wave_runs)?;
+    let features = pilco::Features::new(8, &[], &[]);
+    // Fresh test rollouts of the clone.
     let tests: Vec<envs::Trajectory> = (0..sizes.test_rollouts)
         .map(|k| {
-            envs::random_rollout(env.as_mut(), sizes.train_steps, derive_seed(77, k as u64)).context("a test rollout")
+            pilco::run_policy_on(
+                env.as_mut(),
+                &clone,
+                &features,
+                derive_seed(77, k as u64),
+                sizes.train_steps,
+            )
+            .context("a test rollout of the cloned gait")
         })
         .collect::<Result<_>>()?;
+    let clone_return = mean_sd(&tests.iter().map(|t| t.total_reward()).collect::<Vec<_>>()).0;
+    notes.push(format!(
+        "The fixed policy: the travelling wave a = 0.9 (sin(2 pi t / {:.0}), sin(2 pi t / {:.0} - {:.2})) \
+         (period {:.1} s; the fastest of the grid, mean return {:.3} over {} steps) cloned into a \
+         50-basis RBF network with sine squashing (RMS action difference along the wave's rollouts \
+         {:.3}; mean return of the clone's test rollouts {:.3} over {} steps).",
+        wave.period,
+        wave.period,
+        wave.lag,
+        wave.period * env.dt(),
+        wave_return,
+        GAIT_STEPS,
+        clone_rms,
+        clone_return,
+        sizes.train_steps
+    ));
 
     let mut err_rows = Vec::new();
     let mut err_series = Vec::new();
@@ -171,7 +207,6 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut cond_series = Vec::new();
     let mut msa_rows = Vec::new();
     let mut csv = Vec::new();
-    let mut policy = None;
     let mut real_mean: Vec<Vec<f64>> = Vec::new();
     for (method, config) in &configs {
         let mut learner = Learner::new(config.clone(), None).with_context(|| format!("{} learner", method.name()))?;
@@ -207,9 +242,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         err_series
             .push(Series::line(format!("{} MAE", method.name()), maes, method.colour()).with_style(Style::Dashed));
 
-        // Multi-step prediction of one fixed policy (the DKL learner's
-        // initial RBF network, used for both).
-        let pol = policy.get_or_insert_with(|| learner.policy().clone()).clone();
+        // Multi-step prediction of the fixed policy (the cloned gait).
+        let pol = clone.clone();
         if real_mean.is_empty() {
             let mut env = config.env.build().context("building the swimmer")?;
             let runs: Vec<envs::Trajectory> = (0..sizes.real_rollouts)
@@ -396,9 +430,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         "\nThe thesis's condition numbers (Figure 4-26): PILCO starts near 30, peaks near 500 and \
          decays to 30; DKL-PILCO rises from about 4 to about 20 over 100 s. Setup here: {} training \
          rollouts of {} random-action steps ({} transitions; dt = 0.04 s, so 100 steps are 4 s, not \
-         the thesis's 100 s), {} test rollouts, a {}-step prediction against the mean of {} rollouts \
-         of the same policy. The thesis trained on 10 rollouts and tested on rollouts of a cloned \
-         SAC policy; we have neither the SAC policy nor its clone.\n",
+         the thesis's 100 s), {} test rollouts of the cloned gait, a {}-step prediction of the clone \
+         against the mean of {} of its rollouts on the system. The thesis trained on 10 rollouts and \
+         tested on rollouts of a SAC policy cloned into an RBF network; we have no SAC policy and \
+         clone a travelling wave instead.\n",
         sizes.train_rollouts,
         sizes.train_steps,
         sizes.train_rollouts * sizes.train_steps,
