@@ -154,6 +154,15 @@ impl Planner<'_> {
         if !self.reward_on_features() {
             return self.reward.expected(tape, raw);
         }
+        let (joint, idx) = self.feature_joint(tape, scaled)?;
+        let (m, s) = joint.marginal(tape, &idx).map_err(mm::MmError::into_ut)?;
+        self.reward.expected(tape, &Belief::new(tape, m, s)?)
+    }
+
+    /// The joint Gaussian `[x', trig]` of a belief over the scaled state
+    /// `x'` with the angles' `(sin, cos)` by their exact moments (SPEC 6.3),
+    /// and the indices of the features `z = [x'_others, sin, cos]` in it.
+    fn feature_joint(&self, tape: &mut Tape, scaled: &Belief) -> ut::Result<(mm::Joint, Vec<usize>)> {
         let f = self.features;
         let d = f.state_dim();
         let into = mm::MmError::into_ut;
@@ -163,12 +172,11 @@ impl Planner<'_> {
             let trig = mm::trig_moments(tape, m, s).map_err(into)?;
             joint = joint.append(tape, f.angles(), &trig).map_err(into)?;
         }
-        let idx: Vec<usize> = (0..d)
+        let idx = (0..d)
             .filter(|i| !f.angles().contains(i))
             .chain(d..d + 2 * f.angles().len())
             .collect();
-        let (m, s) = joint.marginal(tape, &idx).map_err(into)?;
-        self.reward.expected(tape, &Belief::new(tape, m, s)?)
+        Ok((joint, idx))
     }
 
     /// The joint Gaussian `[x', trig, u]` from the state belief `b` with the
@@ -183,21 +191,9 @@ impl Planner<'_> {
         policy: &mm::MmPolicy,
         b: &Belief,
     ) -> ut::Result<(mm::Joint, Vec<usize>)> {
-        let f = self.features;
-        let c = f.state_scaling();
-        let d = c.len();
         let into = mm::MmError::into_ut;
-        let scaled = rescaled(tape, b, &c)?;
-        let mut joint = mm::Joint::new(tape, &scaled).map_err(into)?;
-        if !f.angles().is_empty() {
-            let (m, s) = joint.marginal(tape, f.angles()).map_err(into)?;
-            let trig = mm::trig_moments(tape, m, s).map_err(into)?;
-            joint = joint.append(tape, f.angles(), &trig).map_err(into)?;
-        }
-        let inputs: Vec<usize> = (0..d)
-            .filter(|i| !f.angles().contains(i))
-            .chain(d..d + 2 * f.angles().len())
-            .collect();
+        let scaled = rescaled(tape, b, &self.features.state_scaling())?;
+        let (mut joint, inputs) = self.feature_joint(tape, &scaled)?;
         let (m, s) = joint.marginal(tape, &inputs).map_err(into)?;
         let action = policy.moments(tape, m, s).map_err(into)?;
         let before_u = joint.dim();
