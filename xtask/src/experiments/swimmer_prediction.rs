@@ -128,7 +128,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         }
     } else {
         Sizes {
-            train_rollouts: 4,
+            train_rollouts: 10,
             train_steps: 100,
             test_rollouts: 50,
             horizon: 100,
