@@ -31,7 +31,9 @@
 //!    policy is a closure from sigma rows of states to rows of actions (it
 //!    does its own `tanh` squashing, [`tanh_squash`]); the model a closure
 //!    returning per-point predictive means and variances. `ut` knows nothing
-//!    of GPs or policies.
+//!    of GPs or policies. [`model_stage`] is the second half alone, for a
+//!    joint belief over state and action formed elsewhere (`pilco` forms
+//!    it from the policy's exact moments, crate `mm`).
 //! 5. **Rewards** ([`Reward`], [`ExponentialReward`], [`LinearReward`]):
 //!    expected exponential reward and its variance (one fused node each,
 //!    value and gradient together), a linear reward, and weighted sums with
