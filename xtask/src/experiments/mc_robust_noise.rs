@@ -2,13 +2,14 @@
 //! level `sigma = 0.1 .. 1.0` of uniform noise `U[-sigma, sigma]` added to
 //! the action (Figure 4-9) or to the observation (Figure 4-10), from both
 //! start ranges, for the policies learned from `U[-0.1, 0.1]` (as in the
-//! thesis's section 4-2-1), beside a random-action baseline.
+//! thesis's section 4-2-1), beside a random-action baseline; and Figure
+//! 4-11, single episodes of seed 0's policies, nominal and disturbed.
 
 use anyhow::{Context, Result};
 use envs::{StateRange, derive_seed};
 
 use super::Ctx;
-use super::runs::{EVAL_DECISIONS, Method, Noise, Start, base_config, evaluate, par_returns, runs};
+use super::runs::{EVAL_DECISIONS, Method, Noise, Start, base_config, evaluate, par_returns, runs, trajectories};
 use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
 
@@ -143,6 +144,67 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         size: (1000, 700),
     }
     .save(&out.path("reward_vs_noise"))?;
+    // Figure 4-11: one episode of seed 0's policy per case (nominal, action
+    // noise, observation noise at sigma = 0.5), from the centre start it was
+    // trained for; the true position, not the noisy observation.
+    const SHOWN_SIGMA: f64 = 0.5;
+    let cases = [
+        ("nominal", Noise::default()),
+        (
+            "action noise 0.5",
+            Noise {
+                action: SHOWN_SIGMA,
+                observation: 0.0,
+            },
+        ),
+        (
+            "observation noise 0.5",
+            Noise {
+                action: 0.0,
+                observation: SHOWN_SIGMA,
+            },
+        ),
+    ];
+    let mut traj_panels = Vec::new();
+    let mut traj_rows = Vec::new();
+    for (method, rs) in &methods {
+        let Some(r) = rs.as_ref().ok().and_then(|rs| rs.first()) else {
+            continue;
+        };
+        let mut series = Vec::new();
+        for (k, (label, noise)) in cases.iter().enumerate() {
+            let t = trajectories(&r.config, r.policy(), Start::Centre, *noise, 1, r.seed)?
+                .pop()
+                .context("one episode")?;
+            series.push(Series::line(
+                *label,
+                t.states.iter().enumerate().map(|(i, x)| (i as f64, x[0])).collect(),
+                k,
+            ));
+            traj_rows.push(vec![
+                method.name().into(),
+                (*label).into(),
+                format!("{:.1}", t.total_reward()),
+                t.terminated.to_string(),
+                t.actions.len().to_string(),
+            ]);
+        }
+        traj_panels.push(Panel::Line(LinePlot {
+            title: format!("{} (seed {}), start [-0.1, 0.1]", method.name(), r.seed),
+            x_label: "decision".into(),
+            y_label: "position".into(),
+            series,
+            ..LinePlot::default()
+        }));
+    }
+    if !traj_panels.is_empty() {
+        Figure {
+            panels: traj_panels,
+            cols: 2,
+            size: (1000, 380),
+        }
+        .save(&out.path("trajectories_under_noise"))?;
+    }
     // The largest sigma up to which each curve stays within 5 of its
     // undisturbed reward.
     let mut rows = Vec::new();
@@ -179,6 +241,16 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         &rows,
     );
     body.push_str(&figure("reward against noise level", "reward_vs_noise.png"));
+    if !traj_rows.is_empty() {
+        body.push_str(&figure(
+            "single episodes, nominal and disturbed (Figure 4-11)",
+            "trajectories_under_noise.png",
+        ));
+        body.push_str(&table(
+            &["method", "case", "reward", "reached the goal", "decisions"],
+            &traj_rows,
+        ));
+    }
     for n in &notes {
         body.push_str(&format!("- {n}\n"));
     }
@@ -212,10 +284,14 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     Ok(Section {
         id: "mc-robust-noise".into(),
         title: "Mountain car: robustness to action and observation noise".into(),
-        thesis: "Figures 4-9, 4-10".into(),
+        thesis: "Figures 4-9, 4-10, 4-11".into(),
         body,
         command: String::new(),
         seconds: 0.0,
-        figures: vec!["reward_vs_noise.png".into()],
+        figures: if traj_rows.is_empty() {
+            vec!["reward_vs_noise.png".into()]
+        } else {
+            vec!["reward_vs_noise.png".into(), "trajectories_under_noise.png".into()]
+        },
     })
 }

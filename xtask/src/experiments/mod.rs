@@ -94,10 +94,6 @@ pub const NOT_DONE: &[(&str, &str)] = &[
         "the SAC and TD3 policies: we have neither agent (the thesis took trained agents from a public baseline).",
     ),
     (
-        "Figure 4-11",
-        "single trajectories under action and observation noise: the noise sweep of mc-robust-noise measures the same effect as rewards, the trajectories themselves are not drawn.",
-    ),
-    (
         "Figure 4-17",
         "the failed swimmer policy: no swimmer policy is learned here (swimmer-prediction compares the models only).",
     ),
