@@ -1,10 +1,11 @@
-//! Thesis Figure 4-27: training and validation loss of the mountain-car
-//! dynamics model, for the deep kernel with and without stochastic
-//! mini-batching and with and without batch normalisation, and for the
-//! plain SE-GP.
+//! Thesis Figures 4-27 and 4-28: training and validation loss of the
+//! mountain-car and the swimmer dynamics models, for the deep kernel with
+//! and without stochastic mini-batching and with and without batch
+//! normalisation, and for the plain SE-GP.
 //!
-//! Data: 5 random 80-step trials of the raw system (400 transitions), 20%
-//! held out for validation (the same split for every model). DKL losses
+//! Data: 5 random 80-step trials of the raw mountain car (400
+//! transitions), 5 random 100-step rollouts of the swimmer (500), 20% held
+//! out for validation (the same split for every model). DKL losses
 //! are `dkl`'s own per-epoch records: the training loss is the batch's
 //! negative log marginal likelihood per point, the validation loss the
 //! negative log predictive density per held-out point (standardised units),
@@ -115,15 +116,9 @@ fn gp_at(xt: &Mat<f64>, yt: &Mat<f64>, xv: &Mat<f64>, yv: &Mat<f64>, iters: usiz
     Ok((train, val))
 }
 
-/// Runs the experiment.
-pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
+/// Every model's curves on one data set (`x` rows of inputs, `y` targets).
+fn all_curves(ctx: &Ctx, x: &Mat<f64>, y: &Mat<f64>) -> Result<Vec<Curves>> {
     let epochs = if ctx.quick { 60 } else { 1000 };
-    let mut env = MountainCar::new();
-    let trials: Vec<_> = (0..5)
-        .map(|k| random_rollout(&mut env, 80, 500 + k).context("a training trial"))
-        .collect::<Result<_>>()?;
-    let set = training_pairs(&trials).context("training pairs")?;
-    let (x, y) = (to_mat(&set.inputs), to_mat(&set.targets));
     let scenarios = [
         ("DKL, mini-batch, batch norm", true, true),
         ("DKL, mini-batch, no batch norm", true, false),
@@ -132,7 +127,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     ];
     let mut curves = Vec::new();
     for (name, mb, bn) in scenarios {
-        curves.push(dkl_curves(name, &x, &y, mb, bn, epochs)?);
+        curves.push(dkl_curves(name, x, y, mb, bn, epochs)?);
     }
     // The SE-GP on a fixed 80/20 split of its own (first 80% of a shuffled order).
     let n = x.nrows();
@@ -145,8 +140,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     }
     let nt = n * 4 / 5;
     let pick = |idx: &[usize], m: &Mat<f64>| Mat::from_fn(idx.len(), m.ncols(), |i, j| m[(idx[i], j)]);
-    let (xt, yt) = (pick(&order[..nt], &x), pick(&order[..nt], &y));
-    let (xv, yv) = (pick(&order[nt..], &x), pick(&order[nt..], &y));
+    let (xt, yt) = (pick(&order[..nt], x), pick(&order[..nt], y));
+    let (xv, yv) = (pick(&order[nt..], x), pick(&order[nt..], y));
     let checkpoints: Vec<usize> = if ctx.quick {
         vec![1, 10, 60]
     } else {
@@ -164,13 +159,29 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         train: gp_train,
         validation: gp_val,
     });
-    let mut csv = Vec::new();
+    Ok(curves)
+}
+
+/// The table rows, the figure (saved as `name`), the CSV rows and the
+/// overfitting verdicts of one data set's curves.
+struct Summary {
+    rows: Vec<Vec<String>>,
+    verdicts: Vec<String>,
+}
+
+fn summarise(curves: &[Curves], system: &str, name: &str, out: &OutDir, csv: &mut Vec<Vec<String>>) -> Result<Summary> {
     let mut rows = Vec::new();
     let mut panels = Vec::new();
     let mut verdicts = Vec::new();
-    for c in &curves {
+    for c in curves {
         for (t, v) in c.train.iter().zip(&c.validation) {
-            csv.push(vec![c.name.clone(), t.0.to_string(), t.1.to_string(), v.1.to_string()]);
+            csv.push(vec![
+                system.into(),
+                c.name.clone(),
+                t.0.to_string(),
+                t.1.to_string(),
+                v.1.to_string(),
+            ]);
         }
         let last_t = c.train.last().map_or(f64::NAN, |p| p.1);
         let last_v = c.validation.last().map_or(f64::NAN, |p| p.1);
@@ -186,6 +197,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             }
         ));
         rows.push(vec![
+            system.into(),
             c.name.clone(),
             format!("{last_t:.3}"),
             format!("{last_v:.3}"),
@@ -212,19 +224,58 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             ..LinePlot::default()
         }));
     }
-    out.csv(
-        "loss_curves.csv",
-        &["model", "epoch", "train_loss", "validation_loss"],
-        &csv,
-    )?;
     Figure {
         panels,
         cols: 3,
         size: (1200, 700),
     }
-    .save(&out.path("loss_curves"))?;
+    .save(&out.path(name))?;
+    Ok(Summary { rows, verdicts })
+}
+
+/// Runs the experiment.
+pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
+    let epochs = if ctx.quick { 60 } else { 1000 };
+    let mut csv = Vec::new();
+    // Mountain car: 5 random 80-step trials (400 transitions).
+    let mut env = MountainCar::new();
+    let trials: Vec<_> = (0..5)
+        .map(|k| random_rollout(&mut env, 80, 500 + k).context("a training trial"))
+        .collect::<Result<_>>()?;
+    let set = training_pairs(&trials).context("training pairs")?;
+    let (x, y) = (to_mat(&set.inputs), to_mat(&set.targets));
+    let mc = summarise(&all_curves(ctx, &x, &y)?, "mountain car", "loss_curves", out, &mut csv)?;
+    // Swimmer (Figure 4-28): 5 random 100-step rollouts (500 transitions,
+    // 10 inputs, 8 outputs).
+    let mut env = envs::EnvConfig {
+        system: envs::SystemConfig::Swimmer(envs::SwimmerConfig::default()),
+        disturbances: envs::Disturbances::default(),
+    }
+    .build()
+    .context("building the swimmer")?;
+    let steps = if ctx.quick { 20 } else { 100 };
+    let trials: Vec<_> = (0..5)
+        .map(|k| random_rollout(env.as_mut(), steps, 600 + k).context("a swimmer trial"))
+        .collect::<Result<_>>()?;
+    let set = training_pairs(&trials).context("swimmer training pairs")?;
+    let (x, y) = (to_mat(&set.inputs), to_mat(&set.targets));
+    let sw = summarise(
+        &all_curves(ctx, &x, &y)?,
+        "swimmer",
+        "loss_curves_swimmer",
+        out,
+        &mut csv,
+    )?;
+    out.csv(
+        "loss_curves.csv",
+        &["system", "model", "epoch", "train_loss", "validation_loss"],
+        &csv,
+    )?;
+    let rows: Vec<Vec<String>> = mc.rows.into_iter().chain(sw.rows).collect();
+    let verdicts = mc.verdicts;
     let mut body = table(
         &[
+            "system",
             "model",
             "final training loss",
             "final validation loss",
@@ -233,7 +284,14 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         ],
         &rows,
     );
-    body.push_str(&figure("training and validation loss (Figure 4-27)", "loss_curves.png"));
+    body.push_str(&figure(
+        "mountain car: training and validation loss (Figure 4-27)",
+        "loss_curves.png",
+    ));
+    body.push_str(&figure(
+        "swimmer: training and validation loss (Figure 4-28)",
+        "loss_curves_swimmer.png",
+    ));
     body.push_str(&format!(
         "The thesis shows these curves without numbers. On the mountain car it finds the DKL \
          without batch norm overfitting in full batch (the validation loss oscillates while the \
@@ -243,17 +301,21 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          Losses are per point and summed over the two outputs; {epochs} epochs of 320 training \
          points (5 mini-batch steps or 1 full-batch step per epoch). The GP with mini-batching is \
          not reproduced (the `gp` crate trains on the full data set only); the GP is trained by \
-         maximum likelihood on standardised data, like the DKL. The swimmer's curves (Figure \
-         4-28) are not reproduced.\n",
-        verdicts.join("; ")
+         maximum likelihood on standardised data, like the DKL. On the swimmer (Figure 4-28) the \
+         thesis finds that mini-batching and batch norm together are needed against overfitting \
+         and that the regular GP overfits too; ours: {}. Swimmer losses are summed over its 8 \
+         outputs ({} random transitions, 10 inputs).\n",
+        verdicts.join("; "),
+        sw.verdicts.join("; "),
+        x.nrows()
     ));
     Ok(Section {
         id: "loss-curves".into(),
         title: "Loss curves of the dynamics models".into(),
-        thesis: "Figure 4-27 (4-28 not done)".into(),
+        thesis: "Figures 4-27, 4-28".into(),
         body,
         command: String::new(),
         seconds: 0.0,
-        figures: vec!["loss_curves.png".into()],
+        figures: vec!["loss_curves.png".into(), "loss_curves_swimmer.png".into()],
     })
 }

@@ -98,10 +98,6 @@ pub const NOT_DONE: &[(&str, &str)] = &[
         "the failed swimmer policy: no swimmer policy is learned here (swimmer-prediction compares the models only).",
     ),
     (
-        "Figure 4-28",
-        "loss curves on the swimmer: loss-curves runs the mountain car only.",
-    ),
-    (
         "Figure 4-27, GP with mini-batching",
         "the `gp` crate trains on the full data set only.",
     ),
