@@ -775,6 +775,18 @@ impl Geometry {
         Ok(Self { p, m, logdet })
     }
 
+    /// The node's output `c s` and `c = exp(log_sf2 - 1/2 log|R|)`.
+    fn output(&self, log_sf2: f64, s: f64) -> (f64, f64) {
+        let c = (log_sf2 - 0.5 * self.logdet).exp();
+        (c * s, c)
+    }
+
+    /// [`Self::chain`] for a unit cotangent of the output `out = c s`: the
+    /// sum's cotangent is `c`, `log|R|`'s is `-1/2 out` (module docs).
+    fn unit_chain(&self, dms: &Mat<f64>, c: f64, out: f64) -> (Mat<f64>, Vec<f64>) {
+        self.chain(&scaled(dms, c), -0.5 * out)
+    }
+
     /// The gradients with respect to `Sigma` and to the diagonal of `P` from
     /// a symmetric `dM` and the cotangent `g_ld` of `log |R|`. With
     /// `T = I - M P` (`R^-1 = I - M P`):
@@ -842,11 +854,9 @@ fn general_node(
     let geo = Geometry::new(cov, il2_a, il2_b)?;
     let prep = Prep::new(a, k_a, Some((b, k_b)), geo.m.as_ref());
     let (s, inner) = general_pass(&prep, a, b, beta_a, &col_vec(beta_b), grad);
-    let c = (log_sf2 - 0.5 * geo.logdet).exp();
-    let out = c * s;
+    let (out, c) = geo.output(log_sf2, s);
     let parts = inner.map(|g| {
-        // The sum's cotangent is c, log|R|'s is -1/2 out (module docs).
-        let (dcov, dp) = geo.chain(&scaled(&g.dms, c), -0.5 * out);
+        let (dcov, dp) = geo.unit_chain(&g.dms, c, out);
         vec![
             scaled(&g.da, c),
             scaled(&g.db, c),
@@ -873,10 +883,9 @@ fn sym_node(
     let geo = Geometry::new(cov, il2, il2)?;
     let prep = Prep::new(a, k, None, geo.m.as_ref());
     let (s, inner) = sym_pass(&prep, a, beta, ky_inv, grad);
-    let c = (log_sf2 - 0.5 * geo.logdet).exp();
-    let out = c * s;
+    let (out, c) = geo.output(log_sf2, s);
     let parts = inner.map(|g| {
-        let (dcov, dp) = geo.chain(&scaled(&g.dms, c), -0.5 * out);
+        let (dcov, dp) = geo.unit_chain(&g.dms, c, out);
         vec![
             scaled(&g.da, c),
             column(&g.dk, c),

@@ -242,21 +242,9 @@ impl Planner<'_> {
         let into = mm::MmError::into_ut;
         let (joint, model_idx) = self.exact_policy_features(tape, policy, b)?;
         let (mz, sz) = joint.marginal(tape, &model_idx).map_err(into)?;
-        let want_variance = u.step.model_variance;
-        let sp = ut::SigmaPoints::new(tape, mz, sz, &u.step.model_ut, "model")?;
-        let pred = self.model.predict_on_tape(tape, sp.points)?;
-        let m_d = sp.weighted_mean(tape, pred.mean)?;
-        let s_mu = sp.covariance(tape, pred.mean, m_d)?;
-        let s_d = match (want_variance, pred.variance) {
-            (true, Some(v)) => {
-                let vbar = sp.weighted_mean(tape, v)?;
-                let dv = tape.diag_mat(vbar)?;
-                ut::sym_sum(tape, &[(s_mu, 1.0), (dv, 1.0)])?
-            }
-            (true, None) => return Err(UtError::MissingVariance),
-            (false, _) => s_mu,
-        };
-        let c_zd = sp.cross_covariance(tape, pred.mean, m_d)?;
+        let model = |t: &mut Tape, x: Var, _want_variance: bool| self.model.predict_on_tape(t, x);
+        let delta = ut::model_moments(tape, &Belief { mean: mz, cov: sz }, d, &u.step, &model)?;
+        let (m_d, s_d, c_zd) = (delta.mean, delta.cov, delta.cross);
         let v = tape.spd_solve(sz, c_zd)?;
         // cov(x', Delta), then rows divided by c for cov(x, Delta).
         let cross = joint.cross(tape, 0..d, &model_idx, v).map_err(into)?;

@@ -129,6 +129,7 @@ pub use rewards::{ExponentialReward, LinearReward, Reward, RewardConfig, RewardM
 pub use rollout::{RolloutOptions, TapeRollout, Trajectory, rollout, rollout_values};
 pub use sigma::{SigmaPoints, SigmaWeights, UtParams};
 pub use step::{
-    ModelFn, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, model_stage, tanh_squash, ut_step,
+    ModelFn, ModelMoments, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, model_moments,
+    model_stage, tanh_squash, ut_step,
 };
 pub use transform::{Transformed, unscented_transform};

@@ -335,6 +335,50 @@ where
     model_stage_inner(tape, belief, joint, config, model, None)
 }
 
+/// The moments of the model's output `Delta` (`dim` columns) at a Gaussian
+/// input `N(m~, S~)` by the unscented transform with the model-stage
+/// parameters (SPEC 4.1 item 3).
+#[derive(Debug, Clone, Copy)]
+pub struct ModelMoments {
+    /// `m_D` (`1 x dim`).
+    pub mean: Var,
+    /// `S_D` (`dim x dim`), with the model variance `diag(sum Wm v)` when
+    /// [`StepConfig::model_variance`] is on.
+    pub cov: Var,
+    /// `cov(x~, Delta)` (`E x dim`).
+    pub cross: Var,
+}
+
+/// [`ModelMoments`] of `model` at `input`: sigma points of `input`, the
+/// model's means (and variances) at them, their weighted moments.
+pub fn model_moments<M>(
+    tape: &mut Tape,
+    input: &Belief,
+    dim: usize,
+    config: &StepConfig,
+    model: &M,
+) -> Result<ModelMoments>
+where
+    M: ModelFn + ?Sized,
+{
+    let want_variance = config.model_variance;
+    let sp = SigmaPoints::new(tape, input.mean, input.cov, &config.model_ut, "model")?;
+    let pred = model.predict(tape, sp.points, want_variance)?;
+    let (mu, v) = prediction_parts(tape, pred, sp.count(), dim, want_variance)?;
+    let mean = sp.weighted_mean(tape, mu)?;
+    let s_mu = sp.covariance(tape, mu, mean)?;
+    let cov = match v {
+        Some(v) => {
+            let vbar = sp.weighted_mean(tape, v)?;
+            let dv = tape.diag_mat(vbar)?;
+            sym_sum(tape, &[(s_mu, 1.0), (dv, 1.0)])?
+        }
+        None => s_mu,
+    };
+    let cross = sp.cross_covariance(tape, mu, mean)?;
+    Ok(ModelMoments { mean, cov, cross })
+}
+
 /// Items 3 and 4 of the two-stage step; `thesis_top = Some([S, S C_xu])`
 /// multiplies the cross term as the uncorrected Algorithm 3 does.
 fn model_stage_inner<M>(
@@ -349,21 +393,11 @@ where
     M: ModelFn + ?Sized,
 {
     let d = belief.dim(tape)?;
-    let want_variance = config.model_variance;
-    let sp2 = SigmaPoints::new(tape, joint.mean, joint.cov, &config.model_ut, "model")?;
-    let pred = model.predict(tape, sp2.points, want_variance)?;
-    let (mu, v) = prediction_parts(tape, pred, sp2.count(), d, want_variance)?;
-    let m_d = sp2.weighted_mean(tape, mu)?;
-    let s_mu = sp2.covariance(tape, mu, m_d)?;
-    let s_d = match v {
-        Some(v) => {
-            let vbar = sp2.weighted_mean(tape, v)?;
-            let dv = tape.diag_mat(vbar)?;
-            sym_sum(tape, &[(s_mu, 1.0), (dv, 1.0)])?
-        }
-        None => s_mu,
-    };
-    let c_xd = sp2.cross_covariance(tape, mu, m_d)?;
+    let ModelMoments {
+        mean: m_d,
+        cov: s_d,
+        cross: c_xd,
+    } = model_moments(tape, joint, d, config, model)?;
     // 4. Successor state.
     let m_next = tape.add(belief.mean, m_d)?;
     let c = match thesis_top {
