@@ -15,6 +15,7 @@
 //! eps = 1e-5
 //! init = "uniform"                # "uniform" | "he_normal" | "xavier_normal"
 //! seed = 0
+//! skip_input = false              # true: Phi(x) = [f(x), x]
 //!
 //! [standardize]                   # on by default (unlike gp)
 //! inputs = true
@@ -94,6 +95,15 @@ pub struct NetworkConfig {
     /// Seed of the initialisation; default 0 (each output of a multi-output
     /// model derives its own stream from it).
     pub seed: u64,
+    /// Append the (standardised) input to the network's output, `Phi(x) =
+    /// [f(x), x]`, so the kernel over `Phi` is the product of a kernel on
+    /// the learned features and an ARD kernel on the inputs; default false
+    /// (the thesis's network). Why: a learned map can place inputs far from
+    /// every training point next to training points in feature space, and
+    /// the GP is then confident where it has no data; with the input
+    /// appended, correlations still decay with distance in the input space
+    /// (the plain SE-GP is the special case of features the kernel ignores).
+    pub skip_input: bool,
 }
 
 impl Default for NetworkConfig {
@@ -107,6 +117,7 @@ impl Default for NetworkConfig {
             eps: 1e-5,
             init: Init::Uniform,
             seed: 0,
+            skip_input: false,
         }
     }
 }

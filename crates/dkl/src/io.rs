@@ -65,6 +65,9 @@ struct NetworkFile {
     activation: Activation,
     hidden: Vec<HiddenFile>,
     output: LinearFile,
+    /// Absent in files written before the option existed.
+    #[serde(default)]
+    skip_input: bool,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -126,6 +129,7 @@ fn network_file(net: &Mlp) -> NetworkFile {
             })
             .collect(),
         output: linear_file(net.output_layer()),
+        skip_input: net.skip_input(),
     }
 }
 
@@ -185,7 +189,9 @@ fn network_from(f: &NetworkFile, k: usize) -> Result<Mlp> {
         hidden.push(HiddenLayer { linear, norm });
     }
     let output = linear_from(&f.output, &format!("network {k}, output layer"))?;
-    Mlp::from_layers(hidden, output, f.activation).map_err(|e| invalid(format!("network {k}: {e}")))
+    Mlp::from_layers(hidden, output, f.activation)
+        .map(|net| net.with_skip_input(f.skip_input))
+        .map_err(|e| invalid(format!("network {k}: {e}")))
 }
 
 /// A parsed file, its inputs and targets, and its networks.

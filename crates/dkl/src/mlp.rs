@@ -54,6 +54,7 @@ pub struct Mlp {
     hidden: Vec<HiddenLayer>,
     output: Linear,
     activation: Activation,
+    skip_input: bool,
 }
 
 fn apply_activation(tape: &mut Tape, a: Activation, h: Var) -> Result<Var> {
@@ -116,6 +117,7 @@ impl Mlp {
             hidden,
             output,
             activation: config.activation,
+            skip_input: config.skip_input,
         })
     }
 
@@ -127,6 +129,7 @@ impl Mlp {
             hidden: Vec::new(),
             output: Linear::identity(dim),
             activation: Activation::Relu,
+            skip_input: false,
         }
     }
 
@@ -165,7 +168,20 @@ impl Mlp {
             hidden,
             output,
             activation,
+            skip_input: false,
         })
+    }
+
+    /// The same network with its input appended to its output (or not):
+    /// `Phi(x) = [f(x), x]` (see [`NetworkConfig::skip_input`]).
+    pub fn with_skip_input(mut self, skip_input: bool) -> Self {
+        self.skip_input = skip_input;
+        self
+    }
+
+    /// Whether the input is appended to the output, `Phi(x) = [f(x), x]`.
+    pub fn skip_input(&self) -> bool {
+        self.skip_input
     }
 
     /// Input width `E`.
@@ -173,9 +189,10 @@ impl Mlp {
         self.input_dim
     }
 
-    /// Output width (the kernel's input dimension).
+    /// Output width (the kernel's input dimension): the output layer's
+    /// width, plus the input width with [`skip_input`](Self::skip_input).
     pub fn output_dim(&self) -> usize {
-        self.output.output_dim()
+        self.output.output_dim() + if self.skip_input { self.input_dim } else { 0 }
     }
 
     /// The activation of the hidden layers.
@@ -402,7 +419,7 @@ impl Mlp {
             h = apply_activation(tape, self.activation, h)?;
         }
         let y = Linear::forward_on_tape(tape, h, vars[k], vars[k + 1])?;
-        Ok((y, stats))
+        Ok((self.append_input(tape, y, x)?, stats))
     }
 
     /// Eval mode on the tape: `Phi(x)` with the running statistics, the
@@ -421,7 +438,12 @@ impl Mlp {
             }
             h = apply_activation(tape, self.activation, h)?;
         }
-        Linear::forward_on_tape(tape, h, vars[k], vars[k + 1])
+        let y = Linear::forward_on_tape(tape, h, vars[k], vars[k + 1])?;
+        self.append_input(tape, y, x)
+    }
+
+    fn append_input(&self, tape: &mut Tape, y: Var, x: Var) -> Result<Var> {
+        Ok(if self.skip_input { tape.hcat(&[y, x])? } else { y })
     }
 
     /// Applies the batch statistics of one training step to the running
@@ -459,7 +481,8 @@ impl Mlp {
             }
             activate_in_place(self.activation, &mut h);
         }
-        Ok(self.output.forward(h.as_ref()))
+        let y = self.output.forward(h.as_ref());
+        Ok(if self.skip_input { append_columns(y, x) } else { y })
     }
 
     /// The eval-mode network with every batch norm folded into its linear
@@ -483,6 +506,7 @@ impl Mlp {
         EvalNetwork {
             layers,
             activation: self.activation,
+            skip_input: self.skip_input,
         }
     }
 }
@@ -494,6 +518,17 @@ impl Mlp {
 pub struct EvalNetwork {
     layers: Vec<Linear>,
     activation: Activation,
+    skip_input: bool,
+}
+
+/// `[y, x]`: the columns of `x` after those of `y` (equal row counts).
+fn append_columns(y: Mat<f64>, x: MatRef<'_, f64>) -> Mat<f64> {
+    let p = y.ncols();
+    Mat::from_fn(
+        y.nrows(),
+        p + x.ncols(),
+        |i, j| if j < p { y[(i, j)] } else { x[(i, j - p)] },
+    )
 }
 
 impl EvalNetwork {
@@ -502,9 +537,9 @@ impl EvalNetwork {
         self.layers[0].input_dim()
     }
 
-    /// Output width.
+    /// Output width (with the appended input, if any).
     pub fn output_dim(&self) -> usize {
-        self.layers[self.layers.len() - 1].output_dim()
+        self.layers[self.layers.len() - 1].output_dim() + if self.skip_input { self.input_dim() } else { 0 }
     }
 
     /// `Phi(x)` off the tape (`x`: `m x E`).
@@ -514,7 +549,7 @@ impl EvalNetwork {
             activate_in_place(self.activation, &mut h);
             h = affine(h.as_ref(), layer.weight(), layer.bias());
         }
-        h
+        if self.skip_input { append_columns(h, x) } else { h }
     }
 
     /// `Phi(x)` on the tape with the weights as constants: only `x` carries
@@ -537,6 +572,6 @@ impl EvalNetwork {
             let b = tape.constant_ref(layer.bias());
             h = Linear::forward_on_tape(tape, h, w, b)?;
         }
-        Ok(h)
+        Ok(if self.skip_input { tape.hcat(&[h, x])? } else { h })
     }
 }

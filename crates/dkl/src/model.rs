@@ -412,6 +412,15 @@ impl<K: Kernel> DklGp<K> {
         let phi = f.eval.forward_on_tape(tape, xs)?;
         head_prediction_on_tape(tape, &f.posterior, phi, &self.standardization, variance)
     }
+
+    /// The mean alone on the tape (no variance solves).
+    pub(crate) fn tape_mean(&self, tape: &mut Tape, x: Var) -> Result<Var> {
+        validate_test(tape.value(x)?, self.input_dim())?;
+        let f = self.fitted()?;
+        let xs = inputs_to_model_on_tape(tape, x, &self.standardization)?;
+        let phi = f.eval.forward_on_tape(tape, xs)?;
+        head_mean_on_tape(tape, &f.posterior, phi, &self.standardization)
+    }
 }
 
 impl DklError {
@@ -442,6 +451,10 @@ impl<K: Kernel> Predictive for DklGp<K> {
     fn predict_on_tape(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<TapePrediction> {
         let (mean, variance) = self.tape_prediction(tape, x, variance)?;
         Ok(TapePrediction { mean, variance })
+    }
+
+    fn predict_mean_on_tape(&self, tape: &mut Tape, x: Var) -> Result<Var> {
+        self.tape_mean(tape, x)
     }
 }
 
@@ -508,6 +521,21 @@ pub(crate) fn head_prediction_on_tape<K: Kernel>(
     let m = tape.shift(m, ym)?;
     let v = tape.scale(p.variance, ys * ys)?;
     Ok((m, v))
+}
+
+/// The mean alone (data units) of one output at the features node `phi`.
+pub(crate) fn head_mean_on_tape<K: Kernel>(
+    tape: &mut Tape,
+    post: &Arc<Posterior<K>>,
+    phi: Var,
+    st: &Standardization,
+) -> Result<Var> {
+    let m = post.predict_mean_on_tape(tape, phi)?;
+    if st.targets_identity() {
+        return Ok(m);
+    }
+    let m = tape.scale(m, st.target_scale)?;
+    Ok(tape.shift(m, st.target_mean)?)
 }
 
 /// Hyperparameters in model units to the API's units (variances in data

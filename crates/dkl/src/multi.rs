@@ -19,8 +19,8 @@ use crate::error::{DklError, Result};
 use crate::kernel::DeepKernel;
 use crate::mlp::{EvalNetwork, Mlp};
 use crate::model::{
-    DklGp, head_prediction, head_prediction_on_tape, hypers_to_data, initial_hyperparameters, inputs_to_model_on_tape,
-    log_marginal_likelihood, vstack,
+    DklGp, head_mean_on_tape, head_prediction, head_prediction_on_tape, hypers_to_data, initial_hyperparameters,
+    inputs_to_model_on_tape, log_marginal_likelihood, vstack,
 };
 use crate::train::{self, EpochRecord, Parts, TrainReport};
 
@@ -505,5 +505,29 @@ impl<K: Kernel> Predictive for MultiDkl<K> {
             mean: tape.hcat(&means)?,
             variance: tape.hcat(&vars)?,
         })
+    }
+
+    fn predict_mean_on_tape(&self, tape: &mut Tape, x: Var) -> Result<Var> {
+        validate_test(tape.value(x)?, self.input_width())?;
+        let mut means = Vec::with_capacity(self.num_outputs());
+        match &self.layout {
+            Layout::Independent(o) => {
+                for (a, model) in o.iter().enumerate() {
+                    means.push(model.tape_mean(tape, x).map_err(|e| e.for_output(a))?);
+                }
+            }
+            Layout::Shared(s) => {
+                let f = s.fitted()?;
+                let xs = inputs_to_model_on_tape(tape, x, &s.standardization[0])?;
+                let phi = f.eval.forward_on_tape(tape, xs)?;
+                for (post, st) in f.posteriors.iter().zip(&s.standardization) {
+                    means.push(head_mean_on_tape(tape, post, phi, st)?);
+                }
+            }
+        }
+        if means.len() == 1 {
+            return Ok(means[0]);
+        }
+        Ok(tape.hcat(&means)?)
     }
 }

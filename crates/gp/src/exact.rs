@@ -11,7 +11,7 @@ use crate::config::GpConfig;
 use crate::data::{Standardization, auto_hyperparameters, validate_test, validate_training};
 use crate::error::{GpError, Result};
 use crate::hyper::{HyperLayout, Hyperparameters};
-use crate::posterior::{Posterior, TapePart, predict_parts_on_tape};
+use crate::posterior::{Posterior, TapePart, predict_part_means_on_tape, predict_parts_on_tape};
 use crate::predict::{Prediction, Predictive, TapePrediction, VarianceKind};
 use crate::train::{Objective, TrainProgress, TrainReport, TrainSetup, train};
 
@@ -426,6 +426,10 @@ impl Predictive for ExactGp {
 
     fn predict_on_tape(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<TapePrediction> {
         predict_parts_on_tape(tape, x, vec![self.tape_part(variance)?])
+    }
+
+    fn predict_mean_on_tape(&self, tape: &mut Tape, x: Var) -> Result<Var> {
+        predict_part_means_on_tape(tape, x, vec![self.tape_part(VarianceKind::Latent)?])
     }
 }
 

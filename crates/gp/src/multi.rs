@@ -13,7 +13,7 @@ use crate::data::{validate_test, validate_training};
 use crate::error::{GpError, Result};
 use crate::exact::ExactGp;
 use crate::hyper::Hyperparameters;
-use crate::posterior::{Posterior, predict_parts_on_tape};
+use crate::posterior::{Posterior, predict_part_means_on_tape, predict_parts_on_tape};
 use crate::predict::{Prediction, Predictive, TapePrediction, VarianceKind};
 use crate::train::{TrainProgress, TrainReport};
 
@@ -206,5 +206,15 @@ impl Predictive for MultiOutputGp {
             .map(|(a, gp)| gp.tape_part(variance).map_err(|e| e.for_output(a)))
             .collect::<Result<Vec<_>>>()?;
         predict_parts_on_tape(tape, x, parts)
+    }
+
+    fn predict_mean_on_tape(&self, tape: &mut Tape, x: Var) -> Result<Var> {
+        let parts = self
+            .outputs
+            .iter()
+            .enumerate()
+            .map(|(a, gp)| gp.tape_part(VarianceKind::Latent).map_err(|e| e.for_output(a)))
+            .collect::<Result<Vec<_>>>()?;
+        predict_part_means_on_tape(tape, x, parts)
     }
 }

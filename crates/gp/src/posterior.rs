@@ -336,6 +336,19 @@ impl<K: Kernel> Posterior<K> {
         };
         predict_parts_on_tape(tape, x, vec![part])
     }
+
+    /// The mean alone at the test rows `x` (`m x d` node, model units), an
+    /// `m x 1` node of `tape`: one cross-kernel and a dot product per row,
+    /// none of the variance's `O(n^2)` triangular solves. Only `x` carries
+    /// gradient.
+    pub fn predict_mean_on_tape(self: &Arc<Self>, tape: &mut Tape, x: Var) -> Result<Var> {
+        let part = TapePart {
+            posterior: Arc::clone(self),
+            standardization: None,
+            noisy: false,
+        };
+        predict_part_means_on_tape(tape, x, vec![part])
+    }
 }
 
 #[inline]
@@ -382,14 +395,15 @@ struct PartCache {
     xs: Mat<f64>,
     /// `k(X, X*)` (`n x m`).
     kst: Mat<f64>,
-    /// `Q = Ky^-1 k(X, X*)` (`n x m`).
-    q: Mat<f64>,
+    /// `Q = Ky^-1 k(X, X*)` (`n x m`), when the variance was asked for.
+    q: Option<Mat<f64>>,
     /// Whether each variance was clamped at 0.
     clamped: Vec<bool>,
 }
 
 /// The backward half of the prediction node: output `m x 2P` holding the
-/// means of the `P` parts, then their variances (data units).
+/// means of the `P` parts, then their variances (data units), or `m x P`
+/// of means alone.
 struct PredictOp<K: Kernel> {
     parts: Vec<TapePart<K>>,
     caches: Vec<PartCache>,
@@ -425,15 +439,19 @@ impl<K: Kernel> CustomOp for PredictOp<K> {
             for j in 0..m {
                 // Cotangents of the model-unit mean and latent variance.
                 let gm = g[(j, a)] * ys;
-                let gv = if cache.clamped[j] { 0.0 } else { g[(j, p + a)] * ys * ys };
+                let q = cache.q.as_ref().filter(|_| !cache.clamped[j]);
+                let gv = q.map_or(0.0, |_| g[(j, p + a)] * ys * ys);
                 if gm == 0.0 && gv == 0.0 {
                     continue;
                 }
                 row_into(&mut xj, cache.xs.as_ref(), j);
                 scaled_sqdist_col(&mut t, &x_cols, &xj, &post.inv_l2);
-                let (kc, qc) = (cache.kst.col_as_slice(j), cache.q.col_as_slice(j));
+                let kc = cache.kst.col_as_slice(j);
                 for i in 0..n {
-                    let gk = gm * beta[i] - 2.0 * gv * qc[i];
+                    let gk = match q {
+                        Some(q) => gm * beta[i] - 2.0 * gv * q.col_as_slice(j)[i],
+                        None => gm * beta[i],
+                    };
                     tt[i] = gk * sf2 * post.kernel.correlation_slope(t[i], kc[i] / sf2);
                 }
                 for k in 0..d {
@@ -458,6 +476,22 @@ pub(crate) fn predict_parts_on_tape<K: Kernel>(
     x: Var,
     parts: Vec<TapePart<K>>,
 ) -> Result<crate::predict::TapePrediction> {
+    let p = parts.len();
+    let node = record_prediction(tape, x, parts, true)?;
+    let mean = tape.cols(node, 0, p)?;
+    let variance = tape.cols(node, p, p)?;
+    Ok(crate::predict::TapePrediction { mean, variance })
+}
+
+/// The means alone of several parts at the rows of `x` (`m x P`): no
+/// triangular solve.
+pub(crate) fn predict_part_means_on_tape<K: Kernel>(tape: &mut Tape, x: Var, parts: Vec<TapePart<K>>) -> Result<Var> {
+    record_prediction(tape, x, parts, false)
+}
+
+/// The prediction node of several parts: `m x 2P` (means, then variances)
+/// with `with_variance`, else `m x P` means.
+fn record_prediction<K: Kernel>(tape: &mut Tape, x: Var, parts: Vec<TapePart<K>>, with_variance: bool) -> Result<Var> {
     let Some(first) = parts.first() else {
         return Err(GpError::InvalidConfig {
             field: "outputs",
@@ -469,7 +503,7 @@ pub(crate) fn predict_parts_on_tape<K: Kernel>(
     validate_test(xv, d)?;
     let m = xv.nrows();
     let p = parts.len();
-    let mut out = Mat::zeros(m, 2 * p);
+    let mut out = Mat::zeros(m, if with_variance { 2 * p } else { p });
     let mut caches = Vec::with_capacity(p);
     for (a, part) in parts.iter().enumerate() {
         let post = &part.posterior;
@@ -478,10 +512,23 @@ pub(crate) fn predict_parts_on_tape<K: Kernel>(
             (xv[(j, k)] - mu) / sc
         });
         let kst = post.cross(xs.as_ref());
+        let (ym, ys) = part.target_affine();
+        if !with_variance {
+            let beta = post.beta.col_as_slice(0);
+            for j in 0..m {
+                out[(j, a)] = ym + ys * dot(kst.col_as_slice(j), beta);
+            }
+            caches.push(PartCache {
+                xs,
+                kst,
+                q: None,
+                clamped: vec![true; m],
+            });
+            continue;
+        }
         let (mean, var, v) = post.moments(kst.clone());
         let mut q = v;
         solve_upper_triangular_in_place(post.factor.as_ref().transpose(), q.as_mut(), Par::Seq);
-        let (ym, ys) = part.target_affine();
         let noise = if part.noisy { post.hypers.noise_variance } else { 0.0 };
         let mut clamped = vec![false; m];
         for j in 0..m {
@@ -489,10 +536,12 @@ pub(crate) fn predict_parts_on_tape<K: Kernel>(
             clamped[j] = var[j] <= 0.0;
             out[(j, p + a)] = ys * ys * (var[j] + noise);
         }
-        caches.push(PartCache { xs, kst, q, clamped });
+        caches.push(PartCache {
+            xs,
+            kst,
+            q: Some(q),
+            clamped,
+        });
     }
-    let node = tape.custom(&[x], out, Box::new(PredictOp { parts, caches }))?;
-    let mean = tape.cols(node, 0, p)?;
-    let variance = tape.cols(node, p, p)?;
-    Ok(crate::predict::TapePrediction { mean, variance })
+    Ok(tape.custom(&[x], out, Box::new(PredictOp { parts, caches }))?)
 }

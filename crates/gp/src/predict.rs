@@ -60,4 +60,13 @@ pub trait Predictive {
     /// Means and variances at the rows of the node `x` (`m x input_dim`),
     /// recorded on `tape`.
     fn predict_on_tape(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<TapePrediction, Self::Error>;
+
+    /// The means alone at the rows of the node `x` (`m x P`), recorded on
+    /// `tape`. The default discards the variance of
+    /// [`predict_on_tape`](Self::predict_on_tape); the GPs of this crate and
+    /// of `dkl` skip its `O(n^2)` work per row (for propagation without
+    /// model variance, thesis Algorithm 3).
+    fn predict_mean_on_tape(&self, tape: &mut Tape, x: Var) -> Result<Var, Self::Error> {
+        Ok(self.predict_on_tape(tape, x, VarianceKind::Latent)?.mean)
+    }
 }

@@ -118,8 +118,22 @@ impl DynamicsModel {
         }
     }
 
-    /// The same on the tape, for propagation (gradients reach `x` only).
-    pub fn predict_on_tape(&self, tape: &mut Tape, x: Var) -> ut::Result<ut::Prediction> {
+    /// The same on the tape, for propagation (gradients reach `x` only);
+    /// without `want_variance` the mean alone, which skips the variance's
+    /// `O(n^2)` solves (propagation without model variance, thesis
+    /// Algorithm 3).
+    pub fn predict_on_tape(&self, tape: &mut Tape, x: Var, want_variance: bool) -> ut::Result<ut::Prediction> {
+        if !want_variance {
+            let mean = match self {
+                DynamicsModel::SeGp(m) => m
+                    .predict_mean_on_tape(tape, x)
+                    .map_err(|e| ut::UtError::external("SE-GP model", e))?,
+                DynamicsModel::Dkl(m) => m
+                    .predict_mean_on_tape(tape, x)
+                    .map_err(|e| ut::UtError::external("DKL model", e))?,
+            };
+            return Ok(ut::Prediction { mean, variance: None });
+        }
         match self {
             DynamicsModel::SeGp(m) => {
                 let p = m

@@ -242,7 +242,7 @@ impl Planner<'_> {
         let into = mm::MmError::into_ut;
         let (joint, model_idx) = self.exact_policy_features(tape, policy, b)?;
         let (mz, sz) = joint.marginal(tape, &model_idx).map_err(into)?;
-        let model = |t: &mut Tape, x: Var, _want_variance: bool| self.model.predict_on_tape(t, x);
+        let model = |t: &mut Tape, x: Var, want_variance: bool| self.model.predict_on_tape(t, x, want_variance);
         let delta = ut::model_moments(tape, &Belief { mean: mz, cov: sz }, d, &u.step, &model)?;
         let (m_d, s_d, c_zd) = (delta.mean, delta.cov, delta.cross);
         let v = tape.spd_solve(sz, c_zd)?;
@@ -386,7 +386,7 @@ impl Planner<'_> {
             let z = features.on_tape(t, x)?;
             policy.forward(t, vars, z).map_err(|e| UtError::external("policy", e))
         };
-        let model_fn = |t: &mut Tape, xu: Var, _want_variance: bool| -> ut::Result<ut::Prediction> {
+        let model_fn = |t: &mut Tape, xu: Var, want_variance: bool| -> ut::Result<ut::Prediction> {
             let input = if features.is_identity() {
                 xu
             } else {
@@ -396,7 +396,7 @@ impl Planner<'_> {
                 let z = features.on_tape(t, x)?;
                 t.hcat(&[z, u])?
             };
-            model.predict_on_tape(t, input)
+            model.predict_on_tape(t, input, want_variance)
         };
         let exact_policy = match u.policy_moments {
             PolicyMoments::Exact => Some(mm::MmPolicy::from_any(policy, vars).map_err(mm::MmError::into_ut)?),

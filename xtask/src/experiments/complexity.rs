@@ -114,13 +114,21 @@ fn time_ut(gp: &MultiOutputGp, pol: &AnyPolicy, d: usize, horizon: usize, varian
             .map_err(|e| UtError::external("policy", e))?;
         let policy_fn =
             move |t: &mut Tape, x: Var| pol.forward(t, &vars, x).map_err(|e| UtError::external("policy", e));
-        let model_fn = |t: &mut Tape, xu: Var, _want: bool| -> ut::Result<Prediction> {
+        // Without the model variance only the means are formed (no
+        // triangular solves), as the thesis's Algorithm 3 computes them.
+        let model_fn = |t: &mut Tape, xu: Var, want: bool| -> ut::Result<Prediction> {
+            if !want {
+                let mean = gp
+                    .predict_mean_on_tape(t, xu)
+                    .map_err(|e| UtError::external("SE-GP", e))?;
+                return Ok(Prediction { mean, variance: None });
+            }
             let p = gp
                 .predict_on_tape(t, xu, VarianceKind::Latent)
                 .map_err(|e| UtError::external("SE-GP", e))?;
             Ok(Prediction {
                 mean: p.mean,
-                variance: if variance { Some(p.variance) } else { None },
+                variance: Some(p.variance),
             })
         };
         Ok(UtPropagator::new(step, policy_fn, model_fn))

@@ -40,12 +40,14 @@ fn is_bn_param(net: &Mlp) -> Vec<bool> {
     v
 }
 
-/// A perturbed network (gamma and beta away from 1 and 0) with `kernel`.
-fn setup(seed: u64, act: usize, kernel: KernelKind) -> (DeepKernel, Mat<f64>, Mat<f64>, Vec<Mat<f64>>) {
+/// A perturbed network (gamma and beta away from 1 and 0) with `kernel`,
+/// its input appended to its output with `skip`.
+fn setup(seed: u64, act: usize, kernel: KernelKind, skip: bool) -> (DeepKernel, Mat<f64>, Mat<f64>, Vec<Mat<f64>>) {
     let cfg = NetworkConfig {
         hidden: vec![6, 5],
         activation: activation(act),
         seed,
+        skip_input: skip,
         ..NetworkConfig::default()
     };
     let mut net = Mlp::new(3, &cfg).unwrap();
@@ -60,18 +62,19 @@ fn setup(seed: u64, act: usize, kernel: KernelKind) -> (DeepKernel, Mat<f64>, Ma
     net.set_parameters(&p).unwrap();
     let x = random_matrix(&mut r, 8, 3);
     let y = random_matrix(&mut r, 8, 1);
-    let u = random_matrix(&mut r, 1, 5);
+    let p = net.output_dim();
+    let u = random_matrix(&mut r, 1, p + 2);
     let hypers = vec![
-        Mat::from_fn(1, 3, |_, k| 1.0 + 0.5 * u[(0, k)]),
-        Mat::from_fn(1, 1, |_, _| 1.2 + 0.5 * u[(0, 3)]),
-        Mat::from_fn(1, 1, |_, _| 0.06 + 0.04 * u[(0, 4)]),
+        Mat::from_fn(1, p, |_, k| 1.0 + 0.5 * u[(0, k)]),
+        Mat::from_fn(1, 1, |_, _| 1.2 + 0.5 * u[(0, p)]),
+        Mat::from_fn(1, 1, |_, _| 0.06 + 0.04 * u[(0, p + 1)]),
     ];
     (DeepKernel::new(kernel, net), x, y, hypers)
 }
 
 /// The mini-batch NLML as a function of one group of parameters.
-fn check_nlml(seed: u64, act: usize, kernel: KernelKind, group: Group) -> f64 {
-    let (dk, x, y, hypers) = setup(seed, act, kernel);
+fn check_nlml(seed: u64, act: usize, kernel: KernelKind, group: Group, skip: bool) -> f64 {
+    let (dk, x, y, hypers) = setup(seed, act, kernel, skip);
     let net_mats = dk.network().parameter_matrices();
     let bn = is_bn_param(dk.network());
     let in_group: Vec<bool> = bn
@@ -139,27 +142,35 @@ proptest! {
 
     #[test]
     fn nlml_gradient_wrt_network_weights(seed in 0u64..10_000, act in 0usize..3) {
-        let e = check_nlml(seed, act, KernelKind::SquaredExponential, Group::Weights);
+        let e = check_nlml(seed, act, KernelKind::SquaredExponential, Group::Weights, false);
         prop_assert!(e < TOL, "relative error {e:e}");
     }
 
     #[test]
     fn nlml_gradient_wrt_batch_norm_parameters(seed in 0u64..10_000, act in 0usize..3) {
-        let e = check_nlml(seed, act, KernelKind::SquaredExponential, Group::BatchNorm);
+        let e = check_nlml(seed, act, KernelKind::SquaredExponential, Group::BatchNorm, false);
         prop_assert!(e < TOL, "relative error {e:e}");
     }
 
     #[test]
     fn nlml_gradient_wrt_kernel_hyperparameters(seed in 0u64..10_000, act in 0usize..3) {
-        let e = check_nlml(seed, act, KernelKind::SquaredExponential, Group::Hyperparameters);
+        let e = check_nlml(seed, act, KernelKind::SquaredExponential, Group::Hyperparameters, false);
         prop_assert!(e < TOL, "relative error {e:e}");
+    }
+
+    #[test]
+    fn nlml_gradient_through_the_skipped_input(seed in 0u64..10_000, act in 0usize..3) {
+        for g in [Group::Weights, Group::BatchNorm, Group::Hyperparameters] {
+            let e = check_nlml(seed, act, KernelKind::SquaredExponential, g, true);
+            prop_assert!(e < TOL, "{g:?}: relative error {e:e}");
+        }
     }
 
     #[test]
     fn nlml_gradient_with_matern_kernels(seed in 0u64..10_000, m52 in proptest::bool::ANY) {
         let k = if m52 { KernelKind::Matern52 } else { KernelKind::Matern32 };
         for g in [Group::Weights, Group::BatchNorm, Group::Hyperparameters] {
-            let e = check_nlml(seed, 1, k, g);
+            let e = check_nlml(seed, 1, k, g, false);
             prop_assert!(e < TOL, "{g:?}: relative error {e:e}");
         }
     }
@@ -211,8 +222,48 @@ proptest! {
     }
 
     #[test]
+    fn prediction_gradient_wrt_inputs_through_the_skipped_input(seed in 0u64..10_000) {
+        let (x, y) = toy_data(30, 3, seed);
+        let mut c: DklConfig = small_config();
+        c.training.batch_size = 10;
+        c.network.skip_input = true;
+        let mut model = MultiDkl::new(c, x.as_ref(), y.as_ref()).unwrap();
+        model.fit().unwrap();
+        for kind in [VarianceKind::Latent, VarianceKind::Noisy] {
+            let e = check_prediction(&model, seed, kind);
+            prop_assert!(e < TOL, "{kind:?}: relative error {e:e}");
+        }
+    }
+
+    #[test]
+    fn mean_alone_gradient_and_value(seed in 0u64..10_000, shared in proptest::bool::ANY, skip in proptest::bool::ANY) {
+        let (x, y1) = toy_data(30, 3, seed);
+        let y = Mat::from_fn(30, 2, |i, a| if a == 0 { y1[(i, 0)] } else { x[(i, 1)] * x[(i, 2)] });
+        let mut c: DklConfig = small_config();
+        c.training.batch_size = 10;
+        c.shared_network = shared;
+        c.network.skip_input = skip;
+        let mut model = MultiDkl::new(c, x.as_ref(), y.as_ref()).unwrap();
+        model.fit().unwrap();
+        let xt = random_matrix(&mut rng(seed + 3), 4, 3);
+        let f = |tape: &mut Tape, vars: &[Var]| {
+            model.predict_mean_on_tape(tape, vars[0]).map_err(|e| match e {
+                dkl::DklError::Ad(a) => a,
+                other => panic!("{other}"),
+            })
+        };
+        let c = check_vjp(f, std::slice::from_ref(&xt), CheckOptions { seed, ..CheckOptions::default() }).unwrap();
+        prop_assert!(c.rel_error < TOL, "{c:?}");
+        let mut tape = Tape::new();
+        let xv = tape.constant(xt.clone());
+        let full = model.predict_on_tape(&mut tape, xv, VarianceKind::Latent).unwrap();
+        let alone = model.predict_mean_on_tape(&mut tape, xv).unwrap();
+        prop_assert_eq!(tape.value(full.mean).unwrap(), tape.value(alone).unwrap());
+    }
+
+    #[test]
     fn eval_kernel_matrix_gradient(seed in 0u64..10_000, act in 0usize..3) {
-        let (dk, x, _, hypers) = setup(seed, act, KernelKind::SquaredExponential);
+        let (dk, x, _, hypers) = setup(seed, act, KernelKind::SquaredExponential, false);
         let mut r = rng(seed + 1);
         let b = random_matrix(&mut r, 5, 3);
         let net_mats = dk.network().parameter_matrices();
@@ -244,7 +295,7 @@ fn gradient_check_summary() {
         let mut worst: f64 = 0.0;
         for seed in 0..6 {
             for act in 0..3 {
-                worst = worst.max(check_nlml(seed, act, KernelKind::SquaredExponential, group));
+                worst = worst.max(check_nlml(seed, act, KernelKind::SquaredExponential, group, false));
             }
         }
         println!("mini-batch NLML gradient w.r.t. {name}: max relative error {worst:.2e} (18 checks)");

@@ -39,14 +39,16 @@ fn multi_output_round_trips_both_layouts() {
     let (x, y1) = toy_data(24, 2, 8);
     let y = Mat::from_fn(24, 2, |i, a| if a == 0 { y1[(i, 0)] } else { 3.0 * x[(i, 1)] });
     let (xt, _) = toy_data(7, 2, 9);
-    for shared in [false, true] {
+    for (shared, skip) in [(false, false), (true, false), (false, true)] {
         let mut c = small_config();
         c.shared_network = shared;
+        c.network.skip_input = skip;
         c.training.batch_size = 8;
         let mut m = MultiDkl::new(c, x.as_ref(), y.as_ref()).unwrap();
         m.fit().unwrap();
         let back = MultiDkl::from_json(&m.to_json().unwrap()).unwrap();
         assert_eq!(back.is_shared(), shared);
+        assert!(back.networks().iter().all(|n| n.skip_input() == skip));
         assert_eq!(
             m.predict(xt.as_ref(), VarianceKind::Noisy).unwrap(),
             back.predict(xt.as_ref(), VarianceKind::Noisy).unwrap()

@@ -9,4 +9,5 @@ mod identity;
 mod io;
 mod learning;
 mod predict;
+mod skip;
 mod training;

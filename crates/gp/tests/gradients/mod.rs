@@ -251,6 +251,22 @@ fn tape_predictions_differentiate_with_respect_to_test_inputs() {
                     kind.name(),
                 );
             }
+            // The mean alone: its own gradient, and the same values as the
+            // mean of the full prediction.
+            check(
+                |t, v| {
+                    model
+                        .predict_mean_on_tape(t, v[0])
+                        .map_err(|e| AdError::Solver(e.to_string()))
+                },
+                std::slice::from_ref(&xt),
+                kind.name(),
+            );
+            let mut tape = Tape::new();
+            let xv = tape.constant(xt.clone());
+            let full = model.predict_on_tape(&mut tape, xv, VarianceKind::Latent).unwrap();
+            let alone = model.predict_mean_on_tape(&mut tape, xv).unwrap();
+            assert_eq!(tape.value(full.mean).unwrap(), tape.value(alone).unwrap());
             // Single-output too, and the values equal the off-tape ones.
             let single = ExactGp::new(GpConfig::with_kernel(kind), x.as_ref(), y.as_ref().subcols(0, 1)).unwrap();
             let mut tape = Tape::new();
@@ -262,6 +278,9 @@ fn tape_predictions_differentiate_with_respect_to_test_inputs() {
                 assert!((m[(j, 0)] - off.mean[(j, 0)]).abs() < 1e-12);
                 assert!((v[(j, 0)] - off.variance[(j, 0)]).abs() < 1e-12);
             }
+            let m = m.to_owned();
+            let alone = single.predict_mean_on_tape(&mut tape, xv).unwrap();
+            assert_eq!(tape.value(alone).unwrap(), m.as_ref());
         }
     }
 }
