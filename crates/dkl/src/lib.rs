@@ -11,6 +11,13 @@
 //! input width ([`NetworkConfig`]). [`BatchNorm`] normalises by batch
 //! statistics in train mode and by running averages (momentum 0.1, eps
 //! 1e-5) in eval mode, where `Phi` is a fixed differentiable map.
+//! With [`NetworkConfig::skip_input`] the input is appended to the
+//! network's output, `Phi(x) = [f(x), x]`: the SE kernel over `Phi` is then
+//! the product of a kernel on the learned features and an ARD kernel on the
+//! inputs, so correlations still fade with distance in the input space and
+//! the marginal likelihood can switch the features off (feature
+//! lengthscales grown large) where they do not help; the plain SE-GP is
+//! that limit.
 //!
 //! [`DklGp`] models one output, [`MultiDkl`] one per state dimension (one
 //! network per output as in the thesis, or one shared network). `fit`

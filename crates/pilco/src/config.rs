@@ -297,7 +297,7 @@ impl Default for PropagationConfig {
 }
 
 /// Settings of UT propagation.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct UtPropagationConfig {
     /// The step (scheme, UT parameters per stage, model variance).
@@ -315,6 +315,31 @@ pub struct UtPropagationConfig {
     /// Where the model stage draws its sigma points (default
     /// [`ModelStageSpace::State`]).
     pub model_stage: ModelStageSpace,
+    /// With `model_stage = "features"`: the documented minimal repair of
+    /// the Gaussian over the model inputs `[z, u]` when rounding made it
+    /// slightly indefinite (smallest eigenvalue below
+    /// `-planning.rollout.psd_tolerance * largest` but not below
+    /// `-repair_tolerance * largest`): `(-smallest + psd_tolerance *
+    /// largest) I` is added (no gradient flows through the shift) and the
+    /// repair is counted in the plan report (`covariance_repairs` of the
+    /// metrics); below that it is an error naming the step. Default
+    /// `1e-2`; 0 turns repairs off. (That covariance is near-singular by
+    /// construction: five features `(x, dx, dth, sin th, cos th)` of four
+    /// states, and an action close to a function of them.)
+    pub repair_tolerance: f64,
+}
+
+impl Default for UtPropagationConfig {
+    fn default() -> Self {
+        Self {
+            step: ut::StepConfig::default(),
+            reward_features: RewardFeatures::default(),
+            feature_ut: ut::UtParams::default(),
+            policy_moments: PolicyMoments::default(),
+            model_stage: ModelStageSpace::default(),
+            repair_tolerance: 1e-2,
+        }
+    }
 }
 
 /// The space of the UT model stage's sigma points.
@@ -578,6 +603,12 @@ impl RunConfig {
                 u.feature_ut
                     .validate("feature")
                     .map_err(|e| PilcoError::value("propagation.feature_ut", e.to_string()))?;
+                if !(0.0..1.0).contains(&u.repair_tolerance) {
+                    return Err(PilcoError::value(
+                        "propagation.repair_tolerance",
+                        "must be in [0, 1) (0: no repairs)",
+                    ));
+                }
                 if u.policy_moments == PolicyMoments::Exact {
                     if u.step.scheme != ut::Scheme::TwoStage {
                         return Err(PilcoError::value(
@@ -764,6 +795,8 @@ mod tests {
         assert!(err.to_string().contains("planning.horizon"), "{err}");
         let err = RunConfig::from_toml("[task]\ninitial_rollouts = 0\n", "x.toml").unwrap_err();
         assert!(err.to_string().contains("task.initial_rollouts"), "{err}");
+        let err = RunConfig::from_toml("[propagation]\nkind = \"ut\"\nrepair_tolerance = 1.5\n", "x.toml").unwrap_err();
+        assert!(err.to_string().contains("propagation.repair_tolerance"), "{err}");
     }
 }
 

@@ -242,6 +242,7 @@ impl Planner<'_> {
         let into = mm::MmError::into_ut;
         let (joint, model_idx) = self.exact_policy_features(tape, policy, b)?;
         let (mz, sz) = joint.marginal(tape, &model_idx).map_err(into)?;
+        let sz = self.repaired_model_input_cov(tape, u, sz)?;
         let model = |t: &mut Tape, x: Var, want_variance: bool| self.model.predict_on_tape(t, x, want_variance);
         let delta = ut::model_moments(tape, &Belief { mean: mz, cov: sz }, d, &u.step, &model)?;
         let (m_d, s_d, c_zd) = (delta.mean, delta.cov, delta.cross);
@@ -257,6 +258,35 @@ impl Planner<'_> {
             .marginal(tape, &(before_u..before_u + fdim).collect::<Vec<_>>())
             .map_err(into)?;
         Ok((Belief { mean, cov }, (m_u, s_u)))
+    }
+
+    /// `S_zu` itself, or with the documented minimal repair of
+    /// [`UtPropagationConfig::repair_tolerance`] when rounding made it
+    /// slightly indefinite (counted in [`PlanReport::repairs`]).
+    fn repaired_model_input_cov(&self, tape: &mut Tape, u: &UtPropagationConfig, sz: Var) -> ut::Result<Var> {
+        let tol = self.planning.rollout.psd_tolerance;
+        let s = ut::spectrum::spectrum(tape.value(sz)?).map_err(|_| {
+            UtError::external(
+                MODEL_INPUTS,
+                IndefiniteModelInputs {
+                    min: f64::NAN,
+                    max: f64::NAN,
+                },
+            )
+        })?;
+        let scale = s.max.abs().max(1e-300);
+        if s.min >= tol * scale {
+            return Ok(sz);
+        }
+        if s.min < -u.repair_tolerance * scale {
+            return Err(UtError::external(
+                MODEL_INPUTS,
+                IndefiniteModelInputs { min: s.min, max: s.max },
+            ));
+        }
+        let shift = tape.constant(Mat::from_fn(1, 1, |_, _| -s.min + tol * scale));
+        self.repairs.set(self.repairs.get() + 1);
+        Ok(tape.add_diag(sz, shift)?)
     }
 
     /// The SE-GP of the run in scaled-state units (module docs).
@@ -562,6 +592,20 @@ impl Planner<'_> {
             repairs: self.repairs.get(),
         })
     }
+}
+
+/// What [`Planner::repaired_model_input_cov`] names in its errors.
+const MODEL_INPUTS: &str = "the Gaussian over the model inputs [z, u]";
+
+/// The Gaussian over the model inputs is indefinite beyond the repair
+/// tolerance (NaN eigenvalues: the eigensolver did not converge).
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "not positive semi-definite beyond propagation.repair_tolerance (smallest eigenvalue {min:e}, largest {max:e})"
+)]
+struct IndefiniteModelInputs {
+    min: f64,
+    max: f64,
 }
 
 /// `b` in the coordinates `y = k x` (`k` one factor per dimension): mean

@@ -8,11 +8,22 @@
 //! success" counts every trial on the system, the random one included; a
 //! seed that never succeeds within the budget is reported separately (not
 //! averaged in).
+//!
+//! The thesis's own count reads differently: its step counts are exactly 100
+//! times its trial counts (240 = 2.4 x 100, 470 = 4.7 x 100), so its
+//! "random trials" are random rollouts of 100 system steps, gathered before
+//! a learned policy succeeds. The second measurement here follows that
+//! reading: for `J = 1, 2, ...` random trials of 20 decisions (100 system
+//! steps) the shipped config learns once (one model, one policy
+//! optimisation) and runs the policy for one learned trial; the count is the
+//! smallest `J` whose learned trial reaches the goal.
 
-use anyhow::Result;
+use anyhow::{Result, anyhow};
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 
 use super::Ctx;
-use super::runs::{Method, RunOutcome, Start, runs};
+use super::runs::{Method, RunOutcome, Start, run_config, run_one, runs};
 use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
 
@@ -54,6 +65,66 @@ pub fn efficiency(runs: &[std::sync::Arc<RunOutcome>]) -> Efficiency {
     e
 }
 
+/// Decisions of a random trial in the thesis protocol (x 5 = 100 system
+/// steps).
+const PROTOCOL_DECISIONS: usize = 20;
+
+/// The thesis protocol gives up after this many random trials.
+const MAX_RANDOM_TRIALS: usize = 8;
+
+/// The thesis protocol for one seed: the fewest random trials of 100
+/// system steps after which one learning iteration gives a policy whose
+/// trial reaches the goal (`None`: not within [`MAX_RANDOM_TRIALS`]).
+fn random_trials_needed(ctx: &Ctx, method: Method, seed: u64) -> Result<std::result::Result<Option<usize>, String>> {
+    let max = if ctx.quick { 2 } else { MAX_RANDOM_TRIALS };
+    for j in 1..=max {
+        let mut c = match run_config(ctx, method, Start::Valley, seed) {
+            Ok(c) => c,
+            Err(why) => return Ok(Err(why)),
+        };
+        c.task.initial_rollouts = j;
+        c.task.random_rollout_steps = PROTOCOL_DECISIONS;
+        c.task.iterations = 1;
+        let r = run_one(method, Start::Valley, c)?;
+        let learned = r
+            .metrics
+            .last()
+            .ok_or_else(|| anyhow!("{} seed {seed}: no learned iteration", method.name()))?;
+        if learned.success {
+            return Ok(Ok(Some(j)));
+        }
+    }
+    Ok(Ok(None))
+}
+
+/// The thesis protocol over seeds `0..ctx.seeds`, in parallel.
+fn thesis_protocol(ctx: &Ctx, method: Method) -> Result<std::result::Result<Vec<Option<usize>>, String>> {
+    let bar = ProgressBar::new(ctx.seeds as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} seeds, {elapsed}")
+            .map_err(|e| anyhow!("progress bar template: {e}"))?
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("{}: random trials needed", method.name()));
+    let per_seed: Vec<Result<std::result::Result<Option<usize>, String>>> = (0..ctx.seeds as u64)
+        .into_par_iter()
+        .map(|s| {
+            let r = random_trials_needed(ctx, method, s);
+            bar.inc(1);
+            r
+        })
+        .collect();
+    bar.finish_and_clear();
+    let mut out = Vec::with_capacity(per_seed.len());
+    for r in per_seed {
+        match r? {
+            Ok(j) => out.push(j),
+            Err(why) => return Ok(Err(why)),
+        }
+    }
+    Ok(Ok(out))
+}
+
 /// Runs the experiment.
 pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut rows = Vec::new();
@@ -61,6 +132,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut series = Vec::new();
     let mut notes = Vec::new();
     let mut means = Vec::new();
+    let mut protocol_csv = Vec::new();
     for method in [Method::Dkl, Method::Pilco] {
         let (tm, ts, tsteps) = thesis(method);
         match runs(ctx, method, Start::Valley)? {
@@ -189,11 +261,76 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     }
     body.push_str(
         "\nWhat differs in the setup: the thesis counts \"random trials\" without saying whether \
-         the learned trials are included; we count every trial on the system, the one random trial \
-         of 30 decisions included, so a seed solved by its first learned trial scores 2. Steps are \
-         system steps (5 per decision); the learned trials stop at the goal. The thesis's step \
-         counts (240 and 470) are from its text on Figure 4-2.\n",
+         the learned trials are included; the table above counts every trial on the system, the one \
+         random trial of 30 decisions included, so a seed solved by its first learned trial scores 2. \
+         Steps are system steps (5 per decision); the learned trials stop at the goal. The thesis's \
+         step counts (240 and 470) are from its text on Figure 4-2.\n",
     );
+    let mut protocol_rows = Vec::new();
+    for method in [Method::Dkl, Method::Pilco] {
+        let (tm, ts, tsteps) = thesis(method);
+        match thesis_protocol(ctx, method)? {
+            Err(why) => protocol_rows.push(vec![
+                method.name().into(),
+                format!("not run ({why})"),
+                "".into(),
+                "".into(),
+                format!("{tm} +- {ts}"),
+                format!("{tsteps}"),
+            ]),
+            Ok(per_seed) => {
+                let solved: Vec<f64> = per_seed.iter().flatten().map(|&j| j as f64).collect();
+                for (seed, j) in per_seed.iter().enumerate() {
+                    protocol_csv.push(vec![
+                        method.name().into(),
+                        seed.to_string(),
+                        j.map_or(String::new(), |j| j.to_string()),
+                    ]);
+                }
+                let (m, sd) = mean_sd(&solved);
+                protocol_rows.push(vec![
+                    method.name().into(),
+                    if solved.is_empty() {
+                        "none solved".into()
+                    } else {
+                        format!("{m:.2} +- {sd:.2}")
+                    },
+                    format!("{} of {}", solved.len(), per_seed.len()),
+                    if solved.is_empty() {
+                        "".into()
+                    } else {
+                        format!("{:.0}", 100.0 * m)
+                    },
+                    format!("{tm} +- {ts}"),
+                    format!("{tsteps}"),
+                ]);
+            }
+        }
+    }
+    out.csv(
+        "random_trials_needed.csv",
+        &["method", "seed", "random_trials_needed"],
+        &protocol_csv,
+    )?;
+    body.push_str(&format!(
+        "\nThe thesis's step counts are exactly 100 times its trial counts (240 = 2.4 x 100, 470 = \
+         4.7 x 100), which reads as random trials of 100 system steps gathered until a learned \
+         policy succeeds. Measured that way (for J = 1, 2, ... up to {}: J random trials of 20 \
+         decisions, one learning iteration of the shipped config, one learned trial; the count is the \
+         smallest J whose learned trial reaches the goal; seeds not solved by then are not averaged):\n\n",
+        if ctx.quick { 2 } else { MAX_RANDOM_TRIALS }
+    ));
+    body.push_str(&table(
+        &[
+            "method",
+            "random trials needed (ours)",
+            "seeds solved",
+            "random steps (ours)",
+            "trials (thesis)",
+            "steps (thesis)",
+        ],
+        &protocol_rows,
+    ));
     Ok(Section {
         id: "mc-efficiency".into(),
         title: "Mountain car: data efficiency".into(),

@@ -193,3 +193,58 @@ fn planner_gradients_match_finite_differences() {
         }
     }
 }
+
+/// The feature-space model stage's Gaussian over `[z, u]` is near-singular
+/// by construction (five features of four states): below
+/// `planning.rollout.psd_tolerance` times its largest eigenvalue it gets
+/// the documented minimal shift, counted in the plan report. A tolerance
+/// of 1e-3 makes every step take that path here.
+#[test]
+fn the_feature_space_model_inputs_are_repaired_and_counted() {
+    let mut config = shipped("cartpole_pilco.toml");
+    config.propagation = PropagationConfig::Ut(UtPropagationConfig {
+        policy_moments: PolicyMoments::Exact,
+        model_stage: ModelStageSpace::Features,
+        ..Default::default()
+    });
+    config.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
+        num_basis: 5,
+        squash: policies::Squash::Sin,
+        ..policies::RbfConfig::default()
+    });
+    config.planning.horizon = 5;
+    config.task.random_rollout_steps = 20;
+    let run = |psd_tolerance: f64| {
+        let mut c = config.clone();
+        c.planning.rollout.psd_tolerance = psd_tolerance;
+        let mut learner = Learner::new(c.clone(), None).expect("learner");
+        learner.run(Some(1), &mut |_| Control::Continue).expect("random trial");
+        let (x, y) = learner.training_data().expect("data");
+        let (model, _) = DynamicsModel::train(&c.model, &x, &y, 1).expect("model");
+        let planner = learner.planner(&model);
+        let mut policy = learner.policy().clone();
+        let theta = policies::Policy::params(&policy);
+        let mut tape = Tape::new();
+        let j = planner.objective(&mut tape, &policy, &theta, None).expect("objective");
+        let mut single = c.planning.clone();
+        single.optimiser = OptimiserConfig::Lbfgs(ad_core::optim::LbfgsConfig {
+            max_iters: 1,
+            ..Default::default()
+        });
+        let reward = c.reward.build().expect("reward");
+        let report = pilco::Planner::new(&single, &c.propagation, learner.features(), &reward, &model)
+            .optimise(&mut tape, &mut policy, &[], |_, _| Control::Continue)
+            .expect("optimise");
+        (j, report.repairs)
+    };
+    let (j_plain, none) = run(1e-9);
+    let (j_repaired, some) = run(1e-3);
+    assert_eq!(none, 0, "no repair at the default tolerance");
+    assert!(some > 0, "every step below 1e-3 of the largest eigenvalue is repaired");
+    assert!(j_plain.is_finite() && j_repaired.is_finite());
+    // The shift is small: the objective moves, but only a little.
+    assert!(
+        (j_plain - j_repaired).abs() < 0.05 * (1.0 + j_plain.abs()),
+        "{j_plain} vs {j_repaired}"
+    );
+}
