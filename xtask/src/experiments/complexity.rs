@@ -364,6 +364,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let (smin, smax) = speedups
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &s| (a.min(s), b.max(s)));
+    let (mean_min, mean_max) = horizons
+        .iter()
+        .take(h_rows.len())
+        .map(|&t| csv_lookup(&csv, "horizon", t, "mm") / csv_lookup(&csv, "horizon", t, "ut_mean_only"))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), s| (a.min(s), b.max(s)));
     let mut body = table(
         &[
             "T",
@@ -396,6 +401,17 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "a smaller factor than the thesis's: our moment matching is itself a fused, vectorised \
              implementation (one node per output pair), so the gap between the two propagators is \
              narrower than between the thesis's Python codes"
+        }
+    ));
+    body.push_str(&format!(
+        "- The thesis's UT (its Algorithm 3) forms no model variance: the like-for-like comparison \
+         is the \"mean only\" column, where the GP forms its means alone (one cross-kernel and a dot \
+         product per sigma point, no triangular solve; `gp::Predictive::predict_mean_on_tape`). There \
+         moment matching takes {mean_min:.1}x to {mean_max:.1}x the UT's time ({}).\n",
+        if mean_min >= 10.0 {
+            "at least the thesis's factor of about 10"
+        } else {
+            "below the thesis's factor of about 10"
         }
     ));
     body.push_str(&format!(
