@@ -82,20 +82,6 @@ fn default_env() -> envs::EnvConfig {
     }
 }
 
-/// The deep kernel of `configs/mountain_car_dkl.toml`: the thesis's
-/// network with the input appended to its output, ELU, weight decay 0.1
-/// and learning rate 3e-3 (measured over 10 seeds: first success after 1.6
-/// learned trials against 2.0 with the thesis's network, the same final
-/// return; docs/results.md).
-fn default_model() -> ModelConfig {
-    let mut dkl = dkl::DklConfig::default();
-    dkl.network.skip_input = true;
-    dkl.network.activation = dkl::Activation::Elu;
-    dkl.training.weight_decay = 0.1;
-    dkl.training.learning_rate = Some(3e-3);
-    ModelConfig::Dkl(DklModelConfig { dkl, max_points: None })
-}
-
 impl Default for RunConfig {
     fn default() -> Self {
         Self {
@@ -103,7 +89,7 @@ impl Default for RunConfig {
             env: default_env(),
             task: TaskConfig::default(),
             features: FeatureConfig::default(),
-            model: default_model(),
+            model: ModelConfig::default(),
             // The UT with the policy stage by exact moments, one restart,
             // the action cost and 300 Adam steps: the measured mountain-car
             // setup of `configs/mountain_car_dkl.toml` (docs/results.md).
