@@ -397,7 +397,7 @@ struct PartCache {
     kst: Mat<f64>,
     /// `Q = Ky^-1 k(X, X*)` (`n x m`), when the variance was asked for.
     q: Option<Mat<f64>>,
-    /// Whether each variance was clamped at 0.
+    /// Whether each variance was clamped at 0 (empty without `q`).
     clamped: Vec<bool>,
 }
 
@@ -447,9 +447,10 @@ impl<K: Kernel> CustomOp for PredictOp<K> {
                 row_into(&mut xj, cache.xs.as_ref(), j);
                 scaled_sqdist_col(&mut t, &x_cols, &xj, &post.inv_l2);
                 let kc = cache.kst.col_as_slice(j);
+                let qc = q.map(|q| q.col_as_slice(j));
                 for i in 0..n {
-                    let gk = match q {
-                        Some(q) => gm * beta[i] - 2.0 * gv * q.col_as_slice(j)[i],
+                    let gk = match qc {
+                        Some(qc) => gm * beta[i] - 2.0 * gv * qc[i],
                         None => gm * beta[i],
                     };
                     tt[i] = gk * sf2 * post.kernel.correlation_slope(t[i], kc[i] / sf2);
@@ -522,7 +523,7 @@ fn record_prediction<K: Kernel>(tape: &mut Tape, x: Var, parts: Vec<TapePart<K>>
                 xs,
                 kst,
                 q: None,
-                clamped: vec![true; m],
+                clamped: Vec::new(),
             });
             continue;
         }
