@@ -419,7 +419,7 @@ impl Mlp {
             h = apply_activation(tape, self.activation, h)?;
         }
         let y = Linear::forward_on_tape(tape, h, vars[k], vars[k + 1])?;
-        Ok((self.append_input(tape, y, x)?, stats))
+        Ok((append_input_on_tape(tape, self.skip_input, y, x)?, stats))
     }
 
     /// Eval mode on the tape: `Phi(x)` with the running statistics, the
@@ -439,11 +439,7 @@ impl Mlp {
             h = apply_activation(tape, self.activation, h)?;
         }
         let y = Linear::forward_on_tape(tape, h, vars[k], vars[k + 1])?;
-        self.append_input(tape, y, x)
-    }
-
-    fn append_input(&self, tape: &mut Tape, y: Var, x: Var) -> Result<Var> {
-        Ok(if self.skip_input { tape.hcat(&[y, x])? } else { y })
+        append_input_on_tape(tape, self.skip_input, y, x)
     }
 
     /// Applies the batch statistics of one training step to the running
@@ -482,7 +478,7 @@ impl Mlp {
             activate_in_place(self.activation, &mut h);
         }
         let y = self.output.forward(h.as_ref());
-        Ok(if self.skip_input { append_columns(y, x) } else { y })
+        Ok(append_input(self.skip_input, y, x))
     }
 
     /// The eval-mode network with every batch norm folded into its linear
@@ -521,14 +517,22 @@ pub struct EvalNetwork {
     skip_input: bool,
 }
 
-/// `[y, x]`: the columns of `x` after those of `y` (equal row counts).
-fn append_columns(y: Mat<f64>, x: MatRef<'_, f64>) -> Mat<f64> {
+/// `[y, x]` with `skip` (the columns of `x` after those of `y`), else `y`.
+fn append_input(skip: bool, y: Mat<f64>, x: MatRef<'_, f64>) -> Mat<f64> {
+    if !skip {
+        return y;
+    }
     let p = y.ncols();
     Mat::from_fn(
         y.nrows(),
         p + x.ncols(),
         |i, j| if j < p { y[(i, j)] } else { x[(i, j - p)] },
     )
+}
+
+/// [`append_input`] on the tape: one concatenation node.
+fn append_input_on_tape(tape: &mut Tape, skip: bool, y: Var, x: Var) -> Result<Var> {
+    Ok(if skip { tape.hcat(&[y, x])? } else { y })
 }
 
 impl EvalNetwork {
@@ -549,7 +553,7 @@ impl EvalNetwork {
             activate_in_place(self.activation, &mut h);
             h = affine(h.as_ref(), layer.weight(), layer.bias());
         }
-        if self.skip_input { append_columns(h, x) } else { h }
+        append_input(self.skip_input, h, x)
     }
 
     /// `Phi(x)` on the tape with the weights as constants: only `x` carries
@@ -572,6 +576,6 @@ impl EvalNetwork {
             let b = tape.constant_ref(layer.bias());
             h = Linear::forward_on_tape(tape, h, w, b)?;
         }
-        Ok(if self.skip_input { tape.hcat(&[h, x])? } else { h })
+        append_input_on_tape(tape, self.skip_input, h, x)
     }
 }

@@ -404,24 +404,26 @@ impl<K: Kernel> DklGp<K> {
         )?)
     }
 
-    /// Mean and variance nodes (`m x 1` each, data units) at the rows of `x`.
-    pub(crate) fn tape_prediction(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<(Var, Var)> {
+    /// `head` (a prediction from the posterior at the features node) at
+    /// the rows of `x`: the inputs through the eval-mode network on the
+    /// tape, then `head`.
+    pub(crate) fn tape_head<T>(&self, tape: &mut Tape, x: Var, head: &impl TapeHead<K, T>) -> Result<T> {
         validate_test(tape.value(x)?, self.input_dim())?;
         let f = self.fitted()?;
         let xs = inputs_to_model_on_tape(tape, x, &self.standardization)?;
         let phi = f.eval.forward_on_tape(tape, xs)?;
-        head_prediction_on_tape(tape, &f.posterior, phi, &self.standardization, variance)
-    }
-
-    /// The mean alone on the tape (no variance solves).
-    pub(crate) fn tape_mean(&self, tape: &mut Tape, x: Var) -> Result<Var> {
-        validate_test(tape.value(x)?, self.input_dim())?;
-        let f = self.fitted()?;
-        let xs = inputs_to_model_on_tape(tape, x, &self.standardization)?;
-        let phi = f.eval.forward_on_tape(tape, xs)?;
-        head_mean_on_tape(tape, &f.posterior, phi, &self.standardization)
+        head(tape, &f.posterior, phi, &self.standardization)
     }
 }
+
+/// A prediction of one output from its posterior at the features node
+/// `phi` (`head_prediction_on_tape`, `head_mean_on_tape`).
+pub(crate) trait TapeHead<K: Kernel, T>:
+    Fn(&mut Tape, &Arc<Posterior<K>>, Var, &Standardization) -> Result<T>
+{
+}
+
+impl<K: Kernel, T, F: Fn(&mut Tape, &Arc<Posterior<K>>, Var, &Standardization) -> Result<T>> TapeHead<K, T> for F {}
 
 impl DklError {
     fn for_output_if(self, output: usize, tag: bool) -> Self {
@@ -449,12 +451,18 @@ impl<K: Kernel> Predictive for DklGp<K> {
     }
 
     fn predict_on_tape(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<TapePrediction> {
-        let (mean, variance) = self.tape_prediction(tape, x, variance)?;
+        let (mean, variance) =
+            self.tape_head(tape, x, &|t: &mut Tape,
+                                      post: &Arc<Posterior<K>>,
+                                      phi,
+                                      st: &Standardization| {
+                head_prediction_on_tape(t, post, phi, st, variance)
+            })?;
         Ok(TapePrediction { mean, variance })
     }
 
     fn predict_mean_on_tape(&self, tape: &mut Tape, x: Var) -> Result<Var> {
-        self.tape_mean(tape, x)
+        self.tape_head(tape, x, &head_mean_on_tape)
     }
 }
 

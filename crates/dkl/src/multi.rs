@@ -19,8 +19,8 @@ use crate::error::{DklError, Result};
 use crate::kernel::DeepKernel;
 use crate::mlp::{EvalNetwork, Mlp};
 use crate::model::{
-    DklGp, head_mean_on_tape, head_prediction, head_prediction_on_tape, hypers_to_data, initial_hyperparameters,
-    inputs_to_model_on_tape, log_marginal_likelihood, vstack,
+    DklGp, TapeHead, head_mean_on_tape, head_prediction, head_prediction_on_tape, hypers_to_data,
+    initial_hyperparameters, inputs_to_model_on_tape, log_marginal_likelihood, vstack,
 };
 use crate::train::{self, EpochRecord, Parts, TrainReport};
 
@@ -473,61 +473,55 @@ impl<K: Kernel> Predictive for MultiDkl<K> {
     }
 
     fn predict_on_tape(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<TapePrediction> {
-        validate_test(tape.value(x)?, self.input_width())?;
-        let mut means = Vec::with_capacity(self.num_outputs());
-        let mut vars = Vec::with_capacity(self.num_outputs());
-        match &self.layout {
-            Layout::Independent(o) => {
-                for (a, model) in o.iter().enumerate() {
-                    let (m, v) = model.tape_prediction(tape, x, variance).map_err(|e| e.for_output(a))?;
-                    means.push(m);
-                    vars.push(v);
-                }
-            }
-            Layout::Shared(s) => {
-                let f = s.fitted()?;
-                let xs = inputs_to_model_on_tape(tape, x, &s.standardization[0])?;
-                let phi = f.eval.forward_on_tape(tape, xs)?;
-                for (post, st) in f.posteriors.iter().zip(&s.standardization) {
-                    let (m, v) = head_prediction_on_tape(tape, post, phi, st, variance)?;
-                    means.push(m);
-                    vars.push(v);
-                }
-            }
-        }
-        if means.len() == 1 {
-            return Ok(TapePrediction {
-                mean: means[0],
-                variance: vars[0],
-            });
-        }
+        let heads =
+            self.tape_heads(tape, x, &|t: &mut Tape,
+                                       post: &Arc<Posterior<K>>,
+                                       phi,
+                                       st: &Standardization| {
+                head_prediction_on_tape(t, post, phi, st, variance)
+            })?;
+        let (means, vars): (Vec<Var>, Vec<Var>) = heads.into_iter().unzip();
         Ok(TapePrediction {
-            mean: tape.hcat(&means)?,
-            variance: tape.hcat(&vars)?,
+            mean: side_by_side(tape, &means)?,
+            variance: side_by_side(tape, &vars)?,
         })
     }
 
     fn predict_mean_on_tape(&self, tape: &mut Tape, x: Var) -> Result<Var> {
+        let means = self.tape_heads(tape, x, &head_mean_on_tape)?;
+        side_by_side(tape, &means)
+    }
+}
+
+impl<K: Kernel> MultiDkl<K> {
+    /// `head` of every output at the rows of `x`, in output order (a shared
+    /// network puts `x` through it once).
+    fn tape_heads<T>(&self, tape: &mut Tape, x: Var, head: &impl TapeHead<K, T>) -> Result<Vec<T>> {
         validate_test(tape.value(x)?, self.input_width())?;
-        let mut means = Vec::with_capacity(self.num_outputs());
         match &self.layout {
-            Layout::Independent(o) => {
-                for (a, model) in o.iter().enumerate() {
-                    means.push(model.tape_mean(tape, x).map_err(|e| e.for_output(a))?);
-                }
-            }
+            Layout::Independent(o) => o
+                .iter()
+                .enumerate()
+                .map(|(a, model)| model.tape_head(tape, x, head).map_err(|e| e.for_output(a)))
+                .collect(),
             Layout::Shared(s) => {
                 let f = s.fitted()?;
                 let xs = inputs_to_model_on_tape(tape, x, &s.standardization[0])?;
                 let phi = f.eval.forward_on_tape(tape, xs)?;
-                for (post, st) in f.posteriors.iter().zip(&s.standardization) {
-                    means.push(head_mean_on_tape(tape, post, phi, st)?);
-                }
+                f.posteriors
+                    .iter()
+                    .zip(&s.standardization)
+                    .map(|(post, st)| head(tape, post, phi, st))
+                    .collect()
             }
         }
-        if means.len() == 1 {
-            return Ok(means[0]);
-        }
-        Ok(tape.hcat(&means)?)
+    }
+}
+
+/// One output's column as it is, several side by side.
+fn side_by_side(tape: &mut Tape, columns: &[Var]) -> Result<Var> {
+    match columns {
+        [one] => Ok(*one),
+        _ => Ok(tape.hcat(columns)?),
     }
 }

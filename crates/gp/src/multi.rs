@@ -13,7 +13,7 @@ use crate::data::{validate_test, validate_training};
 use crate::error::{GpError, Result};
 use crate::exact::ExactGp;
 use crate::hyper::Hyperparameters;
-use crate::posterior::{Posterior, predict_part_means_on_tape, predict_parts_on_tape};
+use crate::posterior::{Posterior, TapePart, predict_part_means_on_tape, predict_parts_on_tape};
 use crate::predict::{Prediction, Predictive, TapePrediction, VarianceKind};
 use crate::train::{TrainProgress, TrainReport};
 
@@ -170,6 +170,15 @@ impl MultiOutputGp {
             .map(|(a, gp)| gp.predict_covariance(x).map_err(|e| e.for_output(a)))
             .collect()
     }
+
+    /// One tape part per output, for the prediction nodes.
+    fn tape_parts(&self, variance: VarianceKind) -> Result<Vec<TapePart<crate::KernelKind>>> {
+        self.outputs
+            .iter()
+            .enumerate()
+            .map(|(a, gp)| gp.tape_part(variance).map_err(|e| e.for_output(a)))
+            .collect()
+    }
 }
 
 impl Predictive for MultiOutputGp {
@@ -199,22 +208,10 @@ impl Predictive for MultiOutputGp {
     }
 
     fn predict_on_tape(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<TapePrediction> {
-        let parts = self
-            .outputs
-            .iter()
-            .enumerate()
-            .map(|(a, gp)| gp.tape_part(variance).map_err(|e| e.for_output(a)))
-            .collect::<Result<Vec<_>>>()?;
-        predict_parts_on_tape(tape, x, parts)
+        predict_parts_on_tape(tape, x, self.tape_parts(variance)?)
     }
 
     fn predict_mean_on_tape(&self, tape: &mut Tape, x: Var) -> Result<Var> {
-        let parts = self
-            .outputs
-            .iter()
-            .enumerate()
-            .map(|(a, gp)| gp.tape_part(VarianceKind::Latent).map_err(|e| e.for_output(a)))
-            .collect::<Result<Vec<_>>>()?;
-        predict_part_means_on_tape(tape, x, parts)
+        predict_part_means_on_tape(tape, x, self.tape_parts(VarianceKind::Latent)?)
     }
 }

@@ -284,9 +284,16 @@ impl Planner<'_> {
                 IndefiniteModelInputs { min: s.min, max: s.max },
             ));
         }
-        let shift = tape.constant(Mat::from_fn(1, 1, |_, _| -s.min + tol * scale));
+        Ok(self.shift_to_psd(tape, sz, s.min, tol * scale)?)
+    }
+
+    /// The documented minimal repair shared by both propagators: `cov +
+    /// (-min_eigenvalue + floor) I`, the shift a constant (no gradient flows
+    /// through it), counted in [`PlanReport::repairs`].
+    fn shift_to_psd(&self, tape: &mut Tape, cov: Var, min_eigenvalue: f64, floor: f64) -> ad_core::Result<Var> {
+        let shift = tape.constant(Mat::from_fn(1, 1, |_, _| -min_eigenvalue + floor));
         self.repairs.set(self.repairs.get() + 1);
-        Ok(tape.add_diag(sz, shift)?)
+        tape.add_diag(cov, shift)
     }
 
     /// The SE-GP of the run in scaled-state units (module docs).
@@ -386,9 +393,7 @@ impl Planner<'_> {
                         max_eigenvalue,
                         ..
                     } if min_eigenvalue >= -config.repair_tolerance * max_eigenvalue.abs() => {
-                        let shift = tape.constant(Mat::from_fn(1, 1, |_, _| -min_eigenvalue + tol * max_eigenvalue));
-                        scaled.cov = tape.add_diag(scaled.cov, shift)?;
-                        self.repairs.set(self.repairs.get() + 1);
+                        scaled.cov = self.shift_to_psd(tape, scaled.cov, min_eigenvalue, tol * max_eigenvalue)?;
                     }
                     other => return Err(other),
                 }

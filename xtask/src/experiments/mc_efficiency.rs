@@ -19,11 +19,10 @@
 //! smallest `J` whose learned trial reaches the goal.
 
 use anyhow::{Result, anyhow};
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use super::Ctx;
-use super::runs::{Method, RunOutcome, Start, run_config, run_one, runs};
+use super::runs::{Method, RunOutcome, Start, run_config, run_one, runs, seed_bar};
 use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
 
@@ -99,13 +98,7 @@ fn random_trials_needed(ctx: &Ctx, method: Method, seed: u64) -> Result<std::res
 
 /// The thesis protocol over seeds `0..ctx.seeds`, in parallel.
 fn thesis_protocol(ctx: &Ctx, method: Method) -> Result<std::result::Result<Vec<Option<usize>>, String>> {
-    let bar = ProgressBar::new(ctx.seeds as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} seeds, {elapsed}")
-            .map_err(|e| anyhow!("progress bar template: {e}"))?
-            .progress_chars("=> "),
-    );
-    bar.set_message(format!("{}: random trials needed", method.name()));
+    let bar = seed_bar(ctx.seeds, format!("{}: random trials needed", method.name()))?;
     let per_seed: Vec<Result<std::result::Result<Option<usize>, String>>> = (0..ctx.seeds as u64)
         .into_par_iter()
         .map(|s| {

@@ -366,13 +366,7 @@ pub fn runs(ctx: &Ctx, method: Method, start: Start) -> Result<std::result::Resu
         }
     }
     if !missing.is_empty() {
-        let bar = ProgressBar::new(missing.len() as u64);
-        bar.set_style(
-            ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} seeds, {elapsed}")
-                .map_err(|e| anyhow!("progress bar template: {e}"))?
-                .progress_chars("=> "),
-        );
-        bar.set_message(format!("{} from {}", method.name(), start.label()));
+        let bar = seed_bar(missing.len(), format!("{} from {}", method.name(), start.label()))?;
         let done: Vec<Result<RunOutcome>> = missing
             .into_par_iter()
             .map(|c| {
@@ -393,6 +387,18 @@ pub fn runs(ctx: &Ctx, method: Method, start: Start) -> Result<std::result::Resu
     Ok(Ok((0..ctx.seeds as u64)
         .map(|s| cache[&(method, start, s)].clone())
         .collect()))
+}
+
+/// The progress bar over `len` seeds, titled `message`.
+pub fn seed_bar(len: usize, message: String) -> Result<ProgressBar> {
+    let bar = ProgressBar::new(len as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} seeds, {elapsed}")
+            .map_err(|e| anyhow!("progress bar template: {e}"))?
+            .progress_chars("=> "),
+    );
+    bar.set_message(message);
+    Ok(bar)
 }
 
 /// One evaluation episode's outcome.

@@ -27,6 +27,34 @@ fn small_pilco() -> RunConfig {
     c
 }
 
+/// A 5-basis RBF policy with `squash` (small, for gradient checks).
+fn small_rbf(squash: policies::Squash) -> policies::PolicyConfig {
+    policies::PolicyConfig::Rbf(policies::RbfConfig {
+        num_basis: 5,
+        squash,
+        ..policies::RbfConfig::default()
+    })
+}
+
+/// The UT with the policy stage by exact moments and the model stage over
+/// the model's inputs.
+fn feature_stage_ut() -> PropagationConfig {
+    PropagationConfig::Ut(UtPropagationConfig {
+        policy_moments: PolicyMoments::Exact,
+        model_stage: ModelStageSpace::Features,
+        ..Default::default()
+    })
+}
+
+/// The learner after its random trial and the model trained on that trial.
+fn model_after_a_random_trial(config: &RunConfig) -> (Learner, DynamicsModel) {
+    let mut learner = Learner::new(config.clone(), None).expect("learner");
+    learner.run(Some(1), &mut |_| Control::Continue).expect("random trial");
+    let (x, y) = learner.training_data().expect("data");
+    let (model, _) = DynamicsModel::train(&config.model, &x, &y, 1).expect("model");
+    (learner, model)
+}
+
 #[test]
 fn the_pilco_config_runs_and_its_prediction_is_consistent() {
     let config = small_pilco();
@@ -106,11 +134,7 @@ fn predicting_without_a_model_is_an_error() {
 fn planner_gradients_match_finite_differences() {
     let mut ut_cartpole = shipped("cartpole_pilco.toml");
     ut_cartpole.propagation = PropagationConfig::Ut(Default::default());
-    ut_cartpole.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
-        num_basis: 5,
-        squash: policies::Squash::Tanh,
-        ..policies::RbfConfig::default()
-    });
+    ut_cartpole.policy = small_rbf(policies::Squash::Tanh);
     // The policy stage by exact moments (sine squashing), the model stage
     // by the UT; and the reward's features by the UT instead of exactly.
     let mut exact_policy = shipped("cartpole_pilco.toml");
@@ -118,18 +142,10 @@ fn planner_gradients_match_finite_differences() {
         policy_moments: PolicyMoments::Exact,
         ..Default::default()
     });
-    exact_policy.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
-        num_basis: 5,
-        squash: policies::Squash::Sin,
-        ..policies::RbfConfig::default()
-    });
+    exact_policy.policy = small_rbf(policies::Squash::Sin);
     // The model stage in the features' space, and an action cost.
     let mut feature_stage = exact_policy.clone();
-    feature_stage.propagation = PropagationConfig::Ut(UtPropagationConfig {
-        policy_moments: PolicyMoments::Exact,
-        model_stage: ModelStageSpace::Features,
-        ..Default::default()
-    });
+    feature_stage.propagation = feature_stage_ut();
     feature_stage.planning.action_cost = 0.1;
     let mut mm_cost = shipped("mountain_car_pilco.toml");
     mm_cost.planning.action_cost = 1.0;
@@ -139,11 +155,7 @@ fn planner_gradients_match_finite_differences() {
         ..Default::default()
     });
     let mut mm_cartpole = shipped("cartpole_pilco.toml");
-    mm_cartpole.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
-        num_basis: 5,
-        squash: policies::Squash::Sin,
-        ..policies::RbfConfig::default()
-    });
+    mm_cartpole.policy = small_rbf(policies::Squash::Sin);
     for (name, mut config, step) in [
         (
             "mountain car, moment matching",
@@ -163,10 +175,7 @@ fn planner_gradients_match_finite_differences() {
     ] {
         config.planning.horizon = 5;
         config.task.random_rollout_steps = 20;
-        let mut learner = Learner::new(config.clone(), None).expect("learner");
-        learner.run(Some(1), &mut |_| Control::Continue).expect("random trial");
-        let (x, y) = learner.training_data().expect("data");
-        let (model, _) = DynamicsModel::train(&config.model, &x, &y, 1).expect("model");
+        let (learner, model) = model_after_a_random_trial(&config);
         let planner = learner.planner(&model);
         let policy = learner.policy().clone();
         let theta = policies::Policy::params(&policy);
@@ -202,25 +211,14 @@ fn planner_gradients_match_finite_differences() {
 #[test]
 fn the_feature_space_model_inputs_are_repaired_and_counted() {
     let mut config = shipped("cartpole_pilco.toml");
-    config.propagation = PropagationConfig::Ut(UtPropagationConfig {
-        policy_moments: PolicyMoments::Exact,
-        model_stage: ModelStageSpace::Features,
-        ..Default::default()
-    });
-    config.policy = policies::PolicyConfig::Rbf(policies::RbfConfig {
-        num_basis: 5,
-        squash: policies::Squash::Sin,
-        ..policies::RbfConfig::default()
-    });
+    config.propagation = feature_stage_ut();
+    config.policy = small_rbf(policies::Squash::Sin);
     config.planning.horizon = 5;
     config.task.random_rollout_steps = 20;
     let run = |psd_tolerance: f64| {
         let mut c = config.clone();
         c.planning.rollout.psd_tolerance = psd_tolerance;
-        let mut learner = Learner::new(c.clone(), None).expect("learner");
-        learner.run(Some(1), &mut |_| Control::Continue).expect("random trial");
-        let (x, y) = learner.training_data().expect("data");
-        let (model, _) = DynamicsModel::train(&c.model, &x, &y, 1).expect("model");
+        let (learner, model) = model_after_a_random_trial(&c);
         let planner = learner.planner(&model);
         let mut policy = learner.policy().clone();
         let theta = policies::Policy::params(&policy);
