@@ -416,6 +416,13 @@ impl<K: Kernel> DklGp<K> {
     }
 }
 
+/// [`head_prediction_on_tape`] with `variance` fixed, as a [`TapeHead`].
+pub(crate) fn prediction_head<K: Kernel>(variance: VarianceKind) -> impl TapeHead<K, (Var, Var)> {
+    move |t: &mut Tape, post: &Arc<Posterior<K>>, phi: Var, st: &Standardization| {
+        head_prediction_on_tape(t, post, phi, st, variance)
+    }
+}
+
 /// A prediction of one output from its posterior at the features node
 /// `phi` (`head_prediction_on_tape`, `head_mean_on_tape`).
 pub(crate) trait TapeHead<K: Kernel, T>:
@@ -451,13 +458,7 @@ impl<K: Kernel> Predictive for DklGp<K> {
     }
 
     fn predict_on_tape(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<TapePrediction> {
-        let (mean, variance) =
-            self.tape_head(tape, x, &|t: &mut Tape,
-                                      post: &Arc<Posterior<K>>,
-                                      phi,
-                                      st: &Standardization| {
-                head_prediction_on_tape(t, post, phi, st, variance)
-            })?;
+        let (mean, variance) = self.tape_head(tape, x, &prediction_head(variance))?;
         Ok(TapePrediction { mean, variance })
     }
 

@@ -19,8 +19,8 @@ use crate::error::{DklError, Result};
 use crate::kernel::DeepKernel;
 use crate::mlp::{EvalNetwork, Mlp};
 use crate::model::{
-    DklGp, TapeHead, head_mean_on_tape, head_prediction, head_prediction_on_tape, hypers_to_data,
-    initial_hyperparameters, inputs_to_model_on_tape, log_marginal_likelihood, vstack,
+    DklGp, TapeHead, head_mean_on_tape, head_prediction, hypers_to_data, initial_hyperparameters,
+    inputs_to_model_on_tape, log_marginal_likelihood, prediction_head, vstack,
 };
 use crate::train::{self, EpochRecord, Parts, TrainReport};
 
@@ -473,13 +473,7 @@ impl<K: Kernel> Predictive for MultiDkl<K> {
     }
 
     fn predict_on_tape(&self, tape: &mut Tape, x: Var, variance: VarianceKind) -> Result<TapePrediction> {
-        let heads =
-            self.tape_heads(tape, x, &|t: &mut Tape,
-                                       post: &Arc<Posterior<K>>,
-                                       phi,
-                                       st: &Standardization| {
-                head_prediction_on_tape(t, post, phi, st, variance)
-            })?;
+        let heads = self.tape_heads(tape, x, &prediction_head(variance))?;
         let (means, vars): (Vec<Var>, Vec<Var>) = heads.into_iter().unzip();
         Ok(TapePrediction {
             mean: side_by_side(tape, &means)?,
