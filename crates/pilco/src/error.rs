@@ -89,6 +89,13 @@ pub enum PilcoError {
         /// What went wrong, with the cause.
         message: String,
     },
+    /// A bad input to, or a failure of, the observation filter
+    /// ([`BeliefFilter`](crate::BeliefFilter)).
+    #[error("state filter: {message}")]
+    Filter {
+        /// What is wrong.
+        message: String,
+    },
     /// An environment error outside an iteration.
     #[error(transparent)]
     Env(#[from] envs::EnvError),

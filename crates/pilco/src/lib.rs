@@ -43,6 +43,7 @@ mod config;
 mod error;
 mod features;
 pub mod figures;
+mod filter;
 mod learner;
 mod metrics;
 mod model;
@@ -58,6 +59,7 @@ pub use config::{
 };
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;
+pub use filter::{BeliefFilter, run_filtered_policy_on, uniform_noise_variance};
 pub use learner::{Event, Learner, run_policy_on};
 pub use metrics::IterationMetrics;
 pub use model::{DynamicsModel, ModelObserver, ModelProgress, ModelReport};

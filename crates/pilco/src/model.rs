@@ -134,10 +134,17 @@ impl DynamicsModel {
             };
             return Ok(ut::Prediction { mean, variance: None });
         }
+        self.predict_variance_on_tape(tape, x, VarianceKind::Latent)
+    }
+
+    /// Means and variances of `Delta` on the tape, the variance of the
+    /// `kind` asked for (the latent one, or with the likelihood noise, the
+    /// process noise a state filter needs).
+    pub fn predict_variance_on_tape(&self, tape: &mut Tape, x: Var, kind: VarianceKind) -> ut::Result<ut::Prediction> {
         match self {
             DynamicsModel::SeGp(m) => {
                 let p = m
-                    .predict_on_tape(tape, x, VarianceKind::Latent)
+                    .predict_on_tape(tape, x, kind)
                     .map_err(|e| ut::UtError::external("SE-GP model", e))?;
                 Ok(ut::Prediction {
                     mean: p.mean,
@@ -146,7 +153,7 @@ impl DynamicsModel {
             }
             DynamicsModel::Dkl(m) => {
                 let p = m
-                    .predict_on_tape(tape, x, VarianceKind::Latent)
+                    .predict_on_tape(tape, x, kind)
                     .map_err(|e| ut::UtError::external("DKL model", e))?;
                 Ok(ut::Prediction {
                     mean: p.mean,

@@ -104,12 +104,7 @@ fn versus_noise(ctx: &Ctx, r: &RunOutcome, levels: &[f64]) -> Result<NoiseSweep>
         l.iteration(&mut |_| Control::Continue).context("the random trial")?;
         l
     };
-    let set = envs::training_pairs(&r.trials).context("training pairs")?;
-    let features = r.features();
-    let x = features.model_inputs(&set.inputs);
-    let y = ad_core::Mat::from_fn(set.targets.rows, set.targets.cols, |i, j| {
-        set.targets.data[i * set.targets.cols + j]
-    });
+    let (x, y) = r.training_data()?;
     let mut out = Vec::new();
     for &level in levels {
         let mut mc = r.config.model.clone();

@@ -56,7 +56,7 @@ fn heat(r: &RunOutcome, nx: usize, ny: usize) -> Result<HeatMap> {
 type Points = Vec<(f64, f64, f64)>;
 
 fn portrait(r: &RunOutcome, start: Start, episodes: usize) -> Result<(Points, usize)> {
-    let ts = trajectories(&r.config, r.policy(), start, Noise::default(), episodes, r.seed)?;
+    let ts = trajectories(&r.config, r.policy(), start, Noise::default(), episodes, r.seed, None)?;
     let mut pts = Vec::new();
     let mut goal = 0;
     for t in &ts {

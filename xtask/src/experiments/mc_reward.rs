@@ -60,6 +60,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 Noise::default(),
                 EPISODES,
                 r.seed,
+                None,
             )
         })?;
         let mut per_iter: Vec<Vec<f64>> = vec![Vec::new(); iterations + 1];

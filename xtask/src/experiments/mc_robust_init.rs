@@ -48,7 +48,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         for start in [Start::Valley, Start::Centre] {
             let (tm, ts) = thesis(method, start);
             let results = par_returns(&rs, |r| {
-                evaluate(&r.config, r.policy(), start, Noise::default(), per_seed, r.seed)
+                evaluate(&r.config, r.policy(), start, Noise::default(), per_seed, r.seed, None)
             })?;
             let mut rets = Vec::new();
             let mut succ = 0;

@@ -7,6 +7,8 @@
 
 use anyhow::{Context, Result};
 use envs::{StateRange, derive_seed};
+use pilco::DynamicsModel;
+use rayon::prelude::*;
 
 use super::Ctx;
 use super::runs::{EVAL_DECISIONS, Method, Noise, Start, base_config, evaluate, par_returns, runs, trajectories};
@@ -54,10 +56,33 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         .into_iter()
         .map(|m| runs(ctx, m, Start::Centre).map(|r| (m, r)))
         .collect::<Result<_>>()?;
+    // The observation filter's models: each run's model kind retrained on
+    // all of its trials.
+    let filter_models: Vec<Vec<DynamicsModel>> = methods
+        .iter()
+        .map(|(_, rs)| match rs {
+            Ok(rs) => rs
+                .par_iter()
+                .map(|r| r.model_of_all_trials())
+                .collect::<Result<Vec<_>>>(),
+            Err(_) => Ok(Vec::new()),
+        })
+        .collect::<Result<_>>()?;
     for (kind, label) in [("action", "action noise"), ("observation", "observation noise")] {
         for start in [Start::Centre, Start::Valley] {
             let mut series = Vec::new();
-            for (method, rs) in &methods {
+            // Observation noise also with the policy acting on the filtered
+            // state.
+            let variants: &[bool] = if kind == "observation" {
+                &[false, true]
+            } else {
+                &[false]
+            };
+            for ((method, rs), models) in methods
+                .iter()
+                .zip(&filter_models)
+                .flat_map(|(m, f)| variants.iter().map(move |&v| (m, if v { Some(f) } else { None })))
+            {
                 let rs = match rs {
                     Err(why) => {
                         notes.push(format!("{}: not run, {why}.", method.name()));
@@ -65,6 +90,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     }
                     Ok(rs) => rs,
                 };
+                let name = match models {
+                    Some(_) => format!("{}, filtered", method.name()),
+                    None => method.name().to_string(),
+                };
+                let colour = method.colour() + if models.is_some() { 2 } else { 0 };
                 let jobs: Vec<(usize, f64)> = (0..rs.len())
                     .flat_map(|i| sigmas.iter().map(move |&s| (i, s)))
                     .collect();
@@ -81,7 +111,15 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         }
                     };
                     let r = &rs[i];
-                    evaluate(&r.config, r.policy(), start, noise, per_seed, r.seed)
+                    evaluate(
+                        &r.config,
+                        r.policy(),
+                        start,
+                        noise,
+                        per_seed,
+                        r.seed,
+                        models.map(|m| &m[i]),
+                    )
                 })?;
                 let mut curve = Vec::new();
                 for &s in &sigmas {
@@ -93,7 +131,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         .collect();
                     let (m, sd) = mean_sd(&rets);
                     csv.push(vec![
-                        method.name().into(),
+                        name.clone(),
                         kind.into(),
                         start.label().replace(", ", ";"),
                         format!("{s:.1}"),
@@ -103,15 +141,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     ]);
                     curve.push((s, m, sd));
                 }
-                summary.push((*method, kind, start, curve.clone()));
+                summary.push((*method, models.is_some(), name.clone(), kind, start, curve.clone()));
                 series.push(
-                    Series::line(
-                        method.name(),
-                        curve.iter().map(|c| (c.0, c.1)).collect(),
-                        method.colour(),
-                    )
-                    .with_style(Style::LinePoints)
-                    .with_band(curve.iter().map(|c| (c.0, c.1 - c.2, c.1 + c.2)).collect()),
+                    Series::line(&name, curve.iter().map(|c| (c.0, c.1)).collect(), colour)
+                        .with_style(Style::LinePoints)
+                        .with_band(curve.iter().map(|c| (c.0, c.1 - c.2, c.1 + c.2)).collect()),
                 );
             }
             let (bm, _) = random_baseline(ctx, start, if ctx.quick { 5 } else { 50 })?;
@@ -173,7 +207,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         };
         let mut series = Vec::new();
         for (k, (label, noise)) in cases.iter().enumerate() {
-            let t = trajectories(&r.config, r.policy(), Start::Centre, *noise, 1, r.seed)?
+            let t = trajectories(&r.config, r.policy(), Start::Centre, *noise, 1, r.seed, None)?
                 .pop()
                 .context("one episode")?;
             series.push(Series::line(
@@ -208,7 +242,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     // The largest sigma up to which each curve stays within 5 of its
     // undisturbed reward.
     let mut rows = Vec::new();
-    for (method, kind, start, curve) in &summary {
+    for (_, _, name, kind, start, curve) in &summary {
         let base = curve[0].1;
         let robust_to = curve
             .iter()
@@ -217,7 +251,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             .map_or(0.0, |c| c.0);
         let at = |s: f64| curve.iter().find(|c| (c.0 - s).abs() < 1e-9).map_or(f64::NAN, |c| c.1);
         rows.push(vec![
-            method.name().into(),
+            name.clone(),
             (*kind).into(),
             start.label().into(),
             format!("{base:.1}"),
@@ -259,7 +293,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let ours: Vec<String> = summary
         .iter()
         .filter(|s| s.0 == Method::Dkl)
-        .map(|(_, kind, start, curve)| {
+        .map(|(_, filtered, _, kind, start, curve)| {
             let base = curve[0].1;
             let to = curve
                 .iter()
@@ -267,8 +301,9 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 .last()
                 .map_or(0.0, |c| c.0);
             format!(
-                "{kind} noise from {}: within 5 of the undisturbed reward up to sigma = {to:.1}",
-                start.label()
+                "{kind} noise from {}{}: within 5 of the undisturbed reward up to sigma = {to:.1}",
+                start.label(),
+                if *filtered { ", filtered" } else { "" }
             )
         })
         .collect();
@@ -277,7 +312,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          Setup: {} seeds x {per_seed} full episodes per level; noise is uniform, applied to each \
          action the policy gives (held for the 5 system steps) or to each observation the policy \
          sees (both coordinates, so sigma = 1 swamps the velocity, whose range is 0.14), as the \
-         thesis's (4-3) states it.\n",
+         thesis's (4-3) states it. The filtered rows run the same policies acting on the state \
+         estimated by a Kalman update of the model's one-step prediction (the run's model kind \
+         retrained on all of its trials; noise variance sigma^2 / 3 on both coordinates; \
+         `pilco::BeliefFilter`, `pilco eval --filter`): the thesis has no filter, so these rows \
+         measure our policies with a state estimator, not the policy alone.\n",
         ours.join("; "),
         ctx.seeds
     ));

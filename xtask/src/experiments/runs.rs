@@ -15,11 +15,14 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
+use ad_core::Mat;
 use ad_core::optim::Control;
 use anyhow::{Context, Result, anyhow};
 use envs::{StateRange, derive_seed};
 use indicatif::{ProgressBar, ProgressStyle};
-use pilco::{Features, IterationMetrics, Learner, ModelConfig, OptimiserConfig, PredictedTrajectory, RunConfig};
+use pilco::{
+    DynamicsModel, Features, IterationMetrics, Learner, ModelConfig, OptimiserConfig, PredictedTrajectory, RunConfig,
+};
 use policies::AnyPolicy;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -119,6 +122,25 @@ impl RunOutcome {
     /// The features the policy sees.
     pub fn features(&self) -> Features {
         features_of(&self.config)
+    }
+
+    /// Model inputs `[z(x), u]` and targets `Delta` of every trial.
+    pub fn training_data(&self) -> Result<(Mat<f64>, Mat<f64>)> {
+        let set = envs::training_pairs(&self.trials).context("training pairs")?;
+        let x = self.features().model_inputs(&set.inputs);
+        let y = Mat::from_fn(set.targets.rows, set.targets.cols, |i, j| {
+            set.targets.data[i * set.targets.cols + j]
+        });
+        Ok((x, y))
+    }
+
+    /// The run's model kind trained on every trial (the run's own last
+    /// model saw all but the last), for the observation filter.
+    pub fn model_of_all_trials(&self) -> Result<DynamicsModel> {
+        let (x, y) = self.training_data()?;
+        let (model, _) = DynamicsModel::train(&self.config.model, &x, &y, derive_seed(self.seed, 5000))
+            .with_context(|| format!("training the filter's model (seed {})", self.seed))?;
+        Ok(model)
     }
 
     /// The final policy.
@@ -421,7 +443,9 @@ pub struct Noise {
 
 /// Runs `policy` for `episodes` full episodes from `start` with `noise`;
 /// episode `e` resets with seed `derive_seed(seed, 900_000 + e)` (as
-/// `pilco eval`), the noise generators are seeded by `seed`.
+/// `pilco eval`), the noise generators are seeded by `seed`. With a
+/// `filter` model the policy acts on the state filtered by it
+/// ([`pilco::BeliefFilter`], as `pilco eval --filter`).
 pub fn trajectories(
     config: &RunConfig,
     policy: &AnyPolicy,
@@ -429,28 +453,32 @@ pub fn trajectories(
     noise: Noise,
     episodes: usize,
     seed: u64,
+    filter: Option<&DynamicsModel>,
 ) -> Result<Vec<envs::Trajectory>> {
-    let mut c = config.env.clone();
+    let mut c = config.clone();
+    let d = &mut c.env.disturbances;
     let (lo, hi) = start.range();
-    c.disturbances.initial_state = Some(StateRange {
+    d.initial_state = Some(StateRange {
         low: vec![lo, 0.0],
         high: vec![hi, 0.0],
     });
-    c.disturbances.action_noise = noise.action;
-    c.disturbances.observation_noise = noise.observation;
-    c.disturbances.noise_seed = derive_seed(seed, 77);
-    c.disturbances.episode_length = None;
-    let mut env = c.build().context("building the evaluation environment")?;
+    d.action_noise = noise.action;
+    d.observation_noise = noise.observation;
+    d.noise_seed = derive_seed(seed, 77);
+    d.episode_length = None;
+    let mut env = c.env.build().context("building the evaluation environment")?;
     let features = features_of(config);
+    let mut filter = filter
+        .map(|m| pilco::BeliefFilter::for_config(m, &features, &c))
+        .transpose()
+        .context("building the observation filter")?;
     (0..episodes)
         .map(|e| {
-            pilco::run_policy_on(
-                env.as_mut(),
-                policy,
-                &features,
-                derive_seed(seed, 900_000 + e as u64),
-                EVAL_DECISIONS,
-            )
+            let episode_seed = derive_seed(seed, 900_000 + e as u64);
+            match filter.as_mut() {
+                Some(f) => pilco::run_filtered_policy_on(env.as_mut(), policy, f, episode_seed, EVAL_DECISIONS),
+                None => pilco::run_policy_on(env.as_mut(), policy, &features, episode_seed, EVAL_DECISIONS),
+            }
             .with_context(|| format!("evaluation episode {e} (seed {seed})"))
         })
         .collect()
@@ -464,8 +492,9 @@ pub fn evaluate(
     noise: Noise,
     episodes: usize,
     seed: u64,
+    filter: Option<&DynamicsModel>,
 ) -> Result<Vec<Episode>> {
-    Ok(trajectories(config, policy, start, noise, episodes, seed)?
+    Ok(trajectories(config, policy, start, noise, episodes, seed, filter)?
         .into_iter()
         .map(|t| Episode {
             ret: t.total_reward(),

@@ -56,8 +56,13 @@ enum Command {
         obs_noise: Option<f64>,
         /// Initial-state range of the first state coordinate (the others keep
         /// the system's reset), as `A B`.
-        #[arg(long, num_args = 2)]
+        #[arg(long, num_args = 2, allow_negative_numbers = true)]
         init_range: Option<Vec<f64>>,
+        /// Act on the state filtered by the run's model (a Kalman update of
+        /// the model's prediction by each observation, the noise variance
+        /// that of `--obs-noise`) instead of on the raw observation.
+        #[arg(long)]
+        filter: bool,
     },
     /// Multi-step prediction of a run's model and policy against fresh real
     /// rollouts: writes `prediction.csv` and `prediction.{png,svg}` into the
@@ -90,7 +95,8 @@ fn main() -> ExitCode {
             action_noise,
             obs_noise,
             init_range,
-        } => eval(run, episodes, action_noise, obs_noise, init_range),
+            filter,
+        } => eval(run, episodes, action_noise, obs_noise, init_range, filter),
         Command::Predict { run, episodes, seed } => predict(run, episodes, seed),
     };
     match result {
@@ -224,6 +230,7 @@ fn eval(
     action_noise: Option<f64>,
     obs_noise: Option<f64>,
     init_range: Option<Vec<f64>>,
+    filter: bool,
 ) -> Result<(), PilcoError> {
     let dir = RunDir::open(&run)?;
     let learner = Learner::resume(dir)?;
@@ -246,16 +253,23 @@ fn eval(
         config.env.disturbances.initial_state = Some(envs::StateRange { low, high });
     }
     let mut env = config.env.build()?;
+    let mut filter = if filter {
+        let model = learner.model().ok_or_else(|| PilcoError::Filter {
+            message: "the run has no trained model yet (run at least one learning iteration)".into(),
+        })?;
+        Some(pilco::BeliefFilter::for_config(model, learner.features(), &config)?)
+    } else {
+        None
+    };
     let mut returns = Vec::with_capacity(episodes);
     let mut successes = 0;
     for e in 0..episodes {
-        let trial = pilco::run_policy_on(
-            env.as_mut(),
-            learner.policy(),
-            learner.features(),
-            envs::derive_seed(config.seed, 900_000 + e as u64),
-            config.task.episode_steps,
-        )?;
+        let seed = envs::derive_seed(config.seed, 900_000 + e as u64);
+        let steps = config.task.episode_steps;
+        let trial = match filter.as_mut() {
+            Some(f) => pilco::run_filtered_policy_on(env.as_mut(), learner.policy(), f, seed, steps)?,
+            None => pilco::run_policy_on(env.as_mut(), learner.policy(), learner.features(), seed, steps)?,
+        };
         successes += usize::from(pilco::succeeded(&config.task.success, &trial));
         returns.push(trial.total_reward());
     }

@@ -1,6 +1,27 @@
-//! The test modules.
+//! The test modules, and the set-ups they share.
 
 mod bad_input;
+mod filter;
 mod gymnasium;
 mod moment_matching;
 mod resume;
+
+use ad_core::optim::Control;
+use pilco::{DynamicsModel, Learner, RunConfig};
+
+/// A config of `configs/`.
+fn shipped(name: &str) -> RunConfig {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../configs")
+        .join(name);
+    RunConfig::from_file(&path).expect("shipped config")
+}
+
+/// The learner after its random trial and the model trained on that trial.
+fn model_after_a_random_trial(config: &RunConfig) -> (Learner, DynamicsModel) {
+    let mut learner = Learner::new(config.clone(), None).expect("learner");
+    learner.run(Some(1), &mut |_| Control::Continue).expect("random trial");
+    let (x, y) = learner.training_data().expect("data");
+    let (model, _) = DynamicsModel::train(&config.model, &x, &y, 1).expect("model");
+    (learner, model)
+}

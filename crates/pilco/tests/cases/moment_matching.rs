@@ -1,19 +1,13 @@
 //! Classic PILCO (SE-GP + moment matching) in the loop, and the multi-step
 //! prediction of a saved run.
 
+use super::{model_after_a_random_trial, shipped};
 use ad_core::Tape;
 use ad_core::optim::Control;
 use pilco::{
     DynamicsModel, Learner, ModelStageSpace, OptimiserConfig, PolicyMoments, PropagationConfig, RewardFeatures,
     RunConfig, RunDir, UtPropagationConfig,
 };
-
-fn shipped(name: &str) -> RunConfig {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../configs")
-        .join(name);
-    RunConfig::from_file(&path).expect("shipped config")
-}
 
 /// The shipped mountain-car PILCO config with a small budget.
 fn small_pilco() -> RunConfig {
@@ -44,15 +38,6 @@ fn feature_stage_ut() -> PropagationConfig {
         model_stage: ModelStageSpace::Features,
         ..Default::default()
     })
-}
-
-/// The learner after its random trial and the model trained on that trial.
-fn model_after_a_random_trial(config: &RunConfig) -> (Learner, DynamicsModel) {
-    let mut learner = Learner::new(config.clone(), None).expect("learner");
-    learner.run(Some(1), &mut |_| Control::Continue).expect("random trial");
-    let (x, y) = learner.training_data().expect("data");
-    let (model, _) = DynamicsModel::train(&config.model, &x, &y, 1).expect("model");
-    (learner, model)
 }
 
 #[test]
