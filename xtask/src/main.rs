@@ -55,6 +55,13 @@ enum Task {
         /// Output root (default `target/experiments`).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// The DKL-PILCO config instead of `configs/mountain_car_dkl.toml`
+        /// (to measure a variant by the same experiments).
+        #[arg(long)]
+        dkl_config: Option<PathBuf>,
+        /// The PILCO config instead of `configs/mountain_car_pilco.toml`.
+        #[arg(long)]
+        pilco_config: Option<PathBuf>,
     },
 }
 
@@ -75,7 +82,7 @@ fn ci() -> Result<()> {
     cargo(&["fmt", "--all", "--", "--check"])?;
     cargo(&["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"])?;
     cargo(&["test", "--workspace"])?;
-    experiments::reproduce("all", true, true, None, None)
+    experiments::reproduce("all", true, true, None, None, experiments::Configs::default())
 }
 
 fn main() -> Result<()> {
@@ -87,6 +94,18 @@ fn main() -> Result<()> {
             fresh,
             seeds,
             out,
-        } => experiments::reproduce(&id, quick, fresh, seeds, out),
+            dkl_config,
+            pilco_config,
+        } => experiments::reproduce(
+            &id,
+            quick,
+            fresh,
+            seeds,
+            out,
+            experiments::Configs {
+                dkl: dkl_config,
+                pilco: pilco_config,
+            },
+        ),
     }
 }

@@ -423,6 +423,22 @@ pub struct PlanningConfig {
     /// that charge for energy (Gymnasium's mountain car: `0.1 a^2` a step)
     /// reward policies that do not saturate when they need not.
     pub action_cost: f64,
+    /// The weight `c` once a trial has succeeded (default: `action_cost`
+    /// throughout). A policy that first has to find the goal learns sooner
+    /// with a small charge; once one trial has reached it a larger one
+    /// trades the time it takes for the energy the environment charges.
+    pub solved_action_cost: Option<f64>,
+}
+
+impl PlanningConfig {
+    /// The action cost of the next optimisation, given whether any trial
+    /// so far succeeded.
+    pub fn action_cost_now(&self, solved: bool) -> f64 {
+        match (solved, self.solved_action_cost) {
+            (true, Some(c)) => c,
+            _ => self.action_cost,
+        }
+    }
 }
 
 impl Default for PlanningConfig {
@@ -435,6 +451,7 @@ impl Default for PlanningConfig {
             restarts: 0,
             rollout: ut::RolloutOptions::default(),
             action_cost: 0.0,
+            solved_action_cost: None,
         }
     }
 }
@@ -533,6 +550,14 @@ impl RunConfig {
             return Err(PilcoError::value(
                 "planning.action_cost",
                 format!("is {}; it must be finite and non-negative", p.action_cost),
+            ));
+        }
+        if let Some(c) = p.solved_action_cost
+            && !(c >= 0.0 && c.is_finite())
+        {
+            return Err(PilcoError::value(
+                "planning.solved_action_cost",
+                format!("is {c}; it must be finite and non-negative"),
             ));
         }
         let d = p.initial_mean.len();

@@ -397,9 +397,17 @@ impl Learner {
             .collect::<Result<_>>()?;
         let mut tape = std::mem::take(&mut self.tape);
         let mut policy = self.policy.clone();
-        let result = self
-            .planner(model)
-            .optimise(&mut tape, &mut policy, &restarts, |start, progress| {
+        let solved = self.metrics.iter().any(|m| m.success);
+        let mut planning = self.config.planning.clone();
+        planning.action_cost = planning.action_cost_now(solved);
+        let result = Planner::new(
+            &planning,
+            &self.config.propagation,
+            &self.features,
+            &self.reward,
+            model,
+        )
+        .optimise(&mut tape, &mut policy, &restarts, |start, progress| {
                 observer(Event::PolicyProgress {
                     iteration: k,
                     start,

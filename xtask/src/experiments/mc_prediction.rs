@@ -102,7 +102,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     }
     let mut dkl_model = MultiDkl::new(dc, x.as_ref(), y.as_ref()).context("building the DKL model")?;
     dkl_model.fit().context("training the DKL model")?;
-    let pilco_gp = match super::runs::base_config(&ctx.root, Method::Pilco).map(|c| c.model) {
+    let pilco_gp = match super::runs::base_config(ctx, Method::Pilco).map(|c| c.model) {
         Ok(pilco::ModelConfig::SeGp(c)) => c.gp,
         _ => GpConfig::default(),
     };

@@ -26,7 +26,7 @@ fn levels(quick: bool) -> Vec<f64> {
 
 /// Mean return of random-action episodes from `start` (the baseline).
 fn random_baseline(ctx: &Ctx, start: Start, episodes: usize) -> Result<(f64, f64)> {
-    let config = base_config(&ctx.root, Method::Dkl).map_err(anyhow::Error::msg)?;
+    let config = base_config(ctx, Method::Dkl).map_err(anyhow::Error::msg)?;
     let mut c = config.env.clone();
     let (lo, hi) = start.range();
     c.disturbances.initial_state = Some(StateRange {

@@ -46,6 +46,8 @@ pub struct Ctx {
     pub fresh: bool,
     /// Wall times (s) of the learning runs reused from earlier invocations.
     pub reused: Mutex<Vec<f64>>,
+    /// Configs replacing the shipped ones.
+    pub configs: Configs,
     /// Finished learning runs by (method, start, seed).
     pub cache: Mutex<HashMap<(runs::Method, runs::Start, u64), Arc<runs::RunOutcome>>>,
 }
@@ -60,8 +62,24 @@ impl Ctx {
         if self.seeds != default_seeds(self.quick) {
             s.push_str(&format!(" --seeds {}", self.seeds));
         }
+        if let Some(p) = &self.configs.dkl {
+            s.push_str(&format!(" --dkl-config {}", p.display()));
+        }
+        if let Some(p) = &self.configs.pilco {
+            s.push_str(&format!(" --pilco-config {}", p.display()));
+        }
         s
     }
+}
+
+/// Config files replacing the shipped `configs/mountain_car_{dkl,pilco}.toml`
+/// (`--dkl-config`, `--pilco-config`).
+#[derive(Debug, Clone, Default)]
+pub struct Configs {
+    /// DKL-PILCO's.
+    pub dkl: Option<PathBuf>,
+    /// PILCO's.
+    pub pilco: Option<PathBuf>,
 }
 
 /// The default number of seeds (10 as the thesis, 2 in quick mode).
@@ -232,7 +250,14 @@ fn anchor(sec: &Section) -> String {
 }
 
 /// Entry point of `cargo xtask reproduce`.
-pub fn reproduce(id: &str, quick: bool, fresh: bool, seeds: Option<usize>, out: Option<PathBuf>) -> Result<()> {
+pub fn reproduce(
+    id: &str,
+    quick: bool,
+    fresh: bool,
+    seeds: Option<usize>,
+    out: Option<PathBuf>,
+    configs: Configs,
+) -> Result<()> {
     let root = workspace_root();
     let ctx = Ctx {
         quick,
@@ -243,6 +268,7 @@ pub fn reproduce(id: &str, quick: bool, fresh: bool, seeds: Option<usize>, out: 
         // the config only, not by the library code that ran it.
         fresh: fresh || quick,
         reused: Mutex::new(Vec::new()),
+        configs,
         cache: Mutex::new(HashMap::new()),
     };
     if ctx.seeds == 0 {

@@ -11,7 +11,6 @@
 //! on the system. Evaluations ([`evaluate`]) use full Gymnasium episodes:
 //! 200 decisions of 5 system steps, truncated by the system at 999 steps.
 
-use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -171,19 +170,24 @@ pub fn features_of(config: &RunConfig) -> Features {
     )
 }
 
-/// The base config of a method, or why it is not available.
-pub fn base_config(root: &Path, method: Method) -> std::result::Result<RunConfig, String> {
-    let path = root.join(method.config_file());
+/// The base config of a method (the shipped file, or the one given on the
+/// command line), or why it is not available.
+pub fn base_config(ctx: &Ctx, method: Method) -> std::result::Result<RunConfig, String> {
+    let given = match method {
+        Method::Dkl => ctx.configs.dkl.clone(),
+        Method::Pilco => ctx.configs.pilco.clone(),
+    };
+    let path = given.unwrap_or_else(|| ctx.root.join(method.config_file()));
     if !path.exists() {
-        return Err(format!("{} does not exist (yet)", method.config_file()));
+        return Err(format!("{} does not exist (yet)", path.display()));
     }
-    RunConfig::from_file(&path).map_err(|e| format!("{} does not load: {e}", method.config_file()))
+    RunConfig::from_file(&path).map_err(|e| format!("{} does not load: {e}", path.display()))
 }
 
 /// The config of one run: the method's file, the seed, the start range and,
 /// in quick mode, fewer iterations, epochs and optimiser steps.
 pub fn run_config(ctx: &Ctx, method: Method, start: Start, seed: u64) -> std::result::Result<RunConfig, String> {
-    let mut c = base_config(&ctx.root, method)?;
+    let mut c = base_config(ctx, method)?;
     c.seed = seed;
     if start == Start::Centre {
         let (lo, hi) = start.range();

@@ -136,10 +136,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             dkl_epochs: None,
         }
     };
-    let dkl_base = base_config(&ctx.root, Method::Dkl).map_err(anyhow::Error::msg)?;
+    let dkl_base = base_config(ctx, Method::Dkl).map_err(anyhow::Error::msg)?;
     let mut configs = vec![(Method::Dkl, swimmer_config(dkl_base, &sizes))];
     let mut notes = Vec::new();
-    match base_config(&ctx.root, Method::Pilco) {
+    match base_config(ctx, Method::Pilco) {
         Ok(c) => configs.push((Method::Pilco, swimmer_config(c, &sizes))),
         Err(why) => notes.push(format!("PILCO: not run, PILCO config not available ({why}).")),
     }
