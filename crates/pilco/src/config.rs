@@ -822,6 +822,17 @@ mod tests {
         assert!(err.to_string().contains("task.initial_rollouts"), "{err}");
         let err = RunConfig::from_toml("[propagation]\nkind = \"ut\"\nrepair_tolerance = 1.5\n", "x.toml").unwrap_err();
         assert!(err.to_string().contains("propagation.repair_tolerance"), "{err}");
+        let err = RunConfig::from_toml("[planning]\nsolved_action_cost = -0.1\n", "x.toml").unwrap_err();
+        assert!(err.to_string().contains("planning.solved_action_cost"), "{err}");
+    }
+
+    #[test]
+    fn the_solved_action_cost_applies_once_a_trial_succeeded() {
+        let c = RunConfig::from_toml("[planning]\naction_cost = 0.05\nsolved_action_cost = 0.2\n", "x.toml").unwrap();
+        assert_eq!(c.planning.action_cost_now(false), 0.05);
+        assert_eq!(c.planning.action_cost_now(true), 0.2);
+        let c = RunConfig::from_toml("[planning]\naction_cost = 0.05\n", "x.toml").unwrap();
+        assert_eq!(c.planning.action_cost_now(true), 0.05);
     }
 }
 

@@ -39,7 +39,10 @@ pub fn uniform_noise_variance(half_width: f64) -> f64 {
 
 /// A Gaussian belief over the state, predicted by a learned model and
 /// corrected by observations.
-#[derive(Debug, Clone)]
+///
+/// The tape of the prediction and the matrices of the update are kept
+/// between decisions, so a step allocates nothing once the first has run.
+#[derive(Debug)]
 pub struct BeliefFilter<'a> {
     model: &'a DynamicsModel,
     features: &'a Features,
@@ -50,6 +53,24 @@ pub struct BeliefFilter<'a> {
     cov: Mat<f64>,
     params: ut::UtParams,
     jitter: JitterPolicy,
+    work: Workspace,
+}
+
+/// Buffers reused from step to step.
+#[derive(Debug)]
+struct Workspace {
+    tape: Tape,
+    /// The action repeated once per sigma point, row-major.
+    actions: Vec<f64>,
+    /// `y - m`.
+    innovation: Vec<f64>,
+    /// `S = P + R`, then `K P`.
+    s: Mat<f64>,
+    /// The Cholesky factor of `S`.
+    l: Mat<f64>,
+    /// `K^T = S^-1 P`.
+    kt: Mat<f64>,
+    scratch: Scratch,
 }
 
 impl<'a> BeliefFilter<'a> {
@@ -119,6 +140,15 @@ impl<'a> BeliefFilter<'a> {
             initial_cov,
             params: ut::UtParams::default(),
             jitter: JitterPolicy::default(),
+            work: Workspace {
+                tape: Tape::new(),
+                actions: Vec::new(),
+                innovation: Vec::with_capacity(d),
+                s: Mat::zeros(d, d),
+                l: Mat::zeros(d, d),
+                kt: Mat::zeros(d, d),
+                scratch: Scratch::default(),
+            },
         })
     }
 
@@ -187,15 +217,29 @@ impl<'a> BeliefFilter<'a> {
             // all coincide, so the model is evaluated at the mean alone.
             return self.predict_point(action);
         }
-        let mut tape = Tape::new();
-        let m = tape.constant(Mat::from_fn(1, d, |_, j| self.mean[j]));
-        let p = tape.constant(self.cov.clone());
-        let model = self.model;
-        let features = self.features;
-        let tr = ut::unscented_transform(&mut tape, m, p, &self.params, |t, x| {
-            let (n, _) = t.shape(x)?;
+        let mut tape = std::mem::take(&mut self.work.tape);
+        tape.clear();
+        let result = self.predict_with(&mut tape, action);
+        self.work.tape = tape;
+        result?;
+        self.check("prediction")
+    }
+
+    /// The unscented prediction on `tape` (cleared by the caller).
+    fn predict_with(&mut self, tape: &mut Tape, action: &[f64]) -> Result<()> {
+        let d = self.features.state_dim();
+        let n = 2 * d + 1;
+        let actions = &mut self.work.actions;
+        actions.clear();
+        for _ in 0..n {
+            actions.extend_from_slice(action);
+        }
+        let m = tape.constant_slice(1, d, &self.mean)?;
+        let p = tape.constant_ref(self.cov.as_ref());
+        let u = tape.constant_slice(n, action.len(), actions)?;
+        let (model, features) = (self.model, self.features);
+        let tr = ut::unscented_transform(tape, m, p, &self.params, |t, x| {
             let z = features.on_tape(t, x)?;
-            let u = t.constant(Mat::from_fn(n, action.len(), |_, j| action[j]));
             let input = t.hcat(&[z, u])?;
             let delta = model.predict_variance_on_tape(t, input, VarianceKind::Noisy)?;
             let next = t.add(x, delta.mean)?;
@@ -214,35 +258,42 @@ impl<'a> BeliefFilter<'a> {
         for j in 0..d {
             self.mean[j] = mean[(0, j)];
         }
-        self.cov = Mat::from_fn(d, d, |i, j| {
-            let noise = if i == j { mean[(0, d + i)].max(0.0) } else { 0.0 };
-            0.5 * (cov[(i, j)] + cov[(j, i)]) + noise
-        });
-        self.check("prediction")
+        for j in 0..d {
+            for i in 0..d {
+                let noise = if i == j { mean[(0, d + i)].max(0.0) } else { 0.0 };
+                self.cov[(i, j)] = 0.5 * (cov[(i, j)] + cov[(j, i)]) + noise;
+            }
+        }
+        Ok(())
     }
 
     /// [`predict`](Self::predict) from a point belief: the next state's
     /// mean and the model's predictive variance there.
     fn predict_point(&mut self, action: &[f64]) -> Result<()> {
         let d = self.features.state_dim();
-        let mut z = Vec::with_capacity(self.features.dim());
+        let mut z = Vec::with_capacity(self.features.dim() + action.len());
         self.features.apply(&self.mean, &mut z);
-        let mut tape = Tape::new();
-        let input = tape.constant(Mat::from_fn(1, z.len() + action.len(), |_, j| {
-            if j < z.len() { z[j] } else { action[j - z.len()] }
-        }));
-        let delta = self
-            .model
-            .predict_variance_on_tape(&mut tape, input, VarianceKind::Noisy)?;
+        z.extend_from_slice(action);
+        let tape = &mut self.work.tape;
+        tape.clear();
+        let input = tape.constant_slice(1, z.len(), &z)?;
+        let delta = self.model.predict_variance_on_tape(tape, input, VarianceKind::Noisy)?;
         let step = tape.value(delta.mean)?;
         for j in 0..d {
             self.mean[j] += step[(0, j)];
         }
         let variance = match delta.variance {
-            Some(v) => tape.value(v)?.to_owned(),
-            None => Mat::zeros(1, d),
+            Some(v) => Some(tape.value(v)?),
+            None => None,
         };
-        self.cov = Mat::from_fn(d, d, |i, j| if i == j { variance[(0, i)].max(0.0) } else { 0.0 });
+        for j in 0..d {
+            for i in 0..d {
+                self.cov[(i, j)] = match (&variance, i == j) {
+                    (Some(v), true) => v[(0, i)].max(0.0),
+                    _ => 0.0,
+                };
+            }
+        }
         self.check("prediction")
     }
 
@@ -260,36 +311,45 @@ impl<'a> BeliefFilter<'a> {
                 message: format!("observation entry {k} is {}", observation[k]),
             });
         }
-        let mut innovation: Vec<f64> = observation.iter().zip(&self.mean).map(|(y, m)| y - m).collect();
+        let w = &mut self.work;
+        w.innovation.clear();
+        w.innovation
+            .extend(observation.iter().zip(&self.mean).map(|(y, m)| y - m));
         for &a in self.features.angles() {
-            innovation[a] = wrap_angle(innovation[a]);
+            w.innovation[a] = wrap_angle(w.innovation[a]);
         }
         // S = P + R; K = P S^-1 by a solve against S (S and P symmetric):
         // K^T = S^-1 P.
-        let s = Mat::from_fn(d, d, |i, j| {
-            self.cov[(i, j)] + if i == j { self.observation_variance[i] } else { 0.0 }
-        });
-        let mut l = Mat::zeros(d, d);
-        let mut scratch = Scratch::default();
+        for j in 0..d {
+            for i in 0..d {
+                w.s[(i, j)] = self.cov[(i, j)] + if i == j { self.observation_variance[i] } else { 0.0 };
+            }
+        }
         cholesky_into(
-            &mut l,
-            s.as_ref(),
+            &mut w.l,
+            w.s.as_ref(),
             &self.jitter,
-            &mut scratch,
+            &mut w.scratch,
             Par::Seq,
             "filter update",
         )?;
-        let mut kt = self.cov.clone();
-        cholesky_solve_in_place(l.as_ref(), kt.as_mut(), Par::Seq);
+        w.kt.copy_from(&self.cov);
+        cholesky_solve_in_place(w.l.as_ref(), w.kt.as_mut(), Par::Seq);
         for i in 0..d {
-            self.mean[i] += (0..d).map(|j| kt[(j, i)] * innovation[j]).sum::<f64>();
+            self.mean[i] += (0..d).map(|j| w.kt[(j, i)] * w.innovation[j]).sum::<f64>();
         }
-        // P - K P = P - P S^-1 P, symmetrised.
-        let kp = Mat::from_fn(d, d, |i, j| (0..d).map(|k| kt[(k, i)] * self.cov[(k, j)]).sum::<f64>());
-        self.cov = Mat::from_fn(d, d, |i, j| {
-            let v = self.cov[(i, j)] - 0.5 * (kp[(i, j)] + kp[(j, i)]);
-            if i == j { v.max(0.0) } else { v }
-        });
+        // P - K P = P - P S^-1 P, symmetrised (S's buffer holds K P).
+        for j in 0..d {
+            for i in 0..d {
+                w.s[(i, j)] = (0..d).map(|k| w.kt[(k, i)] * self.cov[(k, j)]).sum::<f64>();
+            }
+        }
+        for j in 0..d {
+            for i in 0..d {
+                let v = self.cov[(i, j)] - 0.5 * (w.s[(i, j)] + w.s[(j, i)]);
+                self.cov[(i, j)] = if i == j { v.max(0.0) } else { v };
+            }
+        }
         self.check("update")
     }
 

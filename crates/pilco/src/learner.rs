@@ -400,20 +400,18 @@ impl Learner {
         let solved = self.metrics.iter().any(|m| m.success);
         let mut planning = self.config.planning.clone();
         planning.action_cost = planning.action_cost_now(solved);
-        let result = Planner::new(
-            &planning,
-            &self.config.propagation,
-            &self.features,
-            &self.reward,
-            model,
-        )
-        .optimise(&mut tape, &mut policy, &restarts, |start, progress| {
+        let result = Planner::new(&planning, &self.config.propagation, &self.features, &self.reward, model).optimise(
+            &mut tape,
+            &mut policy,
+            &restarts,
+            |start, progress| {
                 observer(Event::PolicyProgress {
                     iteration: k,
                     start,
                     progress,
                 })
-            });
+            },
+        );
         self.tape = tape;
         let report = result.map_err(|e| PilcoError::at(k, Stage::PolicyOptimisation, e))?;
         self.policy = policy;
