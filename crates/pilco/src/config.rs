@@ -102,6 +102,7 @@ impl Default for RunConfig {
             planning: PlanningConfig {
                 restarts: 1,
                 action_cost: 0.05,
+                solved_action_cost: Some(0.4),
                 optimiser: OptimiserConfig::Adam(ad_core::optim::AdamConfig {
                     learning_rate: 0.05,
                     max_iters: 300,
