@@ -89,7 +89,18 @@ impl Default for RunConfig {
             env: default_env(),
             task: TaskConfig::default(),
             features: FeatureConfig::default(),
-            model: ModelConfig::default(),
+            // The thesis's deep kernel trained on the full batch (the
+            // measured mountain-car setting, docs/results.md).
+            model: ModelConfig::Dkl(DklModelConfig {
+                dkl: dkl::DklConfig {
+                    training: dkl::TrainConfig {
+                        full_batch: true,
+                        ..dkl::TrainConfig::default()
+                    },
+                    ..dkl::DklConfig::default()
+                },
+                ..DklModelConfig::default()
+            }),
             // The UT with the policy stage by exact moments, one restart,
             // the action cost and 300 Adam steps: the measured mountain-car
             // setup of `configs/mountain_car_dkl.toml` (docs/results.md).
