@@ -76,8 +76,15 @@ fn swimmer_config(mut c: RunConfig, s: &Sizes) -> RunConfig {
     c.planning.initial_cov = (0..8)
         .map(|i| (0..8).map(|j| if i == j { 0.2 * 0.2 / 12.0 } else { 0.0 }).collect())
         .collect();
-    if let (Some(e), pilco::ModelConfig::Dkl(d)) = (s.dkl_epochs, &mut c.model) {
-        d.dkl.training.epochs = e;
+    if let pilco::ModelConfig::Dkl(d) = &mut c.model {
+        // The thesis's mini-batches (64 at learning rate 1e-3) on the
+        // swimmer's thousand transitions: the mountain-car config trains on
+        // the full batch for the few transitions of its first trials.
+        d.dkl.training.full_batch = false;
+        d.dkl.training.learning_rate = None;
+        if let Some(e) = s.dkl_epochs {
+            d.dkl.training.epochs = e;
+        }
     }
     c
 }
