@@ -296,3 +296,45 @@ pub fn workspace_root() -> PathBuf {
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from("."))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ctx(configs: Configs) -> Ctx {
+        Ctx {
+            quick: false,
+            seeds: 10,
+            out_root: PathBuf::from("target/experiments"),
+            root: workspace_root(),
+            fresh: false,
+            reused: Mutex::new(Vec::new()),
+            configs,
+            cache: Mutex::new(HashMap::new()),
+        }
+    }
+
+    #[test]
+    fn a_given_config_replaces_the_shipped_one_and_is_in_the_command() {
+        let shipped = runs::base_config(&ctx(Configs::default()), runs::Method::Dkl).expect("shipped config");
+        let path = std::env::temp_dir().join(format!("xtask-variant-{}.toml", std::process::id()));
+        std::fs::write(&path, "seed = 7\n").expect("write the variant");
+        let c = ctx(Configs {
+            dkl: Some(path.clone()),
+            pilco: None,
+        });
+        let variant = runs::base_config(&c, runs::Method::Dkl).expect("variant config");
+        assert_eq!(variant.seed, 7);
+        assert_ne!(variant, shipped);
+        assert!(
+            c.command("mc-reward")
+                .ends_with(&format!("--dkl-config {}", path.display()))
+        );
+        std::fs::remove_file(&path).expect("remove the variant");
+        let err = runs::base_config(&c, runs::Method::Dkl).expect_err("missing file");
+        assert!(
+            err.contains(&path.display().to_string()) && err.contains("does not exist"),
+            "{err}"
+        );
+    }
+}
