@@ -88,7 +88,11 @@ impl Default for RunConfig {
             seed: 0,
             env: default_env(),
             task: TaskConfig::default(),
-            features: FeatureConfig::default(),
+            // RBF centres spread two scaled units (the mountain-car config).
+            features: FeatureConfig {
+                centre_spread: 2.0,
+                ..FeatureConfig::default()
+            },
             // The thesis's deep kernel trained on the full batch (the
             // measured mountain-car setting, docs/results.md).
             model: ModelConfig::Dkl(DklModelConfig {
