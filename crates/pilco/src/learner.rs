@@ -20,7 +20,7 @@ use envs::{Env, derive_seed};
 use policies::{AnyPolicy, Policy};
 use serde::{Deserialize, Serialize};
 
-use crate::config::RunConfig;
+use crate::config::{PlanningConfig, RunConfig};
 use crate::error::{PilcoError, Result, Stage};
 use crate::features::Features;
 use crate::metrics::IterationMetrics;
@@ -206,6 +206,19 @@ impl Learner {
         self.model.as_ref()
     }
 
+    /// [`model`](Self::model), or the evaluation error that names its
+    /// absence (for what needs a model: predictions, the observation
+    /// filter).
+    pub fn trained_model(&self) -> Result<&DynamicsModel> {
+        self.model.as_ref().ok_or_else(|| {
+            PilcoError::at(
+                self.metrics.len(),
+                Stage::Evaluation,
+                "the run has no trained model yet (run at least one learning iteration)",
+            )
+        })
+    }
+
     /// Shows every model-training step to `observer` (from the training
     /// threads; the loop's own [`Event`] observer is not thread-safe, so
     /// model progress has this separate channel). Replaces any earlier one.
@@ -361,13 +374,12 @@ impl Learner {
 
     /// The planner for a model.
     pub fn planner<'a>(&'a self, model: &'a DynamicsModel) -> Planner<'a> {
-        Planner::new(
-            &self.config.planning,
-            &self.config.propagation,
-            &self.features,
-            &self.reward,
-            model,
-        )
+        self.planner_with(&self.config.planning, model)
+    }
+
+    /// [`planner`](Self::planner) with other planning settings.
+    fn planner_with<'a>(&'a self, planning: &'a PlanningConfig, model: &'a DynamicsModel) -> Planner<'a> {
+        Planner::new(planning, &self.config.propagation, &self.features, &self.reward, model)
     }
 
     /// The predicted trajectory of the current policy under `model`.
@@ -400,18 +412,15 @@ impl Learner {
         let solved = self.metrics.iter().any(|m| m.success);
         let mut planning = self.config.planning.clone();
         planning.action_cost = planning.action_cost_now(solved);
-        let result = Planner::new(&planning, &self.config.propagation, &self.features, &self.reward, model).optimise(
-            &mut tape,
-            &mut policy,
-            &restarts,
-            |start, progress| {
-                observer(Event::PolicyProgress {
-                    iteration: k,
-                    start,
-                    progress,
-                })
-            },
-        );
+        let result =
+            self.planner_with(&planning, model)
+                .optimise(&mut tape, &mut policy, &restarts, |start, progress| {
+                    observer(Event::PolicyProgress {
+                        iteration: k,
+                        start,
+                        progress,
+                    })
+                });
         self.tape = tape;
         let report = result.map_err(|e| PilcoError::at(k, Stage::PolicyOptimisation, e))?;
         self.policy = policy;

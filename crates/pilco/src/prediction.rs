@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use crate::error::{PilcoError, Result, Stage};
+use crate::error::Result;
 use crate::learner::{Learner, run_policy_on};
 use crate::planner::PredictedTrajectory;
 
@@ -85,13 +85,7 @@ impl Learner {
     /// The prediction of the current policy under the last model, beside
     /// `episodes` real rollouts of `T` steps (seeds derived from `seed`).
     pub fn compare_prediction(&mut self, episodes: usize, seed: u64) -> Result<PredictionComparison> {
-        let model = self.model().cloned().ok_or_else(|| {
-            PilcoError::at(
-                self.metrics().len(),
-                Stage::Evaluation,
-                "the run has no trained model yet (run at least one learning iteration)",
-            )
-        })?;
+        let model = self.trained_model()?.clone();
         let predicted = self.predict(&model)?;
         let horizon = self.config().planning.horizon;
         let mut env = self.config().env.build()?;

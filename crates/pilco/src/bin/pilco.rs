@@ -254,10 +254,11 @@ fn eval(
     }
     let mut env = config.env.build()?;
     let mut filter = if filter {
-        let model = learner.model().ok_or_else(|| PilcoError::Filter {
-            message: "the run has no trained model yet (run at least one learning iteration)".into(),
-        })?;
-        Some(pilco::BeliefFilter::for_config(model, learner.features(), &config)?)
+        Some(pilco::BeliefFilter::for_config(
+            learner.trained_model()?,
+            learner.features(),
+            &config,
+        )?)
     } else {
         None
     };
