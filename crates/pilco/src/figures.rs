@@ -264,6 +264,7 @@ mod tests {
             covariance_repairs: 0,
             policy_iterations: 0,
             policy_stop: String::new(),
+            policy_best_start: None,
         };
         let stem = dir.path().join("returns");
         returns_figure(&stem, &[m(0, -3.0, None), m(1, 5.0, Some(4.0))]).unwrap();

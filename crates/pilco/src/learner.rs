@@ -264,7 +264,7 @@ impl Learner {
         let seed = self.config.seed;
         let mut model_seconds = 0.0;
         let mut policy_seconds = 0.0;
-        let (trial, predicted, repairs, random, policy_iterations, policy_stop) = if k == 0 {
+        let (trial, predicted, repairs, random, policy_iterations, policy_stop, policy_best_start) = if k == 0 {
             observer(Event::Stage {
                 iteration: 0,
                 stage: Stage::Interaction,
@@ -281,7 +281,7 @@ impl Learner {
                 last = Some(t);
             }
             let trial = last.ok_or_else(|| PilcoError::value("task.initial_rollouts", "must be at least 1"))?;
-            (trial, None, 0, true, 0, String::new())
+            (trial, None, 0, true, 0, String::new(), None)
         } else {
             observer(Event::Stage {
                 iteration: k,
@@ -331,6 +331,7 @@ impl Learner {
                 false,
                 report.iterations,
                 report.stop,
+                Some(report.best_start),
             )
         };
         let steps: usize = self.trials.iter().map(|t| t.len()).sum();
@@ -350,6 +351,7 @@ impl Learner {
             covariance_repairs: repairs,
             policy_iterations,
             policy_stop,
+            policy_best_start,
         };
         self.metrics.push(metrics);
         self.next_iteration = k + 1;

@@ -44,16 +44,21 @@ pub struct IterationMetrics {
     /// trials).
     #[serde(default)]
     pub policy_stop: String,
+    /// Which start of the policy optimisation won (0: the warm start from
+    /// the previous policy, `r` the `r`-th random restart; `None` for the
+    /// random trials).
+    #[serde(default)]
+    pub policy_best_start: Option<usize>,
 }
 
 impl IterationMetrics {
     /// The CSV header matching [`to_csv_row`](Self::to_csv_row).
-    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop";
+    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start";
 
     /// One CSV row.
     pub fn to_csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{}",
             self.iteration,
             self.trials,
             self.random_trials,
@@ -69,7 +74,8 @@ impl IterationMetrics {
             self.covariance_repairs,
             self.policy_iterations,
             // The stop reasons are short phrases; keep the CSV one field.
-            self.policy_stop.replace(',', ";")
+            self.policy_stop.replace(',', ";"),
+            self.policy_best_start.map_or(String::new(), |s| s.to_string())
         )
     }
 
@@ -82,5 +88,51 @@ impl IterationMetrics {
             s.push('\n');
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn learned(best_start: Option<usize>, stop: &str) -> IterationMetrics {
+        IterationMetrics {
+            iteration: 2,
+            trials: 3,
+            random_trials: 1,
+            data_size: 110,
+            interaction_steps: 110,
+            interaction_seconds: 11.0,
+            real_return: 93.5,
+            predicted_return: Some(17.25),
+            success: true,
+            model_seconds: 1.0,
+            policy_seconds: 2.0,
+            seconds: 3.5,
+            covariance_repairs: 0,
+            policy_iterations: 600,
+            policy_stop: stop.into(),
+            policy_best_start: best_start,
+        }
+    }
+
+    #[test]
+    fn every_csv_row_has_the_header_s_fields() {
+        let fields = IterationMetrics::CSV_HEADER.split(',').count();
+        for m in [learned(Some(1), "gradient below tolerance, step 12"), learned(None, "")] {
+            let row = m.to_csv_row();
+            assert_eq!(row.split(',').count(), fields, "{row}");
+        }
+        let row = learned(Some(1), "max iterations").to_csv_row();
+        assert!(row.ends_with(",max iterations,1"), "{row}");
+        assert!(learned(None, "").to_csv_row().ends_with(",,"));
+    }
+
+    #[test]
+    fn metrics_saved_before_the_winning_start_was_recorded_still_load() {
+        let mut v = serde_json::to_value(learned(Some(0), "")).unwrap();
+        v.as_object_mut().unwrap().remove("policy_best_start");
+        let m: IterationMetrics = serde_json::from_value(v).unwrap();
+        assert_eq!(m.policy_best_start, None);
     }
 }

@@ -27,17 +27,12 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use ut::{ExponentialReward, Prediction, Reward, RolloutOptions, StepConfig, UtError, UtPropagator};
 
 use super::Ctx;
+use super::sampling::normal;
 use crate::output::{OutDir, Section, figure, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
 
 const N_TRAIN: usize = 400;
 const N_BASIS: usize = 25;
-
-fn normal(r: &mut Xoshiro256PlusPlus) -> f64 {
-    let u1: f64 = 1.0 - r.random::<f64>();
-    let u2: f64 = r.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
 
 /// The untrained SE-GP of `d` outputs on `E = d + 1` inputs.
 fn model(d: usize) -> Result<MultiOutputGp> {

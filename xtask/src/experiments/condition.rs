@@ -11,15 +11,21 @@
 //!   fixed at several levels (the model retrained on seed 0's final data,
 //!   the final policy kept).
 
+use ad_core::Mat;
 use ad_core::Tape;
 use ad_core::optim::{AdamConfig, AdamState, Control};
 use anyhow::{Context, Result, anyhow};
 use envs::derive_seed;
+use pilco::RunConfig;
 use pilco::{DynamicsModel, Learner, ModelConfig, OptimiserConfig};
-use policies::Policy;
+use policies::{AnyPolicy, Policy};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rayon::prelude::*;
 
 use super::Ctx;
-use super::runs::{Method, RunOutcome, Start, run_config, runs};
+use super::runs::{Method, RunOutcome, Start, features_of, run_config, runs};
+use super::sampling::normal;
 use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
 
@@ -142,6 +148,196 @@ fn scaled_condition(s: &ad_core::Mat<f64>, scale: &[f64]) -> f64 {
     ut::spectrum::spectrum(m.as_ref()).map_or(f64::NAN, |sp| sp.condition_number)
 }
 
+/// `config` with the initial belief `var * I` in the scaled coordinates
+/// instead of the reset's spread (nearly singular: no velocity spread),
+/// `var` the reset's position variance in scaled units, so that the belief
+/// has the reset's spread in every scaled coordinate. GPflow PILCO's
+/// mountain-car example likewise starts from the identity in its
+/// standardised coordinates; the thesis gives no initial covariance.
+fn isotropic_config(config: &RunConfig) -> RunConfig {
+    let scale = &config.features.scale;
+    let k = |i: usize| scale.get(i).copied().unwrap_or(1.0);
+    let var = config.planning.initial_cov[0][0] / (k(0) * k(0));
+    let mut c = config.clone();
+    let d = c.planning.initial_mean.len();
+    c.planning.initial_cov = (0..d)
+        .map(|i| (0..d).map(|j| if i == j { var * k(i) * k(i) } else { 0.0 }).collect())
+        .collect();
+    c
+}
+
+/// Condition numbers (scaled coordinates) along the horizon of a seed's
+/// final policy from one initial belief, three ways.
+struct BeliefTraces {
+    /// Predicted by the run's propagation (UT or moment matching) under the
+    /// model trained on all the run's trials, or why the prediction failed.
+    predicted: std::result::Result<Vec<f64>, String>,
+    /// Monte Carlo through the same model's mean: starts drawn from the
+    /// belief, each moved by the predicted mean change under the policy.
+    through_model: Vec<f64>,
+    /// Monte Carlo on the system itself, up to the first decision at which
+    /// a start reaches the goal (its episode ends there).
+    system: Vec<f64>,
+}
+
+/// Starts drawn for the Monte Carlo condition numbers.
+const MC_SAMPLES: usize = 2000;
+
+/// [`BeliefTraces`] of `r`'s final policy from the belief of `config`
+/// (`r`'s own config, or one with another initial belief).
+fn belief_traces(
+    ctx: &Ctx,
+    r: &RunOutcome,
+    config: &RunConfig,
+    model: &DynamicsModel,
+    stream: u64,
+) -> Result<BeliefTraces> {
+    let scale = &config.features.scale;
+    let conditions = |covs: &[Mat<f64>]| -> Vec<f64> { covs.iter().map(|c| scaled_condition(c, scale)).collect() };
+    let samples = if ctx.quick { 200 } else { MC_SAMPLES };
+    let starts = draw_starts(config, samples, derive_seed(r.seed, stream))?;
+    let system = conditions(&system_covariances(config, r.policy(), &starts)?);
+    let through_model = conditions(&model_covariances(config, model, r.policy(), starts)?);
+    let mut learner = Learner::new(config.clone(), None).context("building the learner")?;
+    // Only the features, reward and planning settings are used.
+    learner
+        .iteration(&mut |_| Control::Continue)
+        .context("the random trial")?;
+    let mut tape = Tape::new();
+    let predicted = learner
+        .planner(model)
+        .predict(&mut tape, r.policy())
+        .map(|p| conditions(&p.covs))
+        .map_err(|e| e.to_string());
+    Ok(BeliefTraces {
+        predicted,
+        through_model,
+        system,
+    })
+}
+
+/// `(from the reset's belief, from the isotropic one)` for one seed, under
+/// the run's model kind trained on all its trials.
+fn seed_traces(ctx: &Ctx, r: &RunOutcome) -> Result<(BeliefTraces, BeliefTraces)> {
+    let model = r.model_of_all_trials()?;
+    Ok((
+        belief_traces(ctx, r, &r.config, &model, 6100)?,
+        belief_traces(ctx, r, &isotropic_config(&r.config), &model, 6101)?,
+    ))
+}
+
+/// The largest of `cs[1..n]` (after the initial belief, before step `n`).
+fn max_over(cs: &[f64], n: usize) -> f64 {
+    cs.iter().take(n).skip(1).copied().fold(f64::NAN, f64::max)
+}
+
+/// `samples` states drawn from the initial belief `N(m_0, S_0)` of
+/// `config`'s planning settings.
+fn draw_starts(config: &RunConfig, samples: usize, seed: u64) -> Result<Vec<Vec<f64>>> {
+    let p = &config.planning;
+    let d = p.initial_mean.len();
+    let s0 = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
+    let mut l = Mat::zeros(d, d);
+    ad_core::linalg::cholesky_into(
+        &mut l,
+        s0.as_ref(),
+        &ad_core::JitterPolicy::default(),
+        &mut ad_core::linalg::Scratch::default(),
+        faer::Par::Seq,
+        "the initial belief",
+    )
+    .context("factorising the initial belief")?;
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let mut eps = vec![0.0; d];
+    Ok((0..samples)
+        .map(|_| {
+            eps.iter_mut().for_each(|e| *e = normal(&mut rng));
+            (0..d)
+                .map(|i| p.initial_mean[i] + (0..=i).map(|j| l[(i, j)] * eps[j]).sum::<f64>())
+                .collect()
+        })
+        .collect())
+}
+
+/// The system's own state covariances along the horizon under `policy`:
+/// each start run on the system (the config's environment with its action
+/// repeat, undisturbed), the sample covariance of the states after each
+/// decision. The trace stops before the first decision at which a start
+/// has reached the goal: the episode ends there, the model's prediction
+/// does not.
+fn system_covariances(config: &RunConfig, policy: &AnyPolicy, starts: &[Vec<f64>]) -> Result<Vec<Mat<f64>>> {
+    let horizon = config.planning.horizon;
+    let mut env = config.env.build().context("building the system")?;
+    let features = features_of(config);
+    let (mut z, mut u, mut obs) = (Vec::new(), vec![0.0; env.action_dim()], vec![0.0; env.obs_dim()]);
+    // states[t][i]: start i after t decisions, while no start has ended.
+    let mut states: Vec<Vec<Vec<f64>>> = vec![Vec::with_capacity(starts.len()); horizon + 1];
+    let mut reached = horizon + 1;
+    for x0 in starts {
+        obs.copy_from_slice(&env.reset_to(x0).context("starting from a drawn state")?);
+        states[0].push(obs.clone());
+        for t in 1..reached {
+            features.apply(&obs, &mut z);
+            policy.act(&z, &mut u).context("the policy's action")?;
+            let step = env.step_into(&u, &mut obs).context("a system step")?;
+            if step.terminated || step.truncated {
+                reached = t;
+                break;
+            }
+            states[t].push(obs.clone());
+        }
+    }
+    Ok(states[..reached].iter().map(|xs| sample_covariance(xs)).collect())
+}
+
+/// The state covariances along the horizon when each start is moved by the
+/// model's predicted mean change under `policy` (no sampling of the model's
+/// own uncertainty): what the propagation approximates, without its
+/// Gaussian assumption.
+fn model_covariances(
+    config: &RunConfig,
+    model: &DynamicsModel,
+    policy: &AnyPolicy,
+    mut xs: Vec<Vec<f64>>,
+) -> Result<Vec<Mat<f64>>> {
+    let features = features_of(config);
+    let d = config.planning.initial_mean.len();
+    let (mut z, mut u) = (Vec::new(), vec![0.0; policy.action_dim()]);
+    let mut covs = vec![sample_covariance(&xs)];
+    for t in 0..config.planning.horizon {
+        let mut data = Vec::with_capacity(xs.len() * (d + u.len()));
+        for x in &xs {
+            features.apply(x, &mut z);
+            policy.act(&z, &mut u).context("the policy's action")?;
+            data.extend_from_slice(x);
+            data.extend_from_slice(&u);
+        }
+        let inputs = envs::Matrix {
+            rows: xs.len(),
+            cols: d + u.len(),
+            data,
+        };
+        let (delta, _) = model
+            .predict(&features.model_inputs(&inputs))
+            .with_context(|| format!("the model's mean at decision {t}"))?;
+        for (i, x) in xs.iter_mut().enumerate() {
+            x.iter_mut().enumerate().for_each(|(j, v)| *v += delta[(i, j)]);
+        }
+        covs.push(sample_covariance(&xs));
+    }
+    Ok(covs)
+}
+
+/// The sample covariance (divisor `n - 1`) of the rows `xs`.
+fn sample_covariance(xs: &[Vec<f64>]) -> Mat<f64> {
+    let n = xs.len() as f64;
+    let d = xs.first().map_or(0, |x| x.len());
+    let mean: Vec<f64> = (0..d).map(|j| xs.iter().map(|x| x[j]).sum::<f64>() / n).collect();
+    Mat::from_fn(d, d, |i, j| {
+        xs.iter().map(|x| (x[i] - mean[i]) * (x[j] - mean[j])).sum::<f64>() / (n - 1.0)
+    })
+}
+
 /// Runs the experiment.
 pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut rows = Vec::new();
@@ -150,6 +346,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut opt_series = Vec::new();
     let mut noise_panels = Vec::new();
     let mut csv = Vec::new();
+    let mut mc_csv = Vec::new();
+    let mut mc_rows = Vec::new();
     let levels: Vec<f64> = if ctx.quick {
         vec![1e-8, 1e-6]
     } else {
@@ -162,6 +360,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 rows.push(vec![
                     method.name().into(),
                     "not run".into(),
+                    "".into(),
                     "".into(),
                     "".into(),
                     "".into(),
@@ -213,6 +412,80 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 }
             }
         }
+        let traces: Vec<_> = rs.par_iter().map(|r| seed_traces(ctx, r)).collect::<Result<_>>()?;
+        let mut iso_maxima = Vec::new();
+        // Per belief: per seed (predicted, through the model, the system's
+        // own) maxima over the decisions before the first start reaches the goal.
+        let mut triples: [Vec<(f64, f64, f64)>; 2] = [Vec::new(), Vec::new()];
+        for (r, (reset, iso)) in rs.iter().zip(&traces) {
+            for (b, (label, tr)) in [("reset", reset), ("isotropic", iso)].into_iter().enumerate() {
+                let n = tr.system.len();
+                match &tr.predicted {
+                    Ok(cs) => {
+                        if b == 1 {
+                            iso_maxima.push(max_over(cs, cs.len()));
+                        }
+                        triples[b].push((max_over(cs, n), max_over(&tr.through_model, n), max_over(&tr.system, n)));
+                    }
+                    Err(why) => notes.push(format!(
+                        "{} seed {}: the prediction from the {label} belief failed ({why}).",
+                        method.name(),
+                        r.seed
+                    )),
+                }
+                let predicted = tr.predicted.as_deref().unwrap_or(&[]);
+                for t in 0..tr.through_model.len() {
+                    let cell = |v: Option<&f64>| v.map_or(String::new(), |c| c.to_string());
+                    mc_csv.push(vec![
+                        method.name().into(),
+                        r.seed.to_string(),
+                        label.into(),
+                        t.to_string(),
+                        cell(predicted.get(t)),
+                        cell(tr.through_model.get(t)),
+                        cell(tr.system.get(t)),
+                    ]);
+                }
+            }
+        }
+        if method == Method::Dkl {
+            let means: Vec<[f64; 3]> = triples
+                .iter()
+                .map(|ts| {
+                    [
+                        mean_sd(&ts.iter().map(|t| t.0).collect::<Vec<_>>()).0,
+                        mean_sd(&ts.iter().map(|t| t.1).collect::<Vec<_>>()).0,
+                        mean_sd(&ts.iter().map(|t| t.2).collect::<Vec<_>>()).0,
+                    ]
+                })
+                .collect();
+            if let [reset, iso] = means.as_slice() {
+                notes.push(format!(
+                    "Where DKL-PILCO's condition numbers come from (table below): Monte Carlo through the \
+                     same model and policy stays at {:.1} from the reset's belief and {:.1} from the isotropic \
+                     one, the system's own at {:.1} and {:.1}, while the unscented prediction reaches {:.1} and \
+                     {:.1}. The model is not what makes S_t ill-conditioned: the unscented transform is, its \
+                     few sigma points, carried through a closed loop whose policy changes steeply across \
+                     the belief, lose the spread across the trajectory, most where the car turns.",
+                    reset[1], iso[1], reset[2], iso[2], reset[0], iso[0]
+                ));
+            }
+        }
+        let (im, is) = mean_sd(&iso_maxima);
+        let iso_largest = iso_maxima.iter().copied().fold(f64::NAN, f64::max);
+        for (belief, ts) in ["the reset's", "isotropic"].iter().zip(&triples) {
+            let cell = |f: fn(&(f64, f64, f64)) -> f64| {
+                let (m, s) = mean_sd(&ts.iter().map(f).collect::<Vec<_>>());
+                format!("{m:.1} +- {s:.1}")
+            };
+            mc_rows.push(vec![
+                method.name().into(),
+                (*belief).into(),
+                cell(|t| t.0),
+                cell(|t| t.1),
+                cell(|t| t.2),
+            ]);
+        }
         let (mm, ms) = mean_sd(&maxima);
         let (sm, ss) = mean_sd(&scaled_maxima);
         let largest = maxima.iter().copied().fold(f64::NAN, f64::max);
@@ -244,6 +517,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             format!("{largest:.1}"),
             format!("{opt_max:.1}"),
             format!("{sm:.1} +- {ss:.1}"),
+            format!("{im:.1} +- {is:.1} (largest {iso_largest:.1})"),
             if method == Method::Dkl {
                 "<= 20"
             } else {
@@ -301,6 +575,19 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         }
     }
     out.csv(
+        "condition_monte_carlo.csv",
+        &[
+            "method",
+            "seed",
+            "initial_belief",
+            "t",
+            "predicted",
+            "through_the_model",
+            "system",
+        ],
+        &mc_csv,
+    )?;
+    out.csv(
         "condition_along_horizon.csv",
         &["method", "seed", "t", "condition"],
         &csv,
@@ -346,6 +633,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "largest over seeds (ours)",
             "largest during the first policy optimisation (ours)",
             "max along the horizon in scaled coordinates x / scale (ours)",
+            "scaled, from an isotropic initial belief (ours)",
             "thesis",
         ],
         &rows,
@@ -363,10 +651,36 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     for n in &notes {
         body.push_str(&format!("- {n}\n"));
     }
+    if !mc_rows.is_empty() {
+        body.push_str(&format!(
+            "\nWhere the large condition numbers come from: the final policy's belief from the \
+             reset's spread and from the isotropic one, predicted by the run's propagation under \
+             the model trained on all the run's trials, against Monte Carlo ({} starts drawn from \
+             the initial belief) through the same model's mean and on the system itself; scaled \
+             coordinates, largest over the decisions before the first start reaches the goal \
+             (its episode ends there), mean +- sd over seeds.\n\n",
+            if ctx.quick { 200 } else { MC_SAMPLES }
+        ));
+        body.push_str(&table(
+            &[
+                "method",
+                "initial belief",
+                "predicted",
+                "Monte Carlo through the model",
+                "the system's own (Monte Carlo)",
+            ],
+            &mc_rows,
+        ));
+    }
     body.push_str(
         "\nThe condition number is that of the belief over the raw state (position, velocity), as \
          `ut::spectrum` computes it (`lambda_max / lambda_min`); the scaled column divides the \
-         coordinates by the feature scales (0.5, 0.03) first. Figure 4-14 (b) re-runs the first \
+         coordinates by the feature scales (0.5, 0.03) first. The isotropic column predicts the \
+         final policy again under the model trained on all of the run's trials, from the belief \
+         `s I` in the scaled coordinates (`s` the reset's position variance in scaled units, \
+         0.2^2/12/0.5^2), so that S_0 itself has condition number 1: GPflow PILCO's mountain-car \
+         example starts from the identity in its standardised coordinates in the same way, and \
+         the thesis does not give its own. Figure 4-14 (b) re-runs the first \
          policy optimisation of seed 0 (the model of the random trial, Adam from the initial policy) \
          and records the largest condition number along the predicted horizon at every step. The \
          noise levels of Figure 4-15 are variances in data units, the same for both outputs (the \
@@ -382,4 +696,43 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         seconds: 0.0,
         figures,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn drawn_starts_have_the_belief_s_moments() {
+        let mut c = RunConfig::default();
+        c.planning.initial_mean = vec![-0.5, 0.01];
+        c.planning.initial_cov = vec![vec![4e-3, 1e-4], vec![1e-4, 1e-5]];
+        let xs = draw_starts(&c, 40_000, 3).unwrap();
+        let s = sample_covariance(&xs);
+        for (i, j) in [(0, 0), (0, 1), (1, 1)] {
+            let want = c.planning.initial_cov[i][j];
+            // Standard error of a sample (co)variance: about sqrt(2 / n) = 0.7% of the scale.
+            let tol = 0.03 * (c.planning.initial_cov[i][i] * c.planning.initial_cov[j][j]).sqrt();
+            assert!(
+                (s[(i, j)] - want).abs() < tol,
+                "S[{i}][{j}] = {} want {want}",
+                s[(i, j)]
+            );
+            assert_eq!(s[(i, j)], s[(j, i)]);
+        }
+        let mean1 = xs.iter().map(|x| x[1]).sum::<f64>() / xs.len() as f64;
+        assert!((mean1 - 0.01).abs() < 1e-4, "{mean1}");
+    }
+
+    #[test]
+    fn the_isotropic_belief_is_the_position_spread_in_every_scaled_coordinate() {
+        let c = isotropic_config(&RunConfig::default());
+        let scale = &c.features.scale;
+        let s = Mat::from_fn(2, 2, |i, j| c.planning.initial_cov[i][j]);
+        assert!((scaled_condition(&s, scale) - 1.0).abs() < 1e-12);
+        assert_eq!(
+            c.planning.initial_cov[0][0],
+            RunConfig::default().planning.initial_cov[0][0]
+        );
+    }
 }
