@@ -148,10 +148,11 @@ fn scaled_condition(s: &ad_core::Mat<f64>, scale: &[f64]) -> f64 {
     ut::spectrum::spectrum(m.as_ref()).map_or(f64::NAN, |sp| sp.condition_number)
 }
 
-/// `config` with the initial belief `var * I` in the scaled coordinates
-/// instead of the reset's spread (nearly singular: no velocity spread),
-/// `var` the reset's position variance in scaled units, so that the belief
-/// has the reset's spread in every scaled coordinate. GPflow PILCO's
+/// `config` with the initial belief `var * I` in the scaled coordinates,
+/// `var` the belief's position variance in scaled units, so that the belief
+/// has its position spread in every scaled coordinate (the DKL default's
+/// own belief is this one; the PILCO config's has almost no velocity
+/// spread and is nearly singular). GPflow PILCO's
 /// mountain-car example likewise starts from the identity in its
 /// standardised coordinates; the thesis gives no initial covariance.
 fn isotropic_config(config: &RunConfig) -> RunConfig {
@@ -172,6 +173,9 @@ struct BeliefTraces {
     /// Predicted by the run's propagation (UT or moment matching) under the
     /// model trained on all the run's trials, or why the prediction failed.
     predicted: std::result::Result<Vec<f64>, String>,
+    /// The deterministic propagation of [`gauss_hermite_covariances`] (3
+    /// points per dimension) under the same model's mean.
+    gauss_hermite: Vec<f64>,
     /// Monte Carlo through the same model's mean: starts drawn from the
     /// belief, each moved by the predicted mean change under the policy.
     through_model: Vec<f64>,
@@ -179,6 +183,10 @@ struct BeliefTraces {
     /// a start reaches the goal (its episode ends there).
     system: Vec<f64>,
 }
+
+/// The goal position of mountain car: episodes end there, so the model has
+/// no data beyond it and its prediction past it describes no real state.
+const GOAL_POSITION: f64 = 0.45;
 
 /// Starts drawn for the Monte Carlo condition numbers.
 const MC_SAMPLES: usize = 2000;
@@ -198,6 +206,7 @@ fn belief_traces(
     let starts = draw_starts(config, samples, derive_seed(r.seed, stream))?;
     let system = conditions(&system_covariances(config, r.policy(), &starts)?);
     let through_model = conditions(&model_covariances(config, model, r.policy(), starts)?);
+    let gauss_hermite = conditions(&gauss_hermite_covariances(config, model, r.policy(), 3)?);
     let mut learner = Learner::new(config.clone(), None).context("building the learner")?;
     // Only the features, reward and planning settings are used.
     learner
@@ -211,12 +220,13 @@ fn belief_traces(
         .map_err(|e| e.to_string());
     Ok(BeliefTraces {
         predicted,
+        gauss_hermite,
         through_model,
         system,
     })
 }
 
-/// `(from the reset's belief, from the isotropic one)` for one seed, under
+/// `(from the run's belief, from the isotropic one)` for one seed, under
 /// the run's model kind trained on all its trials.
 fn seed_traces(ctx: &Ctx, r: &RunOutcome) -> Result<(BeliefTraces, BeliefTraces)> {
     let model = r.model_of_all_trials()?;
@@ -328,6 +338,110 @@ fn model_covariances(
     Ok(covs)
 }
 
+/// Probabilists' Gauss-Hermite nodes and weights for `N(0, 1)` with `q`
+/// points (3 or 5): exact for polynomials up to degree `2q - 1`.
+fn gauss_hermite(q: usize) -> (Vec<f64>, Vec<f64>) {
+    match q {
+        3 => (
+            vec![-3f64.sqrt(), 0.0, 3f64.sqrt()],
+            vec![1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0],
+        ),
+        _ => (
+            vec![
+                -2.856_970_013_872_806,
+                -1.355_626_179_974_266,
+                0.0,
+                1.355_626_179_974_266,
+                2.856_970_013_872_806,
+            ],
+            vec![
+                0.011_257_411_327_720_69,
+                0.222_075_922_005_612_6,
+                8.0 / 15.0,
+                0.222_075_922_005_612_6,
+                0.011_257_411_327_720_69,
+            ],
+        ),
+    }
+}
+
+/// The state covariances of a deterministic Gauss-Hermite propagation of
+/// the closed loop: at each decision the Gaussian belief is replaced by the
+/// product rule's `q^d` nodes, each moved by the model's mean change under
+/// the policy, and the next belief is the weighted moments of the moved
+/// nodes (the unscented step with a denser point set and the policy
+/// evaluated at every node).
+fn gauss_hermite_covariances(
+    config: &RunConfig,
+    model: &DynamicsModel,
+    policy: &AnyPolicy,
+    q: usize,
+) -> Result<Vec<Mat<f64>>> {
+    let p = &config.planning;
+    let d = p.initial_mean.len();
+    let features = features_of(config);
+    let (nodes, weights) = gauss_hermite(q);
+    let k = nodes.len().pow(d as u32);
+    let mut mean = p.initial_mean.clone();
+    let mut cov = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
+    let mut covs = vec![cov.clone()];
+    let (mut l, mut scratch) = (Mat::zeros(d, d), ad_core::linalg::Scratch::default());
+    let (mut z, mut u) = (Vec::new(), vec![0.0; policy.action_dim()]);
+    for t in 0..p.horizon {
+        ad_core::linalg::cholesky_into(
+            &mut l,
+            cov.as_ref(),
+            &ad_core::JitterPolicy::default(),
+            &mut scratch,
+            faer::Par::Seq,
+            "the Gauss-Hermite belief",
+        )
+        .with_context(|| format!("factorising the belief at decision {t}"))?;
+        let mut xs = Vec::with_capacity(k);
+        let mut ws = Vec::with_capacity(k);
+        let mut data = Vec::with_capacity(k * (d + u.len()));
+        for idx in 0..k {
+            let (mut rest, mut xi, mut w) = (idx, vec![0.0; d], 1.0);
+            for e in xi.iter_mut() {
+                *e = nodes[rest % nodes.len()];
+                w *= weights[rest % nodes.len()];
+                rest /= nodes.len();
+            }
+            let x: Vec<f64> = (0..d)
+                .map(|i| mean[i] + (0..=i).map(|j| l[(i, j)] * xi[j]).sum::<f64>())
+                .collect();
+            features.apply(&x, &mut z);
+            policy.act(&z, &mut u).context("the policy's action")?;
+            data.extend_from_slice(&x);
+            data.extend_from_slice(&u);
+            xs.push(x);
+            ws.push(w);
+        }
+        let inputs = envs::Matrix {
+            rows: k,
+            cols: d + u.len(),
+            data,
+        };
+        let (delta, _) = model
+            .predict(&features.model_inputs(&inputs))
+            .with_context(|| format!("the model's mean at decision {t}"))?;
+        for (i, x) in xs.iter_mut().enumerate() {
+            x.iter_mut().enumerate().for_each(|(j, v)| *v += delta[(i, j)]);
+        }
+        mean = (0..d)
+            .map(|j| xs.iter().zip(&ws).map(|(x, w)| w * x[j]).sum())
+            .collect();
+        cov = Mat::from_fn(d, d, |i, j| {
+            xs.iter()
+                .zip(&ws)
+                .map(|(x, w)| w * (x[i] - mean[i]) * (x[j] - mean[j]))
+                .sum()
+        });
+        covs.push(cov.clone());
+    }
+    Ok(covs)
+}
+
 /// The sample covariance (divisor `n - 1`) of the rows `xs`.
 fn sample_covariance(xs: &[Vec<f64>]) -> Mat<f64> {
     let n = xs.len() as f64;
@@ -364,6 +478,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     "".into(),
                     "".into(),
                     "".into(),
+                    "".into(),
                     if method == Method::Dkl {
                         "<= 20"
                     } else {
@@ -377,17 +492,25 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         };
         let mut maxima = Vec::new();
         let mut scaled_maxima = Vec::new();
+        let mut before_goal_maxima = Vec::new();
         for r in rs.iter() {
             if let Some(p) = &r.predicted {
                 let m = p.condition_numbers.iter().skip(1).copied().fold(f64::NAN, f64::max);
                 maxima.push(m);
-                scaled_maxima.push(
-                    p.covs
-                        .iter()
-                        .skip(1)
-                        .map(|c| scaled_condition(c, &r.config.features.scale))
-                        .fold(f64::NAN, f64::max),
-                );
+                let scaled: Vec<f64> = p
+                    .covs
+                    .iter()
+                    .map(|c| scaled_condition(c, &r.config.features.scale))
+                    .collect();
+                scaled_maxima.push(max_over(&scaled, scaled.len()));
+                // Up to and including the first decision whose predicted
+                // mean position is at the goal.
+                let goal = p
+                    .means
+                    .iter()
+                    .position(|m| m[0] >= GOAL_POSITION)
+                    .map_or(scaled.len(), |t| t + 1);
+                before_goal_maxima.push(max_over(&scaled, goal));
                 for (t, c) in p.condition_numbers.iter().enumerate() {
                     csv.push(vec![
                         method.name().into(),
@@ -416,16 +539,21 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let mut iso_maxima = Vec::new();
         // Per belief: per seed (predicted, through the model, the system's
         // own) maxima over the decisions before the first start reaches the goal.
-        let mut triples: [Vec<(f64, f64, f64)>; 2] = [Vec::new(), Vec::new()];
+        let mut triples: [Vec<(f64, f64, f64, f64)>; 2] = [Vec::new(), Vec::new()];
         for (r, (reset, iso)) in rs.iter().zip(&traces) {
-            for (b, (label, tr)) in [("reset", reset), ("isotropic", iso)].into_iter().enumerate() {
+            for (b, (label, tr)) in [("run", reset), ("isotropic", iso)].into_iter().enumerate() {
                 let n = tr.system.len();
                 match &tr.predicted {
                     Ok(cs) => {
                         if b == 1 {
                             iso_maxima.push(max_over(cs, cs.len()));
                         }
-                        triples[b].push((max_over(cs, n), max_over(&tr.through_model, n), max_over(&tr.system, n)));
+                        triples[b].push((
+                            max_over(cs, n),
+                            max_over(&tr.gauss_hermite, n),
+                            max_over(&tr.through_model, n),
+                            max_over(&tr.system, n),
+                        ));
                     }
                     Err(why) => notes.push(format!(
                         "{} seed {}: the prediction from the {label} belief failed ({why}).",
@@ -442,6 +570,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         label.into(),
                         t.to_string(),
                         cell(predicted.get(t)),
+                        cell(tr.gauss_hermite.get(t)),
                         cell(tr.through_model.get(t)),
                         cell(tr.system.get(t)),
                     ]);
@@ -449,32 +578,35 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             }
         }
         if method == Method::Dkl {
-            let means: Vec<[f64; 3]> = triples
+            let means: Vec<[f64; 4]> = triples
                 .iter()
                 .map(|ts| {
                     [
                         mean_sd(&ts.iter().map(|t| t.0).collect::<Vec<_>>()).0,
                         mean_sd(&ts.iter().map(|t| t.1).collect::<Vec<_>>()).0,
                         mean_sd(&ts.iter().map(|t| t.2).collect::<Vec<_>>()).0,
+                        mean_sd(&ts.iter().map(|t| t.3).collect::<Vec<_>>()).0,
                     ]
                 })
                 .collect();
             if let [reset, iso] = means.as_slice() {
                 notes.push(format!(
-                    "Where DKL-PILCO's condition numbers come from (table below): Monte Carlo through the \
-                     same model and policy stays at {:.1} from the reset's belief and {:.1} from the isotropic \
-                     one, the system's own at {:.1} and {:.1}, while the unscented prediction reaches {:.1} and \
-                     {:.1}. The model is not what makes S_t ill-conditioned: the unscented transform is, its \
-                     few sigma points, carried through a closed loop whose policy changes steeply across \
-                     the belief, lose the spread across the trajectory, most where the car turns.",
-                    reset[1], iso[1], reset[2], iso[2], reset[0], iso[0]
+                    "Where DKL-PILCO's condition numbers come from (table below; before the first start \
+                     reaches the goal): Monte Carlo through the same model and policy stays at {:.1} from \
+                     the run's belief and {:.1} from the isotropic one, the system's own at {:.1} and {:.1}, \
+                     while the unscented prediction reaches {:.1} and {:.1}. The model is not what makes S_t \
+                     ill-conditioned, the propagation's few points are: the unscented transform's 2N + 1 \
+                     sigma points, carried through a closed loop whose policy changes steeply across the \
+                     belief, lose the spread across the trajectory, most where the car turns; a 3-point \
+                     Gauss-Hermite product rule through the same model (9 points) gives {:.1} and {:.1}.",
+                    reset[2], iso[2], reset[3], iso[3], reset[0], iso[0], reset[1], iso[1]
                 ));
             }
         }
         let (im, is) = mean_sd(&iso_maxima);
         let iso_largest = iso_maxima.iter().copied().fold(f64::NAN, f64::max);
-        for (belief, ts) in ["the reset's", "isotropic"].iter().zip(&triples) {
-            let cell = |f: fn(&(f64, f64, f64)) -> f64| {
+        for (belief, ts) in ["the run's", "isotropic"].iter().zip(&triples) {
+            let cell = |f: fn(&(f64, f64, f64, f64)) -> f64| {
                 let (m, s) = mean_sd(&ts.iter().map(f).collect::<Vec<_>>());
                 format!("{m:.1} +- {s:.1}")
             };
@@ -484,10 +616,12 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 cell(|t| t.0),
                 cell(|t| t.1),
                 cell(|t| t.2),
+                cell(|t| t.3),
             ]);
         }
         let (mm, ms) = mean_sd(&maxima);
         let (sm, ss) = mean_sd(&scaled_maxima);
+        let (gm, gs) = mean_sd(&before_goal_maxima);
         let largest = maxima.iter().copied().fold(f64::NAN, f64::max);
         let opt = during_optimisation(ctx, method)?;
         let opt_max = match &opt {
@@ -517,6 +651,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             format!("{largest:.1}"),
             format!("{opt_max:.1}"),
             format!("{sm:.1} +- {ss:.1}"),
+            format!("{gm:.1} +- {gs:.1}"),
             format!("{im:.1} +- {is:.1} (largest {iso_largest:.1})"),
             if method == Method::Dkl {
                 "<= 20"
@@ -560,16 +695,15 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             let c0 = &rs[0].config.planning.initial_cov;
             let s0 = ad_core::Mat::from_fn(c0.len(), c0.len(), |i, j| c0[i][j]);
             let init_cond = ut::spectrum::spectrum(s0.as_ref()).map_or(f64::NAN, |sp| sp.condition_number);
+            let init_scaled = scaled_condition(&s0, &rs[0].config.features.scale);
             notes.push(if largest <= 20.0 {
                 format!("DKL-PILCO's largest condition number over all seeds, {largest:.1}, is within the thesis's bound of 20.")
             } else {
                 format!(
                     "DKL-PILCO's largest condition number over all seeds, {largest:.1}, exceeds the thesis's 20 \
                      (mean of the per-seed maxima {mm:.1}; in the scaled coordinates the model and policy \
-                     work in, {sm:.1}). Our initial belief is the reset's spread (position variance \
-                     0.2^2/12, velocity variance 1e-6), whose own condition number is {init_cond:.0}, so \
-                     S_t starts ill-conditioned by construction; the thesis does not give its initial \
-                     covariance."
+                     work in, {sm:.1}). The initial belief itself has condition number {init_cond:.0} \
+                     ({init_scaled:.1} scaled); the thesis does not give its initial covariance."
                 )
             });
         }
@@ -582,6 +716,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "initial_belief",
             "t",
             "predicted",
+            "gauss_hermite",
             "through_the_model",
             "system",
         ],
@@ -633,6 +768,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "largest over seeds (ours)",
             "largest during the first policy optimisation (ours)",
             "max along the horizon in scaled coordinates x / scale (ours)",
+            "scaled, until the predicted mean reaches the goal (ours)",
             "scaled, from an isotropic initial belief (ours)",
             "thesis",
         ],
@@ -654,9 +790,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     if !mc_rows.is_empty() {
         body.push_str(&format!(
             "\nWhere the large condition numbers come from: the final policy's belief from the \
-             reset's spread and from the isotropic one, predicted by the run's propagation under \
-             the model trained on all the run's trials, against Monte Carlo ({} starts drawn from \
-             the initial belief) through the same model's mean and on the system itself; scaled \
+             run's planning belief and from the isotropic one, predicted by the run's propagation under \
+             the model trained on all the run's trials, against a deterministic Gauss-Hermite \
+             propagation through the same model's mean (3 points per state dimension, the policy \
+             evaluated at every point) and Monte Carlo ({} starts drawn from the initial belief) \
+             through the same model's mean and on the system itself; scaled \
              coordinates, largest over the decisions before the first start reaches the goal \
              (its episode ends there), mean +- sd over seeds.\n\n",
             if ctx.quick { 200 } else { MC_SAMPLES }
@@ -666,6 +804,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 "method",
                 "initial belief",
                 "predicted",
+                "Gauss-Hermite, 3 points per dimension, through the model",
                 "Monte Carlo through the model",
                 "the system's own (Monte Carlo)",
             ],
@@ -675,10 +814,13 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     body.push_str(
         "\nThe condition number is that of the belief over the raw state (position, velocity), as \
          `ut::spectrum` computes it (`lambda_max / lambda_min`); the scaled column divides the \
-         coordinates by the feature scales (0.5, 0.03) first. The isotropic column predicts the \
+         coordinates by the feature scales (0.5, 0.03) first; the next stops at the first decision \
+         whose predicted mean position is at the goal (0.45): the real episode ends there and the \
+         model has no data beyond it. The isotropic column predicts the \
          final policy again under the model trained on all of the run's trials, from the belief \
-         `s I` in the scaled coordinates (`s` the reset's position variance in scaled units, \
-         0.2^2/12/0.5^2), so that S_0 itself has condition number 1: GPflow PILCO's mountain-car \
+         `s I` in the scaled coordinates (`s` the belief's position variance in scaled units, \
+         0.2^2/12/0.5^2), so that S_0 itself has condition number 1 (for DKL-PILCO that is its \
+         own planning belief): GPflow PILCO's mountain-car \
          example starts from the identity in its standardised coordinates in the same way, and \
          the thesis does not give its own. Figure 4-14 (b) re-runs the first \
          policy optimisation of seed 0 (the model of the random trial, Adam from the initial policy) \
@@ -722,6 +864,23 @@ mod tests {
         }
         let mean1 = xs.iter().map(|x| x[1]).sum::<f64>() / xs.len() as f64;
         assert!((mean1 - 0.01).abs() < 1e-4, "{mean1}");
+    }
+
+    #[test]
+    fn gauss_hermite_rules_have_the_standard_normal_moments() {
+        for q in [3, 5] {
+            let (x, w) = gauss_hermite(q);
+            let moment = |k: i32| x.iter().zip(&w).map(|(x, w)| w * x.powi(k)).sum::<f64>();
+            // E[x^k] of N(0, 1): 1, 0, 1, 0, 3 (and 15 for the 5-point rule, exact to degree 9).
+            let want = [1.0, 0.0, 1.0, 0.0, 3.0, 0.0, 15.0];
+            for (k, m) in want.iter().enumerate().take(if q == 3 { 5 } else { 7 }) {
+                assert!(
+                    (moment(k as i32) - m).abs() < 1e-12,
+                    "q = {q}, E[x^{k}] = {}",
+                    moment(k as i32)
+                );
+            }
+        }
     }
 
     #[test]
