@@ -10,6 +10,10 @@
 //! - Figure 4-15: along the horizon when the model's likelihood noise is
 //!   fixed at several levels (the model retrained on seed 0's final data,
 //!   the final policy kept).
+//! - Where the condition numbers come from: each final policy's belief
+//!   predicted by the run's propagation, against a deterministic
+//!   Gauss-Hermite propagation and Monte Carlo through the same model, and
+//!   Monte Carlo on the system itself.
 
 use ad_core::Mat;
 use ad_core::Tape;
@@ -168,7 +172,7 @@ fn isotropic_config(config: &RunConfig) -> RunConfig {
 }
 
 /// Condition numbers (scaled coordinates) along the horizon of a seed's
-/// final policy from one initial belief, three ways.
+/// final policy from one initial belief, four ways.
 struct BeliefTraces {
     /// Predicted by the run's propagation (UT or moment matching) under the
     /// model trained on all the run's trials, or why the prediction failed.
@@ -311,31 +315,44 @@ fn model_covariances(
     mut xs: Vec<Vec<f64>>,
 ) -> Result<Vec<Mat<f64>>> {
     let features = features_of(config);
-    let d = config.planning.initial_mean.len();
-    let (mut z, mut u) = (Vec::new(), vec![0.0; policy.action_dim()]);
     let mut covs = vec![sample_covariance(&xs)];
     for t in 0..config.planning.horizon {
-        let mut data = Vec::with_capacity(xs.len() * (d + u.len()));
-        for x in &xs {
-            features.apply(x, &mut z);
-            policy.act(&z, &mut u).context("the policy's action")?;
-            data.extend_from_slice(x);
-            data.extend_from_slice(&u);
-        }
-        let inputs = envs::Matrix {
-            rows: xs.len(),
-            cols: d + u.len(),
-            data,
-        };
-        let (delta, _) = model
-            .predict(&features.model_inputs(&inputs))
-            .with_context(|| format!("the model's mean at decision {t}"))?;
-        for (i, x) in xs.iter_mut().enumerate() {
-            x.iter_mut().enumerate().for_each(|(j, v)| *v += delta[(i, j)]);
-        }
+        closed_loop_step(&features, model, policy, &mut xs, t)?;
         covs.push(sample_covariance(&xs));
     }
     Ok(covs)
+}
+
+/// Moves every state of `xs` one decision on by the model's mean change
+/// under `policy` (`t` names the decision in errors).
+fn closed_loop_step(
+    features: &pilco::Features,
+    model: &DynamicsModel,
+    policy: &AnyPolicy,
+    xs: &mut [Vec<f64>],
+    t: usize,
+) -> Result<()> {
+    let d = xs.first().map_or(0, |x| x.len());
+    let (mut z, mut u) = (Vec::new(), vec![0.0; policy.action_dim()]);
+    let mut data = Vec::with_capacity(xs.len() * (d + u.len()));
+    for x in xs.iter() {
+        features.apply(x, &mut z);
+        policy.act(&z, &mut u).context("the policy's action")?;
+        data.extend_from_slice(x);
+        data.extend_from_slice(&u);
+    }
+    let inputs = envs::Matrix {
+        rows: xs.len(),
+        cols: d + u.len(),
+        data,
+    };
+    let (delta, _) = model
+        .predict(&features.model_inputs(&inputs))
+        .with_context(|| format!("the model's mean at decision {t}"))?;
+    for (i, x) in xs.iter_mut().enumerate() {
+        x.iter_mut().enumerate().for_each(|(j, v)| *v += delta[(i, j)]);
+    }
+    Ok(())
 }
 
 /// Probabilists' Gauss-Hermite nodes and weights for `N(0, 1)` with `q`
@@ -386,7 +403,6 @@ fn gauss_hermite_covariances(
     let mut cov = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
     let mut covs = vec![cov.clone()];
     let (mut l, mut scratch) = (Mat::zeros(d, d), ad_core::linalg::Scratch::default());
-    let (mut z, mut u) = (Vec::new(), vec![0.0; policy.action_dim()]);
     for t in 0..p.horizon {
         ad_core::linalg::cholesky_into(
             &mut l,
@@ -399,7 +415,6 @@ fn gauss_hermite_covariances(
         .with_context(|| format!("factorising the belief at decision {t}"))?;
         let mut xs = Vec::with_capacity(k);
         let mut ws = Vec::with_capacity(k);
-        let mut data = Vec::with_capacity(k * (d + u.len()));
         for idx in 0..k {
             let (mut rest, mut xi, mut w) = (idx, vec![0.0; d], 1.0);
             for e in xi.iter_mut() {
@@ -407,27 +422,14 @@ fn gauss_hermite_covariances(
                 w *= weights[rest % nodes.len()];
                 rest /= nodes.len();
             }
-            let x: Vec<f64> = (0..d)
-                .map(|i| mean[i] + (0..=i).map(|j| l[(i, j)] * xi[j]).sum::<f64>())
-                .collect();
-            features.apply(&x, &mut z);
-            policy.act(&z, &mut u).context("the policy's action")?;
-            data.extend_from_slice(&x);
-            data.extend_from_slice(&u);
-            xs.push(x);
+            xs.push(
+                (0..d)
+                    .map(|i| mean[i] + (0..=i).map(|j| l[(i, j)] * xi[j]).sum::<f64>())
+                    .collect(),
+            );
             ws.push(w);
         }
-        let inputs = envs::Matrix {
-            rows: k,
-            cols: d + u.len(),
-            data,
-        };
-        let (delta, _) = model
-            .predict(&features.model_inputs(&inputs))
-            .with_context(|| format!("the model's mean at decision {t}"))?;
-        for (i, x) in xs.iter_mut().enumerate() {
-            x.iter_mut().enumerate().for_each(|(j, v)| *v += delta[(i, j)]);
-        }
+        closed_loop_step(&features, model, policy, &mut xs, t)?;
         mean = (0..d)
             .map(|j| xs.iter().zip(&ws).map(|(x, w)| w * x[j]).sum())
             .collect();
