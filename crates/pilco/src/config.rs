@@ -846,6 +846,17 @@ mod tests {
     }
 
     #[test]
+    fn a_gauss_hermite_model_stage_is_configurable() {
+        let text = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n[propagation.step]\nmodel_points = { kind = \"gauss_hermite\", points_per_dim = 3 }\n";
+        let c = RunConfig::from_toml(text, "x.toml").unwrap();
+        let PropagationConfig::Ut(u) = &c.propagation else { panic!("not ut") };
+        assert_eq!(u.step.model_points, ut::PointSet::GaussHermite { points_per_dim: 3 });
+        let err = RunConfig::from_toml(&text.replace("= 3", "= 4"), "x.toml").unwrap_err();
+        assert!(err.to_string().contains("propagation.step"), "{err}");
+        assert!(err.to_string().contains("3 or 5 points per dimension"), "{err}");
+    }
+
+    #[test]
     fn the_solved_action_cost_applies_once_a_trial_succeeded() {
         let c = RunConfig::from_toml("[planning]\naction_cost = 0.05\nsolved_action_cost = 0.2\n", "x.toml").unwrap();
         assert_eq!(c.planning.action_cost_now(false), 0.05);

@@ -11,7 +11,11 @@
 //!    model stage ([`StepConfig::policy_ut`], [`StepConfig::model_ut`],
 //!    default `alpha = 1, beta = 0, kappa = 0`). The points are the rows of
 //!    one matrix variable, so one transform adds a fixed handful of nodes
-//!    whatever the dimension.
+//!    whatever the dimension. The model stage can draw a denser
+//!    Gauss-Hermite product rule instead ([`PointSet`],
+//!    [`StepConfig::model_points`]; `q^N` points, exact for polynomials of
+//!    degree `2q - 1` in each coordinate), for closed loops whose policy
+//!    changes steeply across the belief.
 //! 2. **The transform** ([`unscented_transform`]): `N(mu, P)` through any
 //!    function on the tape, given as a closure over the sigma-point matrix,
 //!    returning the mean, the (symmetric) covariance and the
@@ -127,7 +131,7 @@ pub use error::{Result, UtError};
 pub use ops::{sym_sum, symmetrize};
 pub use rewards::{ExponentialReward, LinearReward, Reward, RewardConfig, RewardMoments, WeightedRewardConfig};
 pub use rollout::{RolloutOptions, TapeRollout, Trajectory, rollout, rollout_values};
-pub use sigma::{SigmaPoints, SigmaWeights, UtParams};
+pub use sigma::{MAX_GAUSS_HERMITE_POINTS, PointSet, SigmaPoints, SigmaWeights, UtParams};
 pub use step::{
     ModelFn, ModelMoments, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, model_moments,
     model_stage, tanh_squash, ut_step,

@@ -16,7 +16,7 @@
 
 use std::sync::Arc;
 
-use ad_core::{Tape, Var};
+use ad_core::{Mat, Tape, Var};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, UtError};
@@ -122,12 +122,14 @@ impl SigmaWeights {
         self.dim
     }
 
-    /// Number of sigma points, `2N + 1`.
+    /// Number of points: `2N + 1` for the unscented set, `q^N` for the
+    /// Gauss-Hermite rule.
     pub fn count(&self) -> usize {
-        2 * self.dim + 1
+        self.mean.len()
     }
 
-    /// `N + lambda`, the factor under the square root of the spread.
+    /// `N + lambda`, the factor under the square root of the spread (1 for
+    /// a Gauss-Hermite rule, whose nodes carry their own spread).
     pub fn spread(&self) -> f64 {
         self.spread
     }
@@ -143,11 +145,89 @@ impl SigmaWeights {
     }
 }
 
+/// Which deterministic points a transform draws from a Gaussian.
+///
+/// The unscented set's `2N + 1` points match the first two moments and are
+/// cheap; through a strongly nonlinear map (a closed loop whose policy
+/// changes steeply across the belief) they can lose the spread in a
+/// direction. The Gauss-Hermite product rule integrates exactly every
+/// polynomial of degree up to `2q - 1` in each coordinate, at the price of
+/// `q^N` points.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PointSet {
+    /// The scaled unscented transform's sigma points with the stage's
+    /// [`UtParams`] (SPEC 4). The default.
+    #[default]
+    Unscented,
+    /// The Gauss-Hermite product rule with `points_per_dim` (3 or 5) nodes
+    /// per dimension, `mu + L xi` for the nodes `xi` of `N(0, I)` and
+    /// `P = L L^T`; all weights positive. The stage's [`UtParams`] are not
+    /// used.
+    GaussHermite {
+        /// Nodes per dimension: 3 (exact to degree 5) or 5 (degree 9).
+        points_per_dim: usize,
+    },
+}
+
+/// Largest number of points a Gauss-Hermite rule may draw (`q^N`).
+pub const MAX_GAUSS_HERMITE_POINTS: usize = 100_000;
+
+impl PointSet {
+    /// Checks the values that can be checked without the dimension.
+    pub fn validate(&self, stage: &'static str) -> Result<()> {
+        match self {
+            PointSet::Unscented => Ok(()),
+            PointSet::GaussHermite { points_per_dim: 3 | 5 } => Ok(()),
+            PointSet::GaussHermite { points_per_dim } => Err(UtError::InvalidConfig {
+                name: "points",
+                reason: format!(
+                    "{stage} stage: a Gauss-Hermite rule has 3 or 5 points per dimension, not {points_per_dim}"
+                ),
+            }),
+        }
+    }
+}
+
+/// Nodes and weights of the probabilists' Gauss-Hermite rule for `N(0, 1)`
+/// with `q` (3 or 5) points.
+fn hermite_rule(q: usize) -> (&'static [f64], &'static [f64]) {
+    const X3: [f64; 3] = [-1.732_050_807_568_877_2, 0.0, 1.732_050_807_568_877_2];
+    const W3: [f64; 3] = [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0];
+    const X5: [f64; 5] = [
+        -2.856_970_013_872_805_7,
+        -1.355_626_179_974_266,
+        0.0,
+        1.355_626_179_974_266,
+        2.856_970_013_872_805_7,
+    ];
+    const W5: [f64; 5] = [
+        0.011_257_411_327_720_69,
+        0.222_075_922_005_612_6,
+        0.533_333_333_333_333_3,
+        0.222_075_922_005_612_6,
+        0.011_257_411_327_720_69,
+    ];
+    if q == 3 { (&X3, &W3) } else { (&X5, &W5) }
+}
+
+/// The `q^N x N` nodes of the product rule for `N(0, I)` (row `r`: the
+/// base-`q` digits of `r`, first coordinate fastest) and their weights.
+fn hermite_product(q: usize, n: usize) -> (Mat<f64>, Vec<f64>) {
+    let (x, w) = hermite_rule(q);
+    let k = q.pow(n as u32);
+    let digit = |r: usize, j: usize| (r / q.pow(j as u32)) % q;
+    let nodes = Mat::from_fn(k, n, |r, j| x[digit(r, j)]);
+    let weights = (0..k).map(|r| (0..n).map(|j| w[digit(r, j)]).product()).collect();
+    (nodes, weights)
+}
+
 /// The sigma points of `N(mu, P)` on a tape, with what the moments need.
 #[derive(Debug, Clone)]
 pub struct SigmaPoints {
-    /// The `(2N + 1) x N` matrix of points, one a row (`chi_0 = mu` first,
-    /// then `mu + c_i`, then `mu - c_i`).
+    /// The points, one a row: for the unscented set `(2N + 1) x N` with
+    /// `chi_0 = mu` first, then `mu + c_i`, then `mu - c_i`; for a
+    /// Gauss-Hermite rule `q^N x N`.
     pub points: Var,
     /// The `1 x N` mean `mu` they were drawn from.
     pub mean: Var,
@@ -190,7 +270,78 @@ impl SigmaPoints {
         })
     }
 
-    /// Number of points, `2N + 1`.
+    /// The points of `set`: [`new`](Self::new) for the unscented set,
+    /// [`gauss_hermite`](Self::gauss_hermite) for a Gauss-Hermite rule.
+    pub fn of_set(
+        tape: &mut Tape,
+        mean: Var,
+        cov: Var,
+        set: &PointSet,
+        params: &UtParams,
+        stage: &'static str,
+    ) -> Result<Self> {
+        match *set {
+            PointSet::Unscented => Self::new(tape, mean, cov, params, stage),
+            PointSet::GaussHermite { points_per_dim } => Self::gauss_hermite(tape, mean, cov, points_per_dim, stage),
+        }
+    }
+
+    /// The Gauss-Hermite product rule's points of `N(mean, cov)` with `q`
+    /// (3 or 5) nodes per dimension: `mu + xi L^T` for the nodes `xi` of
+    /// `N(0, I)` (two tape nodes after the Cholesky factor, which follows
+    /// the tape's jitter policy). Shapes as for [`new`](Self::new).
+    pub fn gauss_hermite(tape: &mut Tape, mean: Var, cov: Var, q: usize, stage: &'static str) -> Result<Self> {
+        PointSet::GaussHermite { points_per_dim: q }.validate(stage)?;
+        let (r, n) = tape.shape(mean)?;
+        if r != 1 || n == 0 {
+            return Err(UtError::Shape {
+                what: "mean of the Gaussian",
+                expected: "a 1 x N row, N >= 1".into(),
+                got: (r, n),
+            });
+        }
+        let cs = tape.shape(cov)?;
+        if cs != (n, n) {
+            return Err(UtError::Shape {
+                what: "covariance of the Gaussian",
+                expected: format!("{n} x {n}"),
+                got: cs,
+            });
+        }
+        let fits = u32::try_from(n)
+            .ok()
+            .and_then(|e| q.checked_pow(e))
+            .is_some_and(|k| k <= MAX_GAUSS_HERMITE_POINTS);
+        if !fits {
+            return Err(UtError::InvalidConfig {
+                name: "points",
+                reason: format!(
+                    "{stage} stage: a Gauss-Hermite rule with {q} points per dimension in {n} dimensions \
+                     needs more than {MAX_GAUSS_HERMITE_POINTS} points"
+                ),
+            });
+        }
+        let (nodes, w) = hermite_product(q, n);
+        let w: Arc<[f64]> = w.into();
+        let chol = tape.cholesky(cov)?;
+        let xi = tape.constant(nodes);
+        let spread = tape.matmul_nt(xi, chol)?;
+        let points = tape.add(spread, mean)?;
+        Ok(Self {
+            points,
+            mean,
+            chol,
+            weights: SigmaWeights {
+                dim: n,
+                spread: 1.0,
+                mean: w.clone(),
+                cov: w,
+            },
+        })
+    }
+
+    /// Number of points (`2N + 1` for the unscented set, `q^N` for a
+    /// Gauss-Hermite rule).
     pub fn count(&self) -> usize {
         self.weights.count()
     }
@@ -209,5 +360,80 @@ impl SigmaPoints {
     /// `cov(z, y)` (not `P^-1` times it).
     pub fn cross_covariance(&self, tape: &mut Tape, y: Var, m: Var) -> Result<Var> {
         ops::weighted_cross_cov(tape, self.points, self.mean, y, m, &self.weights.cov)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A Gaussian on a tape and its Gauss-Hermite points' values.
+    fn points(q: usize, m: &[f64], p: &Mat<f64>) -> (Mat<f64>, Vec<f64>) {
+        let mut tape = Tape::new();
+        let n = m.len();
+        let mean = tape.constant(Mat::from_fn(1, n, |_, j| m[j]));
+        let cov = tape.constant(p.clone());
+        let sp = SigmaPoints::gauss_hermite(&mut tape, mean, cov, q, "test").unwrap();
+        (tape.value(sp.points).unwrap().to_owned(), sp.weights.mean().to_vec())
+    }
+
+    #[test]
+    fn gauss_hermite_points_carry_the_gaussian_s_moments() {
+        let m = [0.3, -1.0];
+        let p = Mat::from_fn(2, 2, |i, j| [[0.5, 0.2], [0.2, 0.3]][i][j]);
+        for q in [3, 5] {
+            let (x, w) = points(q, &m, &p);
+            assert_eq!(x.nrows(), q * q);
+            assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-14);
+            assert!(w.iter().all(|&w| w > 0.0));
+            let mean: Vec<f64> = (0..2).map(|j| (0..x.nrows()).map(|r| w[r] * x[(r, j)]).sum()).collect();
+            for j in 0..2 {
+                assert!((mean[j] - m[j]).abs() < 1e-14, "q {q} mean {mean:?}");
+            }
+            for (a, b) in [(0, 0), (0, 1), (1, 1)] {
+                let c: f64 = (0..x.nrows())
+                    .map(|r| w[r] * (x[(r, a)] - m[a]) * (x[(r, b)] - m[b]))
+                    .sum();
+                assert!((c - p[(a, b)]).abs() < 1e-14, "q {q} cov[{a}][{b}] = {c}");
+            }
+            // Fourth central moment of the first coordinate: 3 P_00^2 (exact for both rules).
+            let k: f64 = (0..x.nrows()).map(|r| w[r] * (x[(r, 0)] - m[0]).powi(4)).sum();
+            assert!((k - 3.0 * p[(0, 0)].powi(2)).abs() < 1e-13, "q {q} E[x^4] = {k}");
+        }
+    }
+
+    #[test]
+    fn the_five_point_rule_is_exact_to_degree_nine() {
+        let (x, w) = hermite_rule(5);
+        // E[x^6] = 15, E[x^8] = 105 for N(0, 1).
+        for (k, want) in [(6, 15.0), (8, 105.0)] {
+            let got: f64 = x.iter().zip(w).map(|(x, w)| w * x.powi(k)).sum();
+            assert!((got - want).abs() < 1e-11, "E[x^{k}] = {got}");
+        }
+    }
+
+    #[test]
+    fn bad_gauss_hermite_settings_are_named() {
+        let err = PointSet::GaussHermite { points_per_dim: 4 }
+            .validate("model")
+            .unwrap_err();
+        assert!(err.to_string().contains("3 or 5 points per dimension"), "{err}");
+        let mut tape = Tape::new();
+        let n = 8;
+        let mean = tape.constant(Mat::zeros(1, n));
+        let cov = tape.constant(Mat::from_fn(n, n, |i, j| if i == j { 1.0 } else { 0.0 }));
+        let err = SigmaPoints::gauss_hermite(&mut tape, mean, cov, 5, "model").unwrap_err();
+        assert!(err.to_string().contains("more than 100000 points"), "{err}");
+        let row = tape.constant(Mat::zeros(2, 2));
+        assert!(SigmaPoints::gauss_hermite(&mut tape, row, cov, 3, "model").is_err());
+    }
+
+    #[test]
+    fn point_sets_are_tagged_by_kind() {
+        let p: PointSet = serde_json::from_str(r#"{"kind": "gauss_hermite", "points_per_dim": 3}"#).unwrap();
+        assert_eq!(p, PointSet::GaussHermite { points_per_dim: 3 });
+        let p: PointSet = serde_json::from_str(r#"{"kind": "unscented"}"#).unwrap();
+        assert_eq!(p, PointSet::Unscented);
+        assert!(serde_json::from_str::<PointSet>(r#"{"kind": "gauss_hermite", "points": 3}"#).is_err());
     }
 }

@@ -65,7 +65,7 @@ use serde::{Deserialize, Serialize};
 use crate::belief::{Belief, Propagate};
 use crate::error::{Result, UtError};
 use crate::ops::sym_sum;
-use crate::sigma::{SigmaPoints, UtParams};
+use crate::sigma::{PointSet, SigmaPoints, UtParams};
 use crate::transform::check_outputs;
 
 /// Which form of the propagation step (module docs).
@@ -94,6 +94,10 @@ pub struct StepConfig {
     /// UT parameters of the model stage (thesis `[alpha1, beta1, kappa1]`),
     /// default `(1, 0, 0)`. The single-stage scheme uses these.
     pub model_ut: UtParams,
+    /// The points of the model stage (and of the single-stage scheme):
+    /// default [`PointSet::Unscented`] with `model_ut`;
+    /// [`PointSet::GaussHermite`] replaces them by a denser rule.
+    pub model_points: PointSet,
     /// Add `diag(sum_i Wm_i v_i)`, the expected model variance (law of total
     /// variance), to the predicted covariance. Default `true`; `false`
     /// reproduces the thesis (3-25).
@@ -106,6 +110,7 @@ impl Default for StepConfig {
             scheme: Scheme::TwoStage,
             policy_ut: UtParams::default(),
             model_ut: UtParams::default(),
+            model_points: PointSet::Unscented,
             model_variance: true,
         }
     }
@@ -127,6 +132,15 @@ impl StepConfig {
     pub fn validate(&self) -> Result<()> {
         self.policy_ut.validate("policy")?;
         self.model_ut.validate("model")?;
+        self.model_points.validate("model")?;
+        if self.scheme == Scheme::ThesisAlgorithm3 && self.model_points != PointSet::Unscented {
+            return Err(UtError::InvalidConfig {
+                name: "model_points",
+                reason:
+                    "the thesis_algorithm3 scheme is the unscented transform as printed: keep model_points unscented"
+                        .into(),
+            });
+        }
         if self.scheme == Scheme::ThesisAlgorithm3 && self.model_variance {
             return Err(UtError::InvalidConfig {
                 name: "model_variance",
@@ -246,7 +260,14 @@ where
     let d = belief.dim(tape)?;
     let want_variance = config.model_variance;
     if config.scheme == Scheme::SingleStage {
-        let sp = SigmaPoints::new(tape, belief.mean, belief.cov, &config.model_ut, "model")?;
+        let sp = SigmaPoints::of_set(
+            tape,
+            belief.mean,
+            belief.cov,
+            &config.model_points,
+            &config.model_ut,
+            "model",
+        )?;
         let u = policy.actions(tape, sp.points)?;
         check_outputs(tape, u, sp.count(), "policy actions")?;
         let xu = tape.hcat(&[sp.points, u])?;
@@ -362,7 +383,14 @@ where
     M: ModelFn + ?Sized,
 {
     let want_variance = config.model_variance;
-    let sp = SigmaPoints::new(tape, input.mean, input.cov, &config.model_ut, "model")?;
+    let sp = SigmaPoints::of_set(
+        tape,
+        input.mean,
+        input.cov,
+        &config.model_points,
+        &config.model_ut,
+        "model",
+    )?;
     let pred = model.predict(tape, sp.points, want_variance)?;
     let (mu, v) = prediction_parts(tape, pred, sp.count(), dim, want_variance)?;
     let mean = sp.weighted_mean(tape, mu)?;

@@ -9,8 +9,8 @@ use ad_core::{Mat, Tape, Var};
 use proptest::prelude::*;
 use rand::RngExt;
 use ut::{
-    Belief, ExponentialReward, LinearReward, Reward, Scheme, StepConfig, UtParams, symmetrize, unscented_transform,
-    ut_step,
+    Belief, ExponentialReward, LinearReward, PointSet, Reward, Scheme, StepConfig, UtParams, symmetrize,
+    unscented_transform, ut_step,
 };
 
 use super::support::{RbfPolicy, SeGp, ad, rbf_policy, spd};
@@ -74,6 +74,38 @@ proptest! {
         let config = StepConfig {
             scheme,
             model_variance: variance && scheme != Scheme::ThesisAlgorithm3,
+            ..StepConfig::default()
+        };
+        let fun = |t: &mut Tape, v: &[Var]| {
+            let gpv = gp.vars(t);
+            let a_max = t.constant(Mat::from_fn(1, f, |_, _| 1.5));
+            let pol = rbf_policy([v[2], v[3], v[4]], a_max);
+            let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
+            let cov = ad(symmetrize(t, v[1]))?;
+            let b = Belief { mean: v[0], cov };
+            let next = ad(ut_step(t, &b, &config, &pol, &model))?.next;
+            t.vcat(&[next.mean, next.cov])
+        };
+        let mut inputs = vec![m0, s0];
+        inputs.extend(policy.blocks());
+        let c = check_vjp(fun, &inputs, opts(seed)).unwrap();
+        prop_assert!(c.rel_error < TOL, "{c:?}");
+    }
+
+    /// The propagation step with a Gauss-Hermite model stage, with respect
+    /// to the input belief and the policy's parameters (two-stage and
+    /// single-stage, 3 or 5 nodes per dimension).
+    #[test]
+    fn gauss_hermite_step_gradients(seed in 0u64..10_000, d in 2usize..4, single in any::<bool>(), five in any::<bool>()) {
+        let mut r = rng(seed);
+        let f = 1;
+        let gp = SeGp::random(seed, 12, d + f, d, 0.3);
+        let policy = RbfPolicy::random(seed + 1, 4, d, f, 1.0, 1.0, 1.5);
+        let m0 = random_matrix(&mut r, 1, d) * 0.5;
+        let s0 = spd(&mut r, d, 0.1);
+        let config = StepConfig {
+            scheme: if single { Scheme::SingleStage } else { Scheme::TwoStage },
+            model_points: PointSet::GaussHermite { points_per_dim: if five { 5 } else { 3 } },
             ..StepConfig::default()
         };
         let fun = |t: &mut Tape, v: &[Var]| {

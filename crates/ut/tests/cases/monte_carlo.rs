@@ -24,7 +24,7 @@
 
 use ad_core::testing::{random_matrix, rng};
 use ad_core::{Mat, Tape};
-use ut::{Belief, Scheme, StepConfig, ut_step};
+use ut::{Belief, PointSet, Scheme, StepConfig, ut_step};
 
 use super::support::{RbfPolicy, SeGp, mvn_samples, rbf_on_tape, rbf_values, sample_moments, spd};
 
@@ -110,6 +110,21 @@ fn one_step_ut_moments_match_monte_carlo() {
                 "single-stage",
                 StepConfig {
                     scheme: Scheme::SingleStage,
+                    ..StepConfig::default()
+                },
+            ),
+            (
+                "two-stage, Gauss-Hermite 3",
+                StepConfig {
+                    model_points: PointSet::GaussHermite { points_per_dim: 3 },
+                    ..StepConfig::default()
+                },
+            ),
+            (
+                "single-stage, Gauss-Hermite 5",
+                StepConfig {
+                    scheme: Scheme::SingleStage,
+                    model_points: PointSet::GaussHermite { points_per_dim: 5 },
                     ..StepConfig::default()
                 },
             ),
