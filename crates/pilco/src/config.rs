@@ -849,7 +849,9 @@ mod tests {
     fn a_gauss_hermite_model_stage_is_configurable() {
         let text = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n[propagation.step]\nmodel_points = { kind = \"gauss_hermite\", points_per_dim = 3 }\n";
         let c = RunConfig::from_toml(text, "x.toml").unwrap();
-        let PropagationConfig::Ut(u) = &c.propagation else { panic!("not ut") };
+        let PropagationConfig::Ut(u) = &c.propagation else {
+            panic!("not ut")
+        };
         assert_eq!(u.step.model_points, ut::PointSet::GaussHermite { points_per_dim: 3 });
         let err = RunConfig::from_toml(&text.replace("= 3", "= 4"), "x.toml").unwrap_err();
         assert!(err.to_string().contains("propagation.step"), "{err}");

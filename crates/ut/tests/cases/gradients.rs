@@ -34,6 +34,30 @@ fn smooth_map(t: &mut Tape, x: Var, a: &Mat<f64>, b: &Mat<f64>) -> ad_core::Resu
     t.add(s, xb)
 }
 
+/// The gradient check of one propagation step with `config`, with respect
+/// to the input belief and the parameters of an RBF policy (4 basis
+/// functions, `f` actions), through a random SE-GP model on `n` points.
+fn step_gradient_check(seed: u64, d: usize, f: usize, n: usize, config: &StepConfig) -> ad_core::testing::GradCheck {
+    let mut r = rng(seed);
+    let gp = SeGp::random(seed, n, d + f, d, 0.3);
+    let policy = RbfPolicy::random(seed + 1, 4, d, f, 1.0, 1.0, 1.5);
+    let m0 = random_matrix(&mut r, 1, d) * 0.5;
+    let s0 = spd(&mut r, d, 0.1);
+    let fun = |t: &mut Tape, v: &[Var]| {
+        let gpv = gp.vars(t);
+        let a_max = t.constant(Mat::from_fn(1, f, |_, _| 1.5));
+        let pol = rbf_policy([v[2], v[3], v[4]], a_max);
+        let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
+        let cov = ad(symmetrize(t, v[1]))?;
+        let b = Belief { mean: v[0], cov };
+        let next = ad(ut_step(t, &b, config, &pol, &model))?.next;
+        t.vcat(&[next.mean, next.cov])
+    };
+    let mut inputs = vec![m0, s0];
+    inputs.extend(policy.blocks());
+    check_vjp(fun, &inputs, opts(seed)).unwrap()
+}
+
 proptest! {
     #![proptest_config(proptest_config(24))]
 
@@ -63,32 +87,14 @@ proptest! {
     /// and a singular `S~` would need jitter, which is not differentiable.
     #[test]
     fn propagation_step_gradients(seed in 0u64..10_000, d in 2usize..5, f_pick in 0usize..3, scheme in 0usize..3, variance in any::<bool>()) {
-        let mut r = rng(seed);
         let f = 1 + f_pick % (d - 1);
-        let e = d + f;
-        let gp = SeGp::random(seed, 15, e, d, 0.3);
-        let policy = RbfPolicy::random(seed + 1, 4, d, f, 1.0, 1.0, 1.5);
-        let m0 = random_matrix(&mut r, 1, d) * 0.5;
-        let s0 = spd(&mut r, d, 0.1);
         let scheme = [Scheme::TwoStage, Scheme::SingleStage, Scheme::ThesisAlgorithm3][scheme];
         let config = StepConfig {
             scheme,
             model_variance: variance && scheme != Scheme::ThesisAlgorithm3,
             ..StepConfig::default()
         };
-        let fun = |t: &mut Tape, v: &[Var]| {
-            let gpv = gp.vars(t);
-            let a_max = t.constant(Mat::from_fn(1, f, |_, _| 1.5));
-            let pol = rbf_policy([v[2], v[3], v[4]], a_max);
-            let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
-            let cov = ad(symmetrize(t, v[1]))?;
-            let b = Belief { mean: v[0], cov };
-            let next = ad(ut_step(t, &b, &config, &pol, &model))?.next;
-            t.vcat(&[next.mean, next.cov])
-        };
-        let mut inputs = vec![m0, s0];
-        inputs.extend(policy.blocks());
-        let c = check_vjp(fun, &inputs, opts(seed)).unwrap();
+        let c = step_gradient_check(seed, d, f, 15, &config);
         prop_assert!(c.rel_error < TOL, "{c:?}");
     }
 
@@ -97,30 +103,12 @@ proptest! {
     /// single-stage, 3 or 5 nodes per dimension).
     #[test]
     fn gauss_hermite_step_gradients(seed in 0u64..10_000, d in 2usize..4, single in any::<bool>(), five in any::<bool>()) {
-        let mut r = rng(seed);
-        let f = 1;
-        let gp = SeGp::random(seed, 12, d + f, d, 0.3);
-        let policy = RbfPolicy::random(seed + 1, 4, d, f, 1.0, 1.0, 1.5);
-        let m0 = random_matrix(&mut r, 1, d) * 0.5;
-        let s0 = spd(&mut r, d, 0.1);
         let config = StepConfig {
             scheme: if single { Scheme::SingleStage } else { Scheme::TwoStage },
             model_points: PointSet::GaussHermite { points_per_dim: if five { 5 } else { 3 } },
             ..StepConfig::default()
         };
-        let fun = |t: &mut Tape, v: &[Var]| {
-            let gpv = gp.vars(t);
-            let a_max = t.constant(Mat::from_fn(1, f, |_, _| 1.5));
-            let pol = rbf_policy([v[2], v[3], v[4]], a_max);
-            let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
-            let cov = ad(symmetrize(t, v[1]))?;
-            let b = Belief { mean: v[0], cov };
-            let next = ad(ut_step(t, &b, &config, &pol, &model))?.next;
-            t.vcat(&[next.mean, next.cov])
-        };
-        let mut inputs = vec![m0, s0];
-        inputs.extend(policy.blocks());
-        let c = check_vjp(fun, &inputs, opts(seed)).unwrap();
+        let c = step_gradient_check(seed, d, 1, 12, &config);
         prop_assert!(c.rel_error < TOL, "{c:?}");
     }
 
