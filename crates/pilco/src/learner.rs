@@ -264,7 +264,8 @@ impl Learner {
         let seed = self.config.seed;
         let mut model_seconds = 0.0;
         let mut policy_seconds = 0.0;
-        let (trial, predicted, repairs, random, policy_iterations, policy_stop, policy_best_start) = if k == 0 {
+        // The plan report is `None` for the random trials.
+        let (trial, plan) = if k == 0 {
             observer(Event::Stage {
                 iteration: 0,
                 stage: Stage::Interaction,
@@ -281,7 +282,7 @@ impl Learner {
                 last = Some(t);
             }
             let trial = last.ok_or_else(|| PilcoError::value("task.initial_rollouts", "must be at least 1"))?;
-            (trial, None, 0, true, 0, String::new(), None)
+            (trial, None)
         } else {
             observer(Event::Stage {
                 iteration: k,
@@ -324,15 +325,7 @@ impl Learner {
                 )
                 .map_err(|e| PilcoError::at(k, Stage::Interaction, e))?;
             self.trials.push(trial.clone());
-            (
-                trial,
-                Some(report.predicted_return),
-                report.repairs,
-                false,
-                report.iterations,
-                report.stop,
-                Some(report.best_start),
-            )
+            (trial, Some(report))
         };
         let steps: usize = self.trials.iter().map(|t| t.len()).sum();
         let metrics = IterationMetrics {
@@ -343,15 +336,15 @@ impl Learner {
             interaction_steps: steps,
             interaction_seconds: steps as f64 * self.env.dt(),
             real_return: trial.total_reward(),
-            predicted_return: predicted,
-            success: !random && succeeded(&self.config.task.success, &trial),
+            predicted_return: plan.as_ref().map(|p| p.predicted_return),
+            success: plan.is_some() && succeeded(&self.config.task.success, &trial),
             model_seconds,
             policy_seconds,
             seconds: start.elapsed().as_secs_f64(),
-            covariance_repairs: repairs,
-            policy_iterations,
-            policy_stop,
-            policy_best_start,
+            covariance_repairs: plan.as_ref().map_or(0, |p| p.repairs),
+            policy_iterations: plan.as_ref().map_or(0, |p| p.iterations),
+            policy_best_start: plan.as_ref().map(|p| p.best_start),
+            policy_stop: plan.map(|p| p.stop).unwrap_or_default(),
         };
         self.metrics.push(metrics);
         self.next_iteration = k + 1;
