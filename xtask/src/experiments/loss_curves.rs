@@ -13,16 +13,18 @@
 //! 1e-3 (thesis); full batch: learning rate 1e-2 with batch norm, 1e-3
 //! without (the thesis's exception, whose value it does not give). The
 //! SE-GP is trained full-batch by Adam (learning rate 1e-2); its validation
-//! loss is measured by retraining to each checkpoint. `gp` has no
-//! mini-batch training, so the thesis's "GP with mini-batching" curve is
-//! not reproduced.
+//! loss is measured by retraining to each checkpoint. The thesis's "GP
+//! with mini-batching" is the SE-GP trained by Adam on the exact marginal
+//! likelihood of mini-batches of 64 (`gp_minibatch_curves`).
 
-use ad_core::optim::AdamConfig;
+use ad_core::optim::{AdamConfig, AdamState};
 use anyhow::{Context, Result};
 use dkl::{DklConfig, MultiDkl};
 use envs::{MountainCar, random_rollout, training_pairs};
 use faer::Mat;
-use gp::{GpConfig, MultiOutputGp, OptimizerConfig, Predictive, StandardizeConfig, VarianceKind};
+use gp::{
+    ExactGp, GpConfig, Hyperparameters, MultiOutputGp, OptimizerConfig, Predictive, StandardizeConfig, VarianceKind,
+};
 
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -116,6 +118,144 @@ fn gp_at(xt: &Mat<f64>, yt: &Mat<f64>, xv: &Mat<f64>, yv: &Mat<f64>, iters: usiz
     Ok((train, val))
 }
 
+/// Column `a` of `m` as an `n x 1` matrix.
+fn column(m: &Mat<f64>, a: usize) -> Mat<f64> {
+    Mat::from_fn(m.nrows(), 1, |i, _| m[(i, a)])
+}
+
+/// `m` standardised column by column with the mean and sd of `by`'s columns.
+fn standardised(m: &Mat<f64>, by: &Mat<f64>) -> Mat<f64> {
+    let n = by.nrows() as f64;
+    let stats: Vec<(f64, f64)> = (0..by.ncols())
+        .map(|j| {
+            let mean = (0..by.nrows()).map(|i| by[(i, j)]).sum::<f64>() / n;
+            let var = (0..by.nrows()).map(|i| (by[(i, j)] - mean).powi(2)).sum::<f64>() / (n - 1.0);
+            (mean, var.sqrt().max(1e-12))
+        })
+        .collect();
+    Mat::from_fn(m.nrows(), m.ncols(), |i, j| (m[(i, j)] - stats[j].0) / stats[j].1)
+}
+
+/// The SE-GP trained by Adam on mini-batches, the thesis's "GP with
+/// mini-batching": inputs and targets standardised with the training set's
+/// statistics (the same units as the full-batch curve); each epoch takes the
+/// training set in a fresh random order, cut into batches of `batch`; each
+/// batch's own exact marginal likelihood (a GP on the batch alone, per
+/// point) and its gradient make one Adam step (learning rate 1e-2) on the
+/// log hyperparameters, one GP per output from `gp`'s default start. At the
+/// checkpoints: the training loss (NLML per point of the whole training set
+/// under the current hyperparameters) and the validation NLPD per point,
+/// summed over the outputs.
+fn gp_minibatch_curves(
+    xt: &Mat<f64>,
+    yt: &Mat<f64>,
+    xv: &Mat<f64>,
+    yv: &Mat<f64>,
+    batch: usize,
+    checkpoints: &[usize],
+) -> Result<Curves> {
+    let config = GpConfig {
+        standardize: StandardizeConfig {
+            inputs: false,
+            targets: false,
+        },
+        ..GpConfig::default()
+    };
+    let (xs, ys) = (standardised(xt, xt), standardised(yt, yt));
+    let (xvs, yvs) = (standardised(xv, xt), standardised(yv, yt));
+    let n = xs.nrows();
+    let adam = AdamConfig {
+        learning_rate: 1e-2,
+        ..AdamConfig::default()
+    };
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(2025);
+    let (mut train, mut validation) = (Vec::new(), Vec::new());
+    let mut full: Vec<ExactGp> = (0..ys.ncols())
+        .map(|a| ExactGp::new(config.clone(), xs.as_ref(), column(&ys, a).as_ref()))
+        .collect::<std::result::Result<_, _>>()
+        .context("building the SE-GP")?;
+    // Log hyperparameters per output: lengthscales, signal, noise.
+    let mut theta: Vec<Vec<f64>> = full
+        .iter()
+        .map(|g| {
+            let h = g.hyperparameters();
+            h.lengthscales
+                .iter()
+                .chain([&h.signal_variance, &h.noise_variance])
+                .map(|v| v.ln())
+                .collect()
+        })
+        .collect();
+    let natural = |t: &[f64]| {
+        let k = t.len() - 2;
+        Hyperparameters::new(t[..k].iter().map(|v| v.exp()).collect(), t[k].exp(), t[k + 1].exp())
+    };
+    let mut states: Vec<AdamState> = theta.iter().map(|t| AdamState::new(t.len())).collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    let last = checkpoints.iter().copied().max().unwrap_or(0);
+    for epoch in 1..=last {
+        for i in (1..n).rev() {
+            order.swap(i, rng.random_range(0..=i));
+        }
+        for chunk in order.chunks(batch) {
+            let xb = Mat::from_fn(chunk.len(), xs.ncols(), |i, j| xs[(chunk[i], j)]);
+            for (a, (t, state)) in theta.iter_mut().zip(&mut states).enumerate() {
+                let yb = Mat::from_fn(chunk.len(), 1, |i, _| ys[(chunk[i], a)]);
+                let mut gp = ExactGp::new(config.clone(), xb.as_ref(), yb.as_ref()).context("a mini-batch GP")?;
+                gp.set_hyperparameters(natural(t))
+                    .context("mini-batch hyperparameters")?;
+                let (_, g) = gp
+                    .log_marginal_likelihood_and_gradient()
+                    .context("the mini-batch marginal likelihood")?;
+                let h = natural(t);
+                // d(-LML / m) / d(log h) = -(dLML / dh) h / m.
+                let m = chunk.len() as f64;
+                let mut grad: Vec<f64> = g
+                    .lengthscales
+                    .iter()
+                    .zip(&h.lengthscales)
+                    .map(|(g, v)| -g * v / m)
+                    .chain([
+                        -g.signal_variance * h.signal_variance / m,
+                        -g.noise_variance * h.noise_variance / m,
+                    ])
+                    .collect();
+                state
+                    .step(&adam, adam.learning_rate, t, &mut grad)
+                    .context("Adam step")?;
+            }
+        }
+        if checkpoints.contains(&epoch) {
+            let (mut tl, mut vl) = (0.0, 0.0);
+            for (a, (gp, t)) in full.iter_mut().zip(&theta).enumerate() {
+                gp.set_hyperparameters(natural(t)).context("hyperparameters")?;
+                tl -= gp
+                    .log_marginal_likelihood()
+                    .context("the training marginal likelihood")?
+                    / n as f64;
+                let p = gp
+                    .predict(xvs.as_ref(), VarianceKind::Noisy)
+                    .context("SE-GP validation prediction")?;
+                vl += (0..yvs.nrows())
+                    .map(|i| {
+                        let v = p.variance[(i, 0)];
+                        let r = yvs[(i, a)] - p.mean[(i, 0)];
+                        0.5 * (std::f64::consts::TAU * v).ln() + 0.5 * r * r / v
+                    })
+                    .sum::<f64>()
+                    / yvs.nrows() as f64;
+            }
+            train.push((epoch as f64, tl));
+            validation.push((epoch as f64, vl));
+        }
+    }
+    Ok(Curves {
+        name: format!("SE-GP, mini-batch {batch} (Adam)"),
+        train,
+        validation,
+    })
+}
+
 /// Every model's curves on one data set (`x` rows of inputs, `y` targets).
 fn all_curves(ctx: &Ctx, x: &Mat<f64>, y: &Mat<f64>) -> Result<Vec<Curves>> {
     let epochs = if ctx.quick { 60 } else { 1000 };
@@ -159,6 +299,7 @@ fn all_curves(ctx: &Ctx, x: &Mat<f64>, y: &Mat<f64>) -> Result<Vec<Curves>> {
         train: gp_train,
         validation: gp_val,
     });
+    curves.push(gp_minibatch_curves(&xt, &yt, &xv, &yv, 64, &checkpoints)?);
     Ok(curves)
 }
 
@@ -299,9 +440,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          allowing the larger learning rate), and the regular GP not overfitting. Ours, by the test \
          of the \"overfits\" column (final validation loss more than 0.1 above its minimum): {}. \
          Losses are per point and summed over the two outputs; {epochs} epochs of 320 training \
-         points (5 mini-batch steps or 1 full-batch step per epoch). The GP with mini-batching is \
-         not reproduced (the `gp` crate trains on the full data set only); the GP is trained by \
-         maximum likelihood on standardised data, like the DKL. On the swimmer (Figure 4-28) the \
+         points (5 mini-batch steps or 1 full-batch step per epoch). The GPs are trained by \
+         maximum likelihood on standardised data, like the DKL: in full batch by Adam for as many \
+         iterations as the x axis says; with mini-batching (the thesis's \"GP with mini-batching\") \
+         by one Adam step per batch of 64 on that batch's own exact marginal likelihood, the \
+         training loss being the whole training set's under the current hyperparameters. On the swimmer (Figure 4-28) the \
          thesis finds that mini-batching and batch norm together are needed against overfitting \
          and that the regular GP overfits too; ours: {}. Swimmer losses are summed over its 8 \
          outputs ({} random transitions, 10 inputs).\n",
