@@ -462,3 +462,44 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         figures: vec!["loss_curves.png".into(), "loss_curves_swimmer.png".into()],
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn standardised_columns_have_zero_mean_and_unit_sd() {
+        let m = Mat::from_fn(50, 2, |i, j| (i as f64).powi(j as i32 + 1) * 0.1 + j as f64);
+        let s = standardised(&m, &m);
+        for j in 0..2 {
+            let mean = (0..50).map(|i| s[(i, j)]).sum::<f64>() / 50.0;
+            let var = (0..50).map(|i| (s[(i, j)] - mean).powi(2)).sum::<f64>() / 49.0;
+            assert!(
+                mean.abs() < 1e-12 && (var - 1.0).abs() < 1e-12,
+                "column {j}: {mean} {var}"
+            );
+        }
+    }
+
+    #[test]
+    fn mini_batch_training_lowers_both_losses_of_a_smooth_function() {
+        let mut r = Xoshiro256PlusPlus::seed_from_u64(5);
+        let x = Mat::from_fn(160, 2, |_, _| r.random_range(-2.0f64..2.0));
+        let y = Mat::from_fn(160, 1, |i, _| {
+            (x[(i, 0)]).sin() + 0.5 * x[(i, 1)] + 0.01 * r.random_range(-1.0..1.0)
+        });
+        let pick = |m: &Mat<f64>, lo: usize, hi: usize| Mat::from_fn(hi - lo, m.ncols(), |i, j| m[(lo + i, j)]);
+        let c = gp_minibatch_curves(
+            &pick(&x, 0, 128),
+            &pick(&y, 0, 128),
+            &pick(&x, 128, 160),
+            &pick(&y, 128, 160),
+            32,
+            &[1, 40],
+        )
+        .unwrap();
+        assert_eq!(c.train.len(), 2);
+        assert!(c.train[1].1 < c.train[0].1 - 0.5, "{:?}", c.train);
+        assert!(c.validation[1].1 < c.validation[0].1 - 0.5, "{:?}", c.validation);
+    }
+}
