@@ -142,7 +142,8 @@ fn standardised(m: &Mat<f64>, by: &Mat<f64>) -> Mat<f64> {
 /// training set in a fresh random order, cut into batches of `batch`; each
 /// batch's own exact marginal likelihood (a GP on the batch alone, per
 /// point) and its gradient make one Adam step (learning rate 1e-2) on the
-/// log hyperparameters, one GP per output from `gp`'s default start. At the
+/// log hyperparameters, projected onto `gp`'s lower bounds, one GP per
+/// output from `gp`'s default start. At the
 /// checkpoints: the training loss (NLML per point of the whole training set
 /// under the current hyperparameters) and the validation NLPD per point,
 /// summed over the outputs.
@@ -223,6 +224,21 @@ fn gp_minibatch_curves(
                 state
                     .step(&adam, adam.learning_rate, t, &mut grad)
                     .context("Adam step")?;
+                // Projected onto the lower bounds (the data are standardised,
+                // so model units are data units), as `gp`'s own training
+                // keeps them.
+                let k = t.len() - 2;
+                let lb = &config.lower_bounds;
+                for (i, v) in t.iter_mut().enumerate() {
+                    let bound = if i < k {
+                        lb.lengthscale
+                    } else if i == k {
+                        lb.signal_variance
+                    } else {
+                        lb.noise_variance
+                    };
+                    *v = v.max((bound * (1.0 + 1e-9)).ln());
+                }
             }
         }
         if checkpoints.contains(&epoch) {
