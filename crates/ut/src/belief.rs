@@ -43,23 +43,7 @@ impl Belief {
     /// The state dimension `D`; an error unless the mean is `1 x D` and the
     /// covariance `D x D`.
     pub fn dim(&self, tape: &Tape) -> Result<usize> {
-        let (r, d) = tape.shape(self.mean)?;
-        if r != 1 {
-            return Err(UtError::Shape {
-                what: "belief mean",
-                expected: "a 1 x D row".into(),
-                got: (r, d),
-            });
-        }
-        let cs = tape.shape(self.cov)?;
-        if cs != (d, d) {
-            return Err(UtError::Shape {
-                what: "belief covariance",
-                expected: format!("{d} x {d}"),
-                got: cs,
-            });
-        }
-        Ok(d)
+        gaussian_dim(tape, self.mean, self.cov, ("belief mean", "belief covariance"))
     }
 
     /// Copies of the current values `(mean, cov)`.
@@ -110,4 +94,27 @@ impl<P: Propagate + ?Sized> Propagate for Box<P> {
     fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief> {
         (**self).propagate(tape, belief)
     }
+}
+
+/// `N` of a Gaussian given as a `1 x N` mean and an `N x N` covariance, or
+/// the shape error naming (by `what`: mean, covariance) the one that is
+/// wrong.
+pub(crate) fn gaussian_dim(tape: &Tape, mean: Var, cov: Var, what: (&'static str, &'static str)) -> Result<usize> {
+    let (r, n) = tape.shape(mean)?;
+    if r != 1 {
+        return Err(UtError::Shape {
+            what: what.0,
+            expected: "a 1 x N row".into(),
+            got: (r, n),
+        });
+    }
+    let cs = tape.shape(cov)?;
+    if cs != (n, n) {
+        return Err(UtError::Shape {
+            what: what.1,
+            expected: format!("{n} x {n}"),
+            got: cs,
+        });
+    }
+    Ok(n)
 }

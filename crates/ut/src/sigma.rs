@@ -19,6 +19,7 @@ use std::sync::Arc;
 use ad_core::{Mat, Tape, Var};
 use serde::{Deserialize, Serialize};
 
+use crate::belief::gaussian_dim;
 use crate::error::{Result, UtError};
 use crate::ops;
 
@@ -222,28 +223,6 @@ fn hermite_product(q: usize, n: usize) -> (Mat<f64>, Vec<f64>) {
     (nodes, weights)
 }
 
-/// `N` of a Gaussian given as a `1 x N` mean and an `N x N` covariance, or
-/// the shape error naming the one that is wrong.
-fn gaussian_dim(tape: &Tape, mean: Var, cov: Var) -> Result<usize> {
-    let (r, n) = tape.shape(mean)?;
-    if r != 1 {
-        return Err(UtError::Shape {
-            what: "mean of the Gaussian",
-            expected: "a 1 x N row".into(),
-            got: (r, n),
-        });
-    }
-    let cs = tape.shape(cov)?;
-    if cs != (n, n) {
-        return Err(UtError::Shape {
-            what: "covariance of the Gaussian",
-            expected: format!("{n} x {n}"),
-            got: cs,
-        });
-    }
-    Ok(n)
-}
-
 /// The sigma points of `N(mu, P)` on a tape, with what the moments need.
 #[derive(Debug, Clone)]
 pub struct SigmaPoints {
@@ -265,7 +244,7 @@ impl SigmaPoints {
     /// gradient is the symmetric one, valid along symmetric perturbations).
     /// The factorisation follows the tape's jitter policy (SPEC section 2).
     pub fn new(tape: &mut Tape, mean: Var, cov: Var, params: &UtParams, stage: &'static str) -> Result<Self> {
-        let n = gaussian_dim(tape, mean, cov)?;
+        let n = gaussian_dim(tape, mean, cov, ("mean of the Gaussian", "covariance of the Gaussian"))?;
         let weights = params.weights(n, stage)?;
         let chol = tape.cholesky(cov)?;
         let points = ops::sigma_points(tape, mean, chol, weights.spread().sqrt())?;
@@ -299,7 +278,7 @@ impl SigmaPoints {
     /// the tape's jitter policy). Shapes as for [`new`](Self::new).
     pub fn gauss_hermite(tape: &mut Tape, mean: Var, cov: Var, q: usize, stage: &'static str) -> Result<Self> {
         PointSet::GaussHermite { points_per_dim: q }.validate(stage)?;
-        let n = gaussian_dim(tape, mean, cov)?;
+        let n = gaussian_dim(tape, mean, cov, ("mean of the Gaussian", "covariance of the Gaussian"))?;
         if n == 0 {
             return Err(UtError::Shape {
                 what: "mean of the Gaussian",
