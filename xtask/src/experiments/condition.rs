@@ -44,7 +44,7 @@ fn max_condition(
         .planner(model)
         .predict(tape, policy)
         .map_err(|e| anyhow!("predicting during policy optimisation: {e}"))?;
-    Ok(pred.condition_numbers.iter().skip(1).copied().fold(f64::NAN, f64::max))
+    Ok(max_over(&pred.condition_numbers, pred.condition_numbers.len()))
 }
 
 /// Figure 4-14 (b): the max condition number at each Adam step of the first
@@ -107,13 +107,9 @@ fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
 type NoiseSweep = Vec<(f64, std::result::Result<Vec<f64>, String>)>;
 
 fn versus_noise(ctx: &Ctx, r: &RunOutcome, levels: &[f64]) -> Result<NoiseSweep> {
-    let learner = {
-        let mut l = Learner::new(r.config.clone(), None).context("building the learner")?;
-        // Only the features, reward and planning settings are used: the
-        // model and policy come from the finished run.
-        l.iteration(&mut |_| Control::Continue).context("the random trial")?;
-        l
-    };
+    // Only its features, reward and planning settings are used: the model
+    // and policy come from the finished run.
+    let learner = Learner::new(r.config.clone(), None).context("building the learner")?;
     let (x, y) = r.training_data()?;
     let mut out = Vec::new();
     for &level in levels {
@@ -211,11 +207,8 @@ fn belief_traces(
     let system = conditions(&system_covariances(config, r.policy(), &starts)?);
     let through_model = conditions(&model_covariances(config, model, r.policy(), starts)?);
     let gauss_hermite = conditions(&gauss_hermite_covariances(config, model, r.policy(), 3)?);
-    let mut learner = Learner::new(config.clone(), None).context("building the learner")?;
-    // Only the features, reward and planning settings are used.
-    learner
-        .iteration(&mut |_| Control::Continue)
-        .context("the random trial")?;
+    // Only its features, reward and planning settings are used.
+    let learner = Learner::new(config.clone(), None).context("building the learner")?;
     let mut tape = Tape::new();
     let predicted = learner
         .planner(model)
@@ -497,7 +490,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let mut before_goal_maxima = Vec::new();
         for r in rs.iter() {
             if let Some(p) = &r.predicted {
-                let m = p.condition_numbers.iter().skip(1).copied().fold(f64::NAN, f64::max);
+                let m = max_over(&p.condition_numbers, p.condition_numbers.len());
                 maxima.push(m);
                 let scaled: Vec<f64> = p
                     .covs
@@ -675,7 +668,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let worst = vs
             .iter()
             .map(|(l, cs)| match cs {
-                Ok(cs) => format!("{l:.0e}: {:.1}", cs.iter().skip(1).copied().fold(f64::NAN, f64::max)),
+                Ok(cs) => format!("{l:.0e}: {:.1}", max_over(cs, cs.len())),
                 Err(why) => format!("{l:.0e}: the prediction failed ({why})"),
             })
             .collect::<Vec<_>>()

@@ -79,6 +79,12 @@ fn dkl_curves(
     })
 }
 
+/// `-log N(r | 0, v)`: the negative log predictive density of a residual
+/// `r` under predictive variance `v`.
+fn gaussian_nlpd(v: f64, r: f64) -> f64 {
+    0.5 * (std::f64::consts::TAU * v).ln() + 0.5 * r * r / v
+}
+
 /// The SE-GP's loss after `iters` Adam iterations from the default start:
 /// (training NLML per point, validation NLPD per point), summed over outputs,
 /// in standardised units.
@@ -107,13 +113,10 @@ fn gp_at(xt: &Mat<f64>, yt: &Mat<f64>, xv: &Mat<f64>, yv: &Mat<f64>, iters: usiz
         // Standardise with the training targets' mean and sd.
         let m = (0..yt.nrows()).map(|i| yt[(i, a)]).sum::<f64>() / n;
         let s = ((0..yt.nrows()).map(|i| (yt[(i, a)] - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-        let mut nlpd = 0.0;
-        for i in 0..yv.nrows() {
-            let v = p.variance[(i, a)] / (s * s);
-            let r = (yv[(i, a)] - p.mean[(i, a)]) / s;
-            nlpd += 0.5 * (std::f64::consts::TAU * v).ln() + 0.5 * r * r / v;
-        }
-        val += nlpd / yv.nrows() as f64;
+        val += (0..yv.nrows())
+            .map(|i| gaussian_nlpd(p.variance[(i, a)] / (s * s), (yv[(i, a)] - p.mean[(i, a)]) / s))
+            .sum::<f64>()
+            / yv.nrows() as f64;
     }
     Ok((train, val))
 }
@@ -192,6 +195,8 @@ fn gp_minibatch_curves(
         Hyperparameters::new(t[..k].iter().map(|v| v.exp()).collect(), t[k].exp(), t[k + 1].exp())
     };
     let mut states: Vec<AdamState> = theta.iter().map(|t| AdamState::new(t.len())).collect();
+    // One GP per output whose data become each batch in turn.
+    let mut on_batch = full.clone();
     let mut order: Vec<usize> = (0..n).collect();
     let last = checkpoints.iter().copied().max().unwrap_or(0);
     for epoch in 1..=last {
@@ -200,15 +205,15 @@ fn gp_minibatch_curves(
         }
         for chunk in order.chunks(batch) {
             let xb = Mat::from_fn(chunk.len(), xs.ncols(), |i, j| xs[(chunk[i], j)]);
-            for (a, (t, state)) in theta.iter_mut().zip(&mut states).enumerate() {
+            for (a, ((t, state), gp)) in theta.iter_mut().zip(&mut states).zip(&mut on_batch).enumerate() {
                 let yb = Mat::from_fn(chunk.len(), 1, |i, _| ys[(chunk[i], a)]);
-                let mut gp = ExactGp::new(config.clone(), xb.as_ref(), yb.as_ref()).context("a mini-batch GP")?;
-                gp.set_hyperparameters(natural(t))
+                let h = natural(t);
+                gp.set_data(xb.as_ref(), yb.as_ref()).context("a mini-batch")?;
+                gp.set_hyperparameters(h.clone())
                     .context("mini-batch hyperparameters")?;
                 let (_, g) = gp
                     .log_marginal_likelihood_and_gradient()
                     .context("the mini-batch marginal likelihood")?;
-                let h = natural(t);
                 // d(-LML / m) / d(log h) = -(dLML / dh) h / m.
                 let m = chunk.len() as f64;
                 let mut grad: Vec<f64> = g
@@ -253,11 +258,7 @@ fn gp_minibatch_curves(
                     .predict(xvs.as_ref(), VarianceKind::Noisy)
                     .context("SE-GP validation prediction")?;
                 vl += (0..yvs.nrows())
-                    .map(|i| {
-                        let v = p.variance[(i, 0)];
-                        let r = yvs[(i, a)] - p.mean[(i, 0)];
-                        0.5 * (std::f64::consts::TAU * v).ln() + 0.5 * r * r / v
-                    })
+                    .map(|i| gaussian_nlpd(p.variance[(i, 0)], yvs[(i, a)] - p.mean[(i, 0)]))
                     .sum::<f64>()
                     / yvs.nrows() as f64;
             }
