@@ -94,7 +94,7 @@ pub use gymnasium::{GymnasiumConfig, GymnasiumEnv, PythonVersions, StateKind};
 pub use mountain_car::{MountainCar, MountainCarConfig};
 pub use pendulum::{Pendulum, PendulumConfig, angle_normalize};
 pub use rollout::{Trajectory, random_rollout, rollout};
-pub use seeding::derive_seed;
+pub use seeding::{derive_seed, standard_normal};
 pub use swimmer::{Swimmer, SwimmerConfig};
 pub use training::{Matrix, TrainingSet, training_pairs};
 pub use wrappers::{ActionNoise, ActionRepeat, InitialStateRange, ObservationNoise, TimeLimit};

@@ -54,8 +54,10 @@ pub(crate) fn symmetric(rng: &mut Xoshiro256PlusPlus, sigma: f64) -> f64 {
     sigma * (2.0 * u - 1.0)
 }
 
-/// Standard normal by the Box-Muller transform (one of the pair).
-pub(crate) fn standard_normal(rng: &mut Xoshiro256PlusPlus) -> f64 {
+/// Standard normal by the Box-Muller transform (one of the pair): the
+/// seeded Gaussian draw of the environments' noise, also used by callers
+/// that sample initial states.
+pub fn standard_normal(rng: &mut Xoshiro256PlusPlus) -> f64 {
     // 1 - u lies in (0, 1], so the logarithm is finite.
     let u1: f64 = 1.0 - rng.random::<f64>();
     let u2: f64 = rng.random();

@@ -27,9 +27,9 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use ut::{ExponentialReward, Prediction, Reward, RolloutOptions, StepConfig, UtError, UtPropagator};
 
 use super::Ctx;
-use super::sampling::normal;
 use crate::output::{OutDir, Section, figure, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
+use envs::standard_normal as normal;
 
 const N_TRAIN: usize = 400;
 const N_BASIS: usize = 25;

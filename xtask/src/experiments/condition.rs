@@ -29,9 +29,9 @@ use rayon::prelude::*;
 
 use super::Ctx;
 use super::runs::{Method, RunOutcome, Start, features_of, run_config, runs};
-use super::sampling::normal;
 use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
+use envs::standard_normal as normal;
 
 /// The largest condition number along the horizon of `policy` under `model`.
 fn max_condition(

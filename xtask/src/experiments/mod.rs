@@ -29,7 +29,6 @@ pub mod mc_reward;
 pub mod mc_robust_init;
 pub mod mc_robust_noise;
 pub mod runs;
-pub mod sampling;
 pub mod swimmer_prediction;
 pub mod ut_vs_mc;
 
