@@ -346,6 +346,18 @@ pub struct UtPropagationConfig {
     /// construction: five features `(x, dx, dth, sin th, cos th)` of four
     /// states, and an action close to a function of them.)
     pub repair_tolerance: f64,
+    /// Turn the model stage's sigma points by a fresh random rotation
+    /// (Haar-distributed, one per prediction step) at every evaluation of
+    /// the policy optimisation: the points keep the Gaussian's mean and
+    /// covariance, but the optimiser cannot fit the policy to one
+    /// orientation of the few points (a policy so fitted squeezes the
+    /// predicted belief in the directions the points miss). Predictions
+    /// outside the optimisation ([`crate::Planner::predict`]) and the
+    /// comparison of the restarts use the unturned points. Default `false`;
+    /// needs `policy_moments = "exact"` (the model stage is then the only
+    /// point set) and the Adam optimiser (the objective becomes random,
+    /// which a line search cannot take).
+    pub rotate_points: bool,
 }
 
 impl Default for UtPropagationConfig {
@@ -357,6 +369,7 @@ impl Default for UtPropagationConfig {
             policy_moments: PolicyMoments::default(),
             model_stage: ModelStageSpace::default(),
             repair_tolerance: 1e-2,
+            rotate_points: false,
         }
     }
 }
@@ -653,6 +666,20 @@ impl RunConfig {
                         "must be in [0, 1) (0: no repairs)",
                     ));
                 }
+                if u.rotate_points {
+                    if u.policy_moments != PolicyMoments::Exact {
+                        return Err(PilcoError::value(
+                            "propagation.rotate_points",
+                            "turns the model stage's points only: needs propagation.policy_moments = \"exact\"",
+                        ));
+                    }
+                    if !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
+                        return Err(PilcoError::value(
+                            "propagation.rotate_points",
+                            "makes the objective random, which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",
+                        ));
+                    }
+                }
                 if u.policy_moments == PolicyMoments::Exact {
                     if u.step.scheme != ut::Scheme::TwoStage {
                         return Err(PilcoError::value(
@@ -856,6 +883,25 @@ mod tests {
         let err = RunConfig::from_toml(&text.replace("= 3", "= 4"), "x.toml").unwrap_err();
         assert!(err.to_string().contains("propagation.step"), "{err}");
         assert!(err.to_string().contains("3 or 5 points per dimension"), "{err}");
+    }
+
+    #[test]
+    fn rotated_points_need_the_exact_policy_stage_and_adam() {
+        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\nrotate_points = true\n";
+        let c = RunConfig::from_toml(exact, "x.toml").unwrap();
+        assert!(matches!(&c.propagation, PropagationConfig::Ut(u) if u.rotate_points));
+        let sigma = exact.replace("policy_moments = \"exact\"\n", "");
+        let err = RunConfig::from_toml(&sigma, "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("propagation.rotate_points") && err.contains("exact"),
+            "{err}"
+        );
+        let lbfgs = format!("{exact}[planning.optimiser]\nkind = \"lbfgs\"\n");
+        let err = RunConfig::from_toml(&lbfgs, "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("propagation.rotate_points") && err.contains("adam"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -36,6 +36,7 @@ mod stream {
     pub const MODEL: u64 = 3_000;
     pub const POLICY_INIT: u64 = 4_000;
     pub const RESTART: u64 = 5_000;
+    pub const ROTATION: u64 = 6_000;
 }
 
 /// What the loop reports while it runs (libraries do not print).
@@ -407,15 +408,16 @@ impl Learner {
         let solved = self.metrics.iter().any(|m| m.success);
         let mut planning = self.config.planning.clone();
         planning.action_cost = planning.action_cost_now(solved);
-        let result =
-            self.planner_with(&planning, model)
-                .optimise(&mut tape, &mut policy, &restarts, |start, progress| {
-                    observer(Event::PolicyProgress {
-                        iteration: k,
-                        start,
-                        progress,
-                    })
-                });
+        let result = self
+            .planner_with(&planning, model)
+            .with_rotation_seed(derive_seed(self.config.seed, stream::ROTATION + k as u64))
+            .optimise(&mut tape, &mut policy, &restarts, |start, progress| {
+                observer(Event::PolicyProgress {
+                    iteration: k,
+                    start,
+                    progress,
+                })
+            });
         self.tape = tape;
         let report = result.map_err(|e| PilcoError::at(k, Stage::PolicyOptimisation, e))?;
         self.policy = policy;

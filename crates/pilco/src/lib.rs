@@ -49,6 +49,7 @@ mod metrics;
 mod model;
 mod planner;
 mod prediction;
+mod rotation;
 mod run_dir;
 mod success;
 

@@ -22,6 +22,8 @@
 
 use ad_core::optim::{Adam, Control, Lbfgs, Progress};
 use ad_core::{AdError, Mat, Tape, Var};
+use envs::derive_seed;
+use faer::MatRef;
 use policies::{AnyPolicy, Leaf, Policy, PolicyVars};
 use std::cell::{Cell, OnceCell};
 
@@ -75,6 +77,8 @@ pub struct Planner<'a> {
     mm_model: OnceCell<mm::SeGpModel>,
     /// Predicted covariances repaired so far (moment matching only).
     repairs: Cell<usize>,
+    /// Base seed of the rotations of [`UtPropagationConfig::rotate_points`].
+    rotation_seed: u64,
 }
 
 /// A failure of the objective, kept apart from optimiser errors.
@@ -109,7 +113,15 @@ impl<'a> Planner<'a> {
             model,
             mm_model: OnceCell::new(),
             repairs: Cell::new(0),
+            rotation_seed: 0,
         }
+    }
+
+    /// The planner with another base seed for the random rotations of the
+    /// sigma points ([`UtPropagationConfig::rotate_points`]; default 0).
+    pub fn with_rotation_seed(mut self, seed: u64) -> Self {
+        self.rotation_seed = seed;
+        self
     }
 }
 
@@ -235,6 +247,7 @@ impl Planner<'_> {
         u: &UtPropagationConfig,
         policy: &mm::MmPolicy,
         b: &Belief,
+        rotation: Option<MatRef<'_, f64>>,
     ) -> ut::Result<(Belief, (Var, Var))> {
         let c = self.features.state_scaling();
         let d = c.len();
@@ -244,7 +257,7 @@ impl Planner<'_> {
         let (mz, sz) = joint.marginal(tape, &model_idx).map_err(into)?;
         let sz = self.repaired_model_input_cov(tape, u, sz)?;
         let model = |t: &mut Tape, x: Var, want_variance: bool| self.model.predict_on_tape(t, x, want_variance);
-        let delta = ut::model_moments(tape, &Belief { mean: mz, cov: sz }, d, &u.step, &model)?;
+        let delta = ut::model_moments(tape, &Belief { mean: mz, cov: sz }, d, &u.step, &model, rotation)?;
         let (m_d, s_d, c_zd) = (delta.mean, delta.cov, delta.cross);
         let v = tape.spd_solve(sz, c_zd)?;
         // cov(x', Delta), then rows divided by c for cov(x, Delta).
@@ -323,15 +336,18 @@ impl Planner<'_> {
 
     /// Records the `T`-step prediction of `policy` (with `vars` on `tape`)
     /// and returns `J`, the beliefs `x_0..x_T` (observation coordinates)
-    /// and the expected rewards `E[r(x_0)]..E[r(x_T)]`.
+    /// and the expected rewards `E[r(x_0)]..E[r(x_T)]`. `draw = Some(k)`
+    /// turns the model stage's points by the rotations of evaluation `k`
+    /// ([`UtPropagationConfig::rotate_points`]).
     fn rollout(
         &self,
         tape: &mut Tape,
         policy: &AnyPolicy,
         vars: &PolicyVars,
+        draw: Option<u64>,
     ) -> ut::Result<(Var, Vec<Belief>, Vec<Var>)> {
         match self.propagation {
-            PropagationConfig::Ut(u) => self.rollout_ut(tape, u, policy, vars),
+            PropagationConfig::Ut(u) => self.rollout_ut(tape, u, policy, vars, draw),
             PropagationConfig::MomentMatching(m) => self.rollout_mm(tape, m, policy, vars),
         }
     }
@@ -413,6 +429,7 @@ impl Planner<'_> {
         u: &UtPropagationConfig,
         policy: &AnyPolicy,
         vars: &PolicyVars,
+        draw: Option<u64>,
     ) -> ut::Result<(Var, Vec<Belief>, Vec<Var>)> {
         let features = self.features;
         let model = self.model;
@@ -438,17 +455,24 @@ impl Planner<'_> {
             PolicyMoments::Unscented => None,
         };
         let costly = self.planning.action_cost > 0.0;
-        // One step from `b`: the successor and, when the objective charges
-        // for actions, `E[|u|^2]` of the action taken at `b`.
-        let step = |tape: &mut Tape, b: &Belief| -> ut::Result<(Belief, Option<Var>)> {
+        // The rotation of step `t`'s model-stage points (`n` dimensions).
+        let rotation = |t: usize, n: usize| {
+            draw.map(|k| crate::rotation::random_rotation(derive_seed(derive_seed(self.rotation_seed, k), t as u64), n))
+        };
+        // One step from `b` (step `t`): the successor and, when the
+        // objective charges for actions, `E[|u|^2]` of the action taken at `b`.
+        let step = |tape: &mut Tape, b: &Belief, t: usize| -> ut::Result<(Belief, Option<Var>)> {
             let (next, action) = match &exact_policy {
                 Some(pol) if u.model_stage == ModelStageSpace::Features => {
-                    let (next, action) = self.feature_space_step(tape, u, pol, b)?;
+                    let n = self.features.dim() + pol.action_dim();
+                    let r = rotation(t, n);
+                    let (next, action) = self.feature_space_step(tape, u, pol, b, r.as_ref().map(Mat::as_ref))?;
                     (next, Some(action))
                 }
                 Some(pol) => {
                     let joint = self.exact_policy_joint(tape, pol, b)?;
-                    let next = ut::model_stage(tape, b, &joint, &u.step, &model_fn)?.next;
+                    let r = rotation(t, tape.shape(joint.mean)?.1);
+                    let next = ut::model_stage(tape, b, &joint, &u.step, &model_fn, r.as_ref().map(Mat::as_ref))?.next;
                     let (_, e) = tape.shape(joint.mean)?;
                     let action = if costly {
                         let m = tape.cols(joint.mean, d, e - d)?;
@@ -486,7 +510,7 @@ impl Planner<'_> {
         let mut rewards = vec![self.expected_reward_ut(tape, u, &b)?];
         let mut energies = Vec::new();
         for t in 1..=self.planning.horizon {
-            let (next, energy) = step(tape, &b).map_err(|e| e.at_step(t))?;
+            let (next, energy) = step(tape, &b, t).map_err(|e| e.at_step(t))?;
             b = next;
             energies.extend(energy);
             let (m, s) = b.values(tape)?;
@@ -511,7 +535,8 @@ impl Planner<'_> {
         Ok(tape.add(total, charged)?)
     }
 
-    /// `J(theta)` and, when `grad` is given, `dJ/dtheta` into it.
+    /// `J(theta)` and, when `grad` is given, `dJ/dtheta` into it (with the
+    /// unturned sigma points).
     pub fn objective(
         &self,
         tape: &mut Tape,
@@ -519,10 +544,23 @@ impl Planner<'_> {
         theta: &[f64],
         grad: Option<&mut [f64]>,
     ) -> Result<f64, ObjectiveError> {
+        self.objective_drawn(tape, policy, theta, grad, None)
+    }
+
+    /// [`objective`](Self::objective) with the points of evaluation `draw`
+    /// turned ([`Self::rollout`]).
+    fn objective_drawn(
+        &self,
+        tape: &mut Tape,
+        policy: &AnyPolicy,
+        theta: &[f64],
+        grad: Option<&mut [f64]>,
+        draw: Option<u64>,
+    ) -> Result<f64, ObjectiveError> {
         tape.clear();
         let leaf = if grad.is_some() { Leaf::Param } else { Leaf::Constant };
         let vars = policy.vars(tape, theta, leaf)?;
-        let (total, _, _) = self.rollout(tape, policy, &vars)?;
+        let (total, _, _) = self.rollout(tape, policy, &vars, draw)?;
         let j = tape.scalar_value(total)?;
         if let Some(g) = grad {
             tape.backward(total)?;
@@ -535,7 +573,7 @@ impl Planner<'_> {
     pub fn predict(&self, tape: &mut Tape, policy: &AnyPolicy) -> Result<PredictedTrajectory, ObjectiveError> {
         tape.clear();
         let vars = policy.vars(tape, &policy.params(), Leaf::Constant)?;
-        let (_, beliefs, rewards) = self.rollout(tape, policy, &vars)?;
+        let (_, beliefs, rewards) = self.rollout(tape, policy, &vars, None)?;
         let mut out = PredictedTrajectory {
             means: Vec::new(),
             covs: Vec::new(),
@@ -555,7 +593,11 @@ impl Planner<'_> {
 
     /// Maximises `J` over the policy parameters from the current policy and
     /// from each policy in `restarts`; leaves the best in `policy`.
-    /// `observer(start, progress)` sees every optimiser iteration.
+    /// `observer(start, progress)` sees every optimiser iteration. With
+    /// [`UtPropagationConfig::rotate_points`] every evaluation turns the
+    /// points afresh (Adam keeps the iterate of the best value it saw under
+    /// its draw), and the starts are compared by `J` with the unturned
+    /// points.
     pub fn optimise(
         &self,
         tape: &mut Tape,
@@ -566,13 +608,19 @@ impl Planner<'_> {
         let starts: Vec<Vec<f64>> = std::iter::once(policy.params())
             .chain(restarts.iter().cloned())
             .collect();
+        let rotate = matches!(self.propagation, PropagationConfig::Ut(u) if u.rotate_points);
+        let mut draws = 0u64;
         let mut best: Option<(f64, Vec<f64>, usize, String)> = None;
         let mut iterations = 0;
         for (k, x0) in starts.iter().enumerate() {
             let fixed: &AnyPolicy = policy;
             // Minimise -J.
             let f = |theta: &[f64], g: &mut [f64]| -> Result<f64, ObjectiveError> {
-                let j = self.objective(tape, fixed, theta, Some(&mut *g))?;
+                let draw = rotate.then(|| {
+                    draws += 1;
+                    draws
+                });
+                let j = self.objective_drawn(tape, fixed, theta, Some(&mut *g), draw)?;
                 g.iter_mut().for_each(|v| *v = -*v);
                 Ok(-j)
             };
@@ -582,7 +630,11 @@ impl Planner<'_> {
                 OptimiserConfig::Lbfgs(c) => Lbfgs::new(c.clone()).minimize_observed(f, x0, obs)?,
             };
             iterations += report.iterations;
-            let j = -report.value;
+            let j = if rotate {
+                self.objective(tape, fixed, &report.x, None)?
+            } else {
+                -report.value
+            };
             if best.as_ref().is_none_or(|(bj, ..)| j > *bj) {
                 best = Some((j, report.x, k, report.stop.to_string()));
             }

@@ -96,8 +96,10 @@ impl CustomOp for SigmaPointsOp {
             }
         }
         if let Some(gl) = grads[1].as_mut() {
+            // Every entry: the factor may be a turned square root `L R`,
+            // not triangular (the Cholesky backward reads its triangle).
             for i in 0..n {
-                for j in i..n {
+                for j in 0..n {
                     gl[(j, i)] += s * (g[(1 + i, j)] - g[(1 + n + i, j)]);
                 }
             }
@@ -107,7 +109,8 @@ impl CustomOp for SigmaPointsOp {
 }
 
 /// The `(2N + 1) x N` sigma-point matrix with rows `mu`, `mu + s L[:, i]^T`,
-/// `mu - s L[:, i]^T` (`s = sqrt(N + lambda)`, `L` lower triangular).
+/// `mu - s L[:, i]^T` (`s = sqrt(N + lambda)`, `L` any square root of the
+/// covariance: its Cholesky factor, or that turned).
 pub(crate) fn sigma_points(tape: &mut Tape, mu: Var, chol: Var, spread_sqrt: f64) -> Result<Var> {
     let (m, l) = (tape.value(mu)?, tape.value(chol)?);
     let n = m.ncols();

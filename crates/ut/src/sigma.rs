@@ -17,6 +17,7 @@
 use std::sync::Arc;
 
 use ad_core::{Mat, Tape, Var};
+use faer::MatRef;
 use serde::{Deserialize, Serialize};
 
 use crate::belief::gaussian_dim;
@@ -223,6 +224,51 @@ fn hermite_product(q: usize, n: usize) -> (Mat<f64>, Vec<f64>) {
     (nodes, weights)
 }
 
+/// How far from orthogonal a rotation may be: `max |R R^T - I| <= ROTATION_TOLERANCE`.
+pub const ROTATION_TOLERANCE: f64 = 1e-10;
+
+/// The Cholesky factor `L` of `cov` (the tape's jitter policy) and the
+/// square root the points are drawn from: `L`, or `L R` for a rotation
+/// `R` (checked: `N x N`, orthogonal to [`ROTATION_TOLERANCE`]).
+fn square_root(
+    tape: &mut Tape,
+    cov: Var,
+    n: usize,
+    rotation: Option<MatRef<'_, f64>>,
+    stage: &'static str,
+) -> Result<(Var, Var)> {
+    let chol = tape.cholesky(cov)?;
+    let Some(r) = rotation else {
+        return Ok((chol, chol));
+    };
+    if (r.nrows(), r.ncols()) != (n, n) {
+        return Err(UtError::Shape {
+            what: "rotation of the sigma points",
+            expected: format!("{n} x {n} (the {stage} stage's Gaussian)"),
+            got: (r.nrows(), r.ncols()),
+        });
+    }
+    let worst = (0..n)
+        .flat_map(|i| (0..n).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            let dot: f64 = (0..n).map(|k| r[(i, k)] * r[(j, k)]).sum();
+            (dot - if i == j { 1.0 } else { 0.0 }).abs()
+        })
+        .fold(0.0, f64::max);
+    if !(worst <= ROTATION_TOLERANCE) {
+        return Err(UtError::InvalidConfig {
+            name: "rotation",
+            reason: format!(
+                "{stage} stage: the rotation of the sigma points is not orthogonal (max |R R^T - I| = {worst:e}, \
+                 at most {ROTATION_TOLERANCE:e})"
+            ),
+        });
+    }
+    let r = tape.constant(r.to_owned());
+    let root = tape.matmul(chol, r)?;
+    Ok((chol, root))
+}
+
 /// The sigma points of `N(mu, P)` on a tape, with what the moments need.
 #[derive(Debug, Clone)]
 pub struct SigmaPoints {
@@ -232,7 +278,8 @@ pub struct SigmaPoints {
     pub points: Var,
     /// The `1 x N` mean `mu` they were drawn from.
     pub mean: Var,
-    /// The lower Cholesky factor of `P` (unscaled).
+    /// The lower Cholesky factor of `P` (unscaled; with a rotation `R` the
+    /// points come from `chol R`).
     pub chol: Var,
     /// The weights.
     pub weights: SigmaWeights,
@@ -244,31 +291,29 @@ impl SigmaPoints {
     /// gradient is the symmetric one, valid along symmetric perturbations).
     /// The factorisation follows the tape's jitter policy (SPEC section 2).
     pub fn new(tape: &mut Tape, mean: Var, cov: Var, params: &UtParams, stage: &'static str) -> Result<Self> {
-        let n = gaussian_dim(tape, mean, cov, ("mean of the Gaussian", "covariance of the Gaussian"))?;
-        let weights = params.weights(n, stage)?;
-        let chol = tape.cholesky(cov)?;
-        let points = ops::sigma_points(tape, mean, chol, weights.spread().sqrt())?;
-        Ok(Self {
-            points,
-            mean,
-            chol,
-            weights,
-        })
+        Self::unscented(tape, mean, cov, params, None, stage)
     }
 
     /// The points of `set`: [`new`](Self::new) for the unscented set,
     /// [`gauss_hermite`](Self::gauss_hermite) for a Gauss-Hermite rule.
+    /// With `rotation = Some(R)` (an orthogonal `N x N` matrix, a constant)
+    /// the points are drawn from the square root `L R` of the covariance
+    /// instead of its Cholesky factor `L`: the same mean and covariance
+    /// (and, for the Gauss-Hermite rule, the same exactness), turned.
+    /// Callers that draw a fresh `R` at every evaluation keep an optimiser
+    /// from fitting the policy to one orientation of the few points.
     pub fn of_set(
         tape: &mut Tape,
         mean: Var,
         cov: Var,
         set: &PointSet,
         params: &UtParams,
+        rotation: Option<MatRef<'_, f64>>,
         stage: &'static str,
     ) -> Result<Self> {
         match *set {
-            PointSet::Unscented => Self::new(tape, mean, cov, params, stage),
-            PointSet::GaussHermite { points_per_dim } => Self::gauss_hermite(tape, mean, cov, points_per_dim, stage),
+            PointSet::Unscented => Self::unscented(tape, mean, cov, params, rotation, stage),
+            PointSet::GaussHermite { points_per_dim } => Self::rule(tape, mean, cov, points_per_dim, rotation, stage),
         }
     }
 
@@ -277,6 +322,37 @@ impl SigmaPoints {
     /// `N(0, I)` (two tape nodes after the Cholesky factor, which follows
     /// the tape's jitter policy). Shapes as for [`new`](Self::new).
     pub fn gauss_hermite(tape: &mut Tape, mean: Var, cov: Var, q: usize, stage: &'static str) -> Result<Self> {
+        Self::rule(tape, mean, cov, q, None, stage)
+    }
+
+    fn unscented(
+        tape: &mut Tape,
+        mean: Var,
+        cov: Var,
+        params: &UtParams,
+        rotation: Option<MatRef<'_, f64>>,
+        stage: &'static str,
+    ) -> Result<Self> {
+        let n = gaussian_dim(tape, mean, cov, ("mean of the Gaussian", "covariance of the Gaussian"))?;
+        let weights = params.weights(n, stage)?;
+        let (chol, root) = square_root(tape, cov, n, rotation, stage)?;
+        let points = ops::sigma_points(tape, mean, root, weights.spread().sqrt())?;
+        Ok(Self {
+            points,
+            mean,
+            chol,
+            weights,
+        })
+    }
+
+    fn rule(
+        tape: &mut Tape,
+        mean: Var,
+        cov: Var,
+        q: usize,
+        rotation: Option<MatRef<'_, f64>>,
+        stage: &'static str,
+    ) -> Result<Self> {
         PointSet::GaussHermite { points_per_dim: q }.validate(stage)?;
         let n = gaussian_dim(tape, mean, cov, ("mean of the Gaussian", "covariance of the Gaussian"))?;
         if n == 0 {
@@ -301,9 +377,9 @@ impl SigmaPoints {
         }
         let (nodes, w) = hermite_product(q, n);
         let w: Arc<[f64]> = w.into();
-        let chol = tape.cholesky(cov)?;
+        let (chol, root) = square_root(tape, cov, n, rotation, stage)?;
         let xi = tape.constant(nodes);
-        let spread = tape.matmul_nt(xi, chol)?;
+        let spread = tape.matmul_nt(xi, root)?;
         let points = tape.add(spread, mean)?;
         Ok(Self {
             points,
@@ -378,6 +454,62 @@ mod tests {
             let k: f64 = (0..x.nrows()).map(|r| w[r] * (x[(r, 0)] - m[0]).powi(4)).sum();
             assert!((k - 3.0 * p[(0, 0)].powi(2)).abs() < 1e-13, "q {q} E[x^4] = {k}");
         }
+    }
+
+    /// The points of `set` for `N(m, p)`, turned by `rotation`.
+    fn turned(
+        set: PointSet,
+        m: &[f64],
+        p: &Mat<f64>,
+        rotation: Option<MatRef<'_, f64>>,
+    ) -> Result<(Mat<f64>, Vec<f64>)> {
+        let mut tape = Tape::new();
+        let n = m.len();
+        let mean = tape.constant(Mat::from_fn(1, n, |_, j| m[j]));
+        let cov = tape.constant(p.clone());
+        let sp = SigmaPoints::of_set(&mut tape, mean, cov, &set, &UtParams::default(), rotation, "model")?;
+        Ok((tape.value(sp.points)?.to_owned(), sp.weights.cov().to_vec()))
+    }
+
+    #[test]
+    fn turned_points_keep_the_gaussian_s_moments_and_move() {
+        let m = [0.3, -1.0, 0.5];
+        let p = Mat::from_fn(3, 3, |i, j| [[0.5, 0.2, 0.0], [0.2, 0.3, 0.1], [0.0, 0.1, 0.4]][i][j]);
+        let (c, s) = ((0.4f64).cos(), (0.4f64).sin());
+        let r = Mat::from_fn(3, 3, |i, j| [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]][i][j]);
+        for set in [PointSet::Unscented, PointSet::GaussHermite { points_per_dim: 3 }] {
+            let (plain, _) = turned(set, &m, &p, None).unwrap();
+            let (x, w) = turned(set, &m, &p, Some(r.as_ref())).unwrap();
+            let moved = (0..x.nrows()).any(|i| (0..3).any(|j| (x[(i, j)] - plain[(i, j)]).abs() > 1e-3));
+            assert!(moved, "{set:?}: the rotation left the points where they were");
+            for a in 0..3 {
+                let mean: f64 = (0..x.nrows()).map(|i| w[i] * x[(i, a)]).sum();
+                assert!((mean - m[a]).abs() < 1e-14, "{set:?} mean[{a}] = {mean}");
+                for b in 0..3 {
+                    let cov: f64 = (0..x.nrows())
+                        .map(|i| w[i] * (x[(i, a)] - m[a]) * (x[(i, b)] - m[b]))
+                        .sum();
+                    assert!((cov - p[(a, b)]).abs() < 1e-14, "{set:?} cov[{a}][{b}] = {cov}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bad_rotations_are_named() {
+        let m = [0.0, 0.0];
+        let p = Mat::from_fn(2, 2, |i, j| if i == j { 1.0 } else { 0.0 });
+        let skew = Mat::from_fn(2, 2, |i, j| if i == j { 1.0 } else { 0.1 });
+        let err = turned(PointSet::Unscented, &m, &p, Some(skew.as_ref())).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("model stage: the rotation of the sigma points is not orthogonal"),
+            "{err}"
+        );
+        let big = Mat::from_fn(3, 3, |i, j| if i == j { 1.0 } else { 0.0 });
+        let err = turned(PointSet::GaussHermite { points_per_dim: 3 }, &m, &p, Some(big.as_ref())).unwrap_err();
+        assert!(err.to_string().contains("rotation of the sigma points"), "{err}");
+        assert!(err.to_string().contains("2 x 2"), "{err}");
     }
 
     #[test]

@@ -60,6 +60,7 @@
 //! (policy) and `[alpha1, beta1, kappa1]` (DKL model) of Algorithm 3, line 1.
 
 use ad_core::{Tape, Var};
+use faer::MatRef;
 use serde::{Deserialize, Serialize};
 
 use crate::belief::{Belief, Propagate};
@@ -266,6 +267,7 @@ where
             belief.cov,
             &config.model_points,
             &config.model_ut,
+            None,
             "model",
         )?;
         let u = policy.actions(tape, sp.points)?;
@@ -319,7 +321,7 @@ where
         mean: m_joint,
         cov: s_joint,
     };
-    let mut detail = model_stage_inner(tape, belief, &joint, config, model, thesis.then_some(top))?;
+    let mut detail = model_stage_inner(tape, belief, &joint, config, model, None, thesis.then_some(top))?;
     detail.action_mean = Some(m_u);
     detail.action_cov = Some(s_u);
     detail.c_xu = Some(c_xu);
@@ -332,13 +334,15 @@ where
 /// exact moments of the policy: sigma points of the joint through the
 /// model, then `m' = m + m_D`, `S' = sym(S + S_D + C + C^T)` with `C` the
 /// top `D` rows of `C_xD`. `belief` is the state belief the joint extends.
-/// The action fields of the returned detail are `None`.
+/// `rotation` turns the sigma points ([`SigmaPoints::of_set`]). The action
+/// fields of the returned detail are `None`.
 pub fn model_stage<M>(
     tape: &mut Tape,
     belief: &Belief,
     joint: &Belief,
     config: &StepConfig,
     model: &M,
+    rotation: Option<MatRef<'_, f64>>,
 ) -> Result<StepDetail>
 where
     M: ModelFn + ?Sized,
@@ -353,7 +357,7 @@ where
             got: (1, e),
         });
     }
-    model_stage_inner(tape, belief, joint, config, model, None)
+    model_stage_inner(tape, belief, joint, config, model, rotation, None)
 }
 
 /// The moments of the model's output `Delta` (`dim` columns) at a Gaussian
@@ -370,14 +374,16 @@ pub struct ModelMoments {
     pub cross: Var,
 }
 
-/// [`ModelMoments`] of `model` at `input`: sigma points of `input`, the
-/// model's means (and variances) at them, their weighted moments.
+/// [`ModelMoments`] of `model` at `input`: sigma points of `input` (turned
+/// by `rotation` when given, [`SigmaPoints::of_set`]), the model's means
+/// (and variances) at them, their weighted moments.
 pub fn model_moments<M>(
     tape: &mut Tape,
     input: &Belief,
     dim: usize,
     config: &StepConfig,
     model: &M,
+    rotation: Option<MatRef<'_, f64>>,
 ) -> Result<ModelMoments>
 where
     M: ModelFn + ?Sized,
@@ -389,6 +395,7 @@ where
         input.cov,
         &config.model_points,
         &config.model_ut,
+        rotation,
         "model",
     )?;
     let pred = model.predict(tape, sp.points, want_variance)?;
@@ -415,6 +422,7 @@ fn model_stage_inner<M>(
     joint: &Belief,
     config: &StepConfig,
     model: &M,
+    rotation: Option<MatRef<'_, f64>>,
     thesis_top: Option<Var>,
 ) -> Result<StepDetail>
 where
@@ -425,7 +433,7 @@ where
         mean: m_d,
         cov: s_d,
         cross: c_xd,
-    } = model_moments(tape, joint, d, config, model)?;
+    } = model_moments(tape, joint, d, config, model, rotation)?;
     // 4. Successor state.
     let m_next = tape.add(belief.mean, m_d)?;
     let c = match thesis_top {

@@ -5,6 +5,7 @@ mod filter;
 mod gymnasium;
 mod moment_matching;
 mod resume;
+mod rotated_points;
 
 use ad_core::optim::Control;
 use pilco::{DynamicsModel, Learner, RunConfig};

@@ -192,12 +192,12 @@ fn model_stage_on_the_policy_stage_joint_is_the_two_stage_step() {
         let config = StepConfig::default();
         let full = ut_step(&mut tape, &b, &config, &pol, &model).unwrap();
         let joint = full.joint.expect("two-stage joint");
-        let alone = ut::model_stage(&mut tape, &b, &joint, &config, &model).unwrap();
+        let alone = ut::model_stage(&mut tape, &b, &joint, &config, &model, None).unwrap();
         let (m1, s1) = full.next.values(&tape).unwrap();
         let (m2, s2) = alone.next.values(&tape).unwrap();
         assert_eq!(m1, m2);
         assert_eq!(s1, s2);
-        let err = ut::model_stage(&mut tape, &b, &b, &config, &model).unwrap_err();
+        let err = ut::model_stage(&mut tape, &b, &b, &config, &model, None).unwrap_err();
         assert!(err.to_string().contains("joint state-action belief"), "{err}");
     }
 }

@@ -1,0 +1,69 @@
+//! The policy optimisation with the model stage's sigma points turned at
+//! every evaluation (`propagation.rotate_points`).
+
+use super::{model_after_a_random_trial, shipped};
+use ad_core::Tape;
+use ad_core::optim::Control;
+use pilco::{ModelStageSpace, OptimiserConfig, PropagationConfig, RunConfig};
+
+/// The shipped mountain-car DKL config with rotated points and a small budget.
+fn small(model_stage: ModelStageSpace) -> RunConfig {
+    let mut c = shipped("mountain_car_dkl.toml");
+    c.planning.horizon = 8;
+    c.task.random_rollout_steps = 20;
+    if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+        a.max_iters = 6;
+    }
+    let PropagationConfig::Ut(u) = &mut c.propagation else {
+        panic!("the shipped DKL config propagates by the UT")
+    };
+    u.rotate_points = true;
+    u.model_stage = model_stage;
+    c
+}
+
+#[test]
+fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objective() {
+    for stage in [ModelStageSpace::State, ModelStageSpace::Features] {
+        let config = small(stage);
+        let (learner, model) = model_after_a_random_trial(&config);
+        let optimise = |seed: u64| {
+            let mut policy = learner.policy().clone();
+            let mut tape = Tape::new();
+            let mut values = Vec::new();
+            let report = learner
+                .planner(&model)
+                .with_rotation_seed(seed)
+                .optimise(&mut tape, &mut policy, &[], |_, p| {
+                    values.push(p.value);
+                    Control::Continue
+                })
+                .expect("optimise");
+            let unturned = learner
+                .planner(&model)
+                .objective(&mut tape, &policy, &policies::Policy::params(&policy), None)
+                .expect("objective");
+            (report, values, unturned)
+        };
+        let (a, values_a, unturned) = optimise(1);
+        let (b, values_b, _) = optimise(1);
+        let (_, values_c, _) = optimise(2);
+        assert_eq!(a, b, "{stage:?}: the same seed repeats the optimisation");
+        assert_eq!(values_a, values_b, "{stage:?}");
+        // The first evaluation is at the same policy: only the rotation differs.
+        assert_ne!(
+            values_a[0], values_c[0],
+            "{stage:?}: another seed turns the points otherwise"
+        );
+        assert!(
+            (values_a[0] - values_c[0]).abs() < 0.1 * values_a[0].abs(),
+            "{stage:?}: rotations change the prediction a little, not its scale: {} vs {}",
+            values_a[0],
+            values_c[0]
+        );
+        assert_eq!(
+            a.predicted_return, unturned,
+            "{stage:?}: the report is the unturned objective"
+        );
+    }
+}
