@@ -353,10 +353,12 @@ pub struct UtPropagationConfig {
     /// orientation of the few points (a policy so fitted squeezes the
     /// predicted belief in the directions the points miss). Predictions
     /// outside the optimisation ([`crate::Planner::predict`]) and the
-    /// comparison of the restarts use the unturned points. Default `false`;
-    /// needs `policy_moments = "exact"` (the model stage is then the only
-    /// point set) and the Adam optimiser (the objective becomes random,
-    /// which a line search cannot take).
+    /// comparison of the restarts use the unturned points. The model
+    /// stage's points are those of the Gaussian over `(x, u)`, or over `x`
+    /// for the single-stage scheme; a sigma-point policy stage of the
+    /// two-stage scheme is not turned. Default `false`; needs the Adam
+    /// optimiser (the objective becomes random, which a line search cannot
+    /// take).
     pub rotate_points: bool,
 }
 
@@ -667,12 +669,6 @@ impl RunConfig {
                     ));
                 }
                 if u.rotate_points {
-                    if u.policy_moments != PolicyMoments::Exact {
-                        return Err(PilcoError::value(
-                            "propagation.rotate_points",
-                            "turns the model stage's points only: needs propagation.policy_moments = \"exact\"",
-                        ));
-                    }
                     if !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
                         return Err(PilcoError::value(
                             "propagation.rotate_points",
@@ -886,16 +882,10 @@ mod tests {
     }
 
     #[test]
-    fn rotated_points_need_the_exact_policy_stage_and_adam() {
+    fn rotated_points_need_adam() {
         let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\nrotate_points = true\n";
         let c = RunConfig::from_toml(exact, "x.toml").unwrap();
         assert!(matches!(&c.propagation, PropagationConfig::Ut(u) if u.rotate_points));
-        let sigma = exact.replace("policy_moments = \"exact\"\n", "");
-        let err = RunConfig::from_toml(&sigma, "x.toml").unwrap_err().to_string();
-        assert!(
-            err.contains("propagation.rotate_points") && err.contains("exact"),
-            "{err}"
-        );
         let lbfgs = format!("{exact}[planning.optimiser]\nkind = \"lbfgs\"\n");
         let err = RunConfig::from_toml(&lbfgs, "x.toml").unwrap_err().to_string();
         assert!(

@@ -484,7 +484,13 @@ impl Planner<'_> {
                     (next, action)
                 }
                 None => {
-                    let detail = ut::ut_step(tape, b, &u.step, &policy_fn, &model_fn)?;
+                    let n = match u.step.scheme {
+                        ut::Scheme::SingleStage => d,
+                        _ => d + policy.action_dim(),
+                    };
+                    let r = rotation(t, n);
+                    let detail =
+                        ut::ut_step_turned(tape, b, &u.step, &policy_fn, &model_fn, r.as_ref().map(Mat::as_ref))?;
                     let action = match (detail.action_mean, detail.action_cov) {
                         (Some(m), Some(s)) => Some((m, s)),
                         // The single stage forms no action belief: one UT of the policy.

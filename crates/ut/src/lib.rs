@@ -134,6 +134,6 @@ pub use rollout::{RolloutOptions, TapeRollout, Trajectory, rollout, rollout_valu
 pub use sigma::{MAX_GAUSS_HERMITE_POINTS, PointSet, SigmaPoints, SigmaWeights, UtParams};
 pub use step::{
     ModelFn, ModelMoments, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, model_moments,
-    model_stage, tanh_squash, ut_step,
+    model_stage, tanh_squash, ut_step, ut_step_turned,
 };
 pub use transform::{Transformed, unscented_transform};

@@ -257,6 +257,26 @@ where
     P: PolicyFn + ?Sized,
     M: ModelFn + ?Sized,
 {
+    ut_step_turned(tape, belief, config, policy, model, None)
+}
+
+/// [`ut_step`] with the model stage's points (the single stage's, which
+/// are the model's) turned by `rotation` ([`SigmaPoints::of_set`]: `N x N`
+/// for the stage's `N` dimensions, `E = D + F` for the two-stage model
+/// stage, `D` for the single stage); the policy stage's points are not
+/// turned.
+pub fn ut_step_turned<P, M>(
+    tape: &mut Tape,
+    belief: &Belief,
+    config: &StepConfig,
+    policy: &P,
+    model: &M,
+    rotation: Option<MatRef<'_, f64>>,
+) -> Result<StepDetail>
+where
+    P: PolicyFn + ?Sized,
+    M: ModelFn + ?Sized,
+{
     config.validate()?;
     let d = belief.dim(tape)?;
     let want_variance = config.model_variance;
@@ -267,7 +287,7 @@ where
             belief.cov,
             &config.model_points,
             &config.model_ut,
-            None,
+            rotation,
             "model",
         )?;
         let u = policy.actions(tape, sp.points)?;
@@ -321,7 +341,7 @@ where
         mean: m_joint,
         cov: s_joint,
     };
-    let mut detail = model_stage_inner(tape, belief, &joint, config, model, None, thesis.then_some(top))?;
+    let mut detail = model_stage_inner(tape, belief, &joint, config, model, rotation, thesis.then_some(top))?;
     detail.action_mean = Some(m_u);
     detail.action_cov = Some(s_u);
     detail.c_xu = Some(c_xu);

@@ -4,10 +4,11 @@
 use super::{model_after_a_random_trial, shipped};
 use ad_core::Tape;
 use ad_core::optim::Control;
-use pilco::{ModelStageSpace, OptimiserConfig, PropagationConfig, RunConfig};
+use pilco::{ModelStageSpace, OptimiserConfig, PolicyMoments, PropagationConfig, RunConfig, UtPropagationConfig};
 
-/// The shipped mountain-car DKL config with rotated points and a small budget.
-fn small(model_stage: ModelStageSpace) -> RunConfig {
+/// The shipped mountain-car DKL config with rotated points, a small budget
+/// and `variant` applied to its propagation.
+fn small(variant: fn(&mut UtPropagationConfig)) -> RunConfig {
     let mut c = shipped("mountain_car_dkl.toml");
     c.planning.horizon = 8;
     c.task.random_rollout_steps = 20;
@@ -18,14 +19,27 @@ fn small(model_stage: ModelStageSpace) -> RunConfig {
         panic!("the shipped DKL config propagates by the UT")
     };
     u.rotate_points = true;
-    u.model_stage = model_stage;
+    variant(u);
     c
 }
 
 #[test]
 fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objective() {
-    for stage in [ModelStageSpace::State, ModelStageSpace::Features] {
-        let config = small(stage);
+    let variants: [(&str, fn(&mut UtPropagationConfig)); 4] = [
+        ("exact policy stage", |_| {}),
+        ("model stage over the features", |u| {
+            u.model_stage = ModelStageSpace::Features
+        }),
+        ("sigma-point policy stage", |u| {
+            u.policy_moments = PolicyMoments::Unscented
+        }),
+        ("single stage", |u| {
+            u.policy_moments = PolicyMoments::Unscented;
+            u.step.scheme = ut::Scheme::SingleStage;
+        }),
+    ];
+    for (stage, variant) in variants {
+        let config = small(variant);
         let (learner, model) = model_after_a_random_trial(&config);
         let optimise = |seed: u64| {
             let mut policy = learner.policy().clone();
@@ -48,22 +62,22 @@ fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objectiv
         let (a, values_a, unturned) = optimise(1);
         let (b, values_b, _) = optimise(1);
         let (_, values_c, _) = optimise(2);
-        assert_eq!(a, b, "{stage:?}: the same seed repeats the optimisation");
-        assert_eq!(values_a, values_b, "{stage:?}");
+        assert_eq!(a, b, "{stage}: the same seed repeats the optimisation");
+        assert_eq!(values_a, values_b, "{stage}");
         // The first evaluation is at the same policy: only the rotation differs.
         assert_ne!(
             values_a[0], values_c[0],
-            "{stage:?}: another seed turns the points otherwise"
+            "{stage}: another seed turns the points otherwise"
         );
         assert!(
             (values_a[0] - values_c[0]).abs() < 0.1 * values_a[0].abs(),
-            "{stage:?}: rotations change the prediction a little, not its scale: {} vs {}",
+            "{stage}: rotations change the prediction a little, not its scale: {} vs {}",
             values_a[0],
             values_c[0]
         );
         assert_eq!(
             a.predicted_return, unturned,
-            "{stage:?}: the report is the unturned objective"
+            "{stage}: the report is the unturned objective"
         );
     }
 }
