@@ -668,13 +668,11 @@ impl RunConfig {
                         "must be in [0, 1) (0: no repairs)",
                     ));
                 }
-                if u.rotate_points {
-                    if !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
-                        return Err(PilcoError::value(
-                            "propagation.rotate_points",
-                            "makes the objective random, which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",
-                        ));
-                    }
+                if u.rotate_points && !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
+                    return Err(PilcoError::value(
+                        "propagation.rotate_points",
+                        "makes the objective random, which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",
+                    ));
                 }
                 if u.policy_moments == PolicyMoments::Exact {
                     if u.step.scheme != ut::Scheme::TwoStage {
