@@ -6,9 +6,12 @@ use ad_core::Tape;
 use ad_core::optim::Control;
 use pilco::{ModelStageSpace, OptimiserConfig, PolicyMoments, PropagationConfig, RunConfig, UtPropagationConfig};
 
+/// A change to the UT settings.
+type Variant = fn(&mut UtPropagationConfig);
+
 /// The shipped mountain-car DKL config with rotated points, a small budget
 /// and `variant` applied to its propagation.
-fn small(variant: fn(&mut UtPropagationConfig)) -> RunConfig {
+fn small(variant: Variant) -> RunConfig {
     let mut c = shipped("mountain_car_dkl.toml");
     c.planning.horizon = 8;
     c.task.random_rollout_steps = 20;
@@ -25,7 +28,7 @@ fn small(variant: fn(&mut UtPropagationConfig)) -> RunConfig {
 
 #[test]
 fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objective() {
-    let variants: [(&str, fn(&mut UtPropagationConfig)); 4] = [
+    let variants: [(&str, Variant); 4] = [
         ("exact policy stage", |_| {}),
         ("model stage over the features", |u| {
             u.model_stage = ModelStageSpace::Features
