@@ -176,6 +176,10 @@ struct BeliefTraces {
     /// The deterministic propagation of [`gauss_hermite_covariances`] (3
     /// points per dimension) under the same model's mean.
     gauss_hermite: Vec<f64>,
+    /// The Gaussian propagation of [`gaussian_closure_covariances`]: one
+    /// Gaussian per decision, its step's moments by Monte Carlo through the
+    /// same model's mean.
+    gaussian_closure: Vec<f64>,
     /// Monte Carlo through the same model's mean: starts drawn from the
     /// belief, each moved by the predicted mean change under the policy.
     through_model: Vec<f64>,
@@ -207,6 +211,13 @@ fn belief_traces(
     let system = conditions(&system_covariances(config, r.policy(), &starts)?);
     let through_model = conditions(&model_covariances(config, model, r.policy(), starts)?);
     let gauss_hermite = conditions(&gauss_hermite_covariances(config, model, r.policy(), 3)?);
+    let gaussian_closure = conditions(&gaussian_closure_covariances(
+        config,
+        model,
+        r.policy(),
+        samples,
+        derive_seed(r.seed, stream + 100),
+    )?);
     // Only its features, reward and planning settings are used.
     let learner = Learner::new(config.clone(), None).context("building the learner")?;
     let mut tape = Tape::new();
@@ -218,6 +229,7 @@ fn belief_traces(
     Ok(BeliefTraces {
         predicted,
         gauss_hermite,
+        gaussian_closure,
         through_model,
         system,
     })
@@ -244,26 +256,65 @@ fn draw_starts(config: &RunConfig, samples: usize, seed: u64) -> Result<Vec<Vec<
     let p = &config.planning;
     let d = p.initial_mean.len();
     let s0 = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    draw_gaussian(&p.initial_mean, &s0, samples, &mut rng).context("drawing from the initial belief")
+}
+
+/// `samples` states drawn from `N(mean, cov)`.
+fn draw_gaussian(mean: &[f64], cov: &Mat<f64>, samples: usize, rng: &mut Xoshiro256PlusPlus) -> Result<Vec<Vec<f64>>> {
+    let d = mean.len();
     let mut l = Mat::zeros(d, d);
     ad_core::linalg::cholesky_into(
         &mut l,
-        s0.as_ref(),
+        cov.as_ref(),
         &ad_core::JitterPolicy::default(),
         &mut ad_core::linalg::Scratch::default(),
         faer::Par::Seq,
-        "the initial belief",
+        "the belief drawn from",
     )
-    .context("factorising the initial belief")?;
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    .context("factorising the belief")?;
     let mut eps = vec![0.0; d];
     Ok((0..samples)
         .map(|_| {
-            eps.iter_mut().for_each(|e| *e = normal(&mut rng));
+            eps.iter_mut().for_each(|e| *e = normal(rng));
             (0..d)
-                .map(|i| p.initial_mean[i] + (0..=i).map(|j| l[(i, j)] * eps[j]).sum::<f64>())
+                .map(|i| mean[i] + (0..=i).map(|j| l[(i, j)] * eps[j]).sum::<f64>())
                 .collect()
         })
         .collect())
+}
+
+/// The state covariances of a Gaussian propagation whose one-step moments
+/// are Monte Carlo's: at each decision `samples` states are drawn afresh
+/// from the current Gaussian belief, moved by the model's mean change under
+/// the policy, and their sample mean and covariance are the next belief.
+/// Against the Monte Carlo of the whole closed loop it shows what the
+/// Gaussian belief alone costs; against the unscented prediction, what the
+/// unscented transform's few points cost on top.
+fn gaussian_closure_covariances(
+    config: &RunConfig,
+    model: &DynamicsModel,
+    policy: &AnyPolicy,
+    samples: usize,
+    seed: u64,
+) -> Result<Vec<Mat<f64>>> {
+    let p = &config.planning;
+    let d = p.initial_mean.len();
+    let features = features_of(config);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    let mut mean = p.initial_mean.clone();
+    let mut cov = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
+    let mut covs = vec![cov.clone()];
+    for t in 0..p.horizon {
+        let mut xs =
+            draw_gaussian(&mean, &cov, samples, &mut rng).with_context(|| format!("the belief at decision {t}"))?;
+        closed_loop_step(&features, model, policy, &mut xs, t)?;
+        let n = xs.len() as f64;
+        mean = (0..d).map(|j| xs.iter().map(|x| x[j]).sum::<f64>() / n).collect();
+        cov = sample_covariance(&xs);
+        covs.push(cov.clone());
+    }
+    Ok(covs)
 }
 
 /// The system's own state covariances along the horizon under `policy`:
@@ -532,9 +583,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         }
         let traces: Vec<_> = rs.par_iter().map(|r| seed_traces(ctx, r)).collect::<Result<_>>()?;
         let mut iso_maxima = Vec::new();
-        // Per belief: per seed (predicted, through the model, the system's
-        // own) maxima over the decisions before the first start reaches the goal.
-        let mut triples: [Vec<(f64, f64, f64, f64)>; 2] = [Vec::new(), Vec::new()];
+        // Per belief: per seed the maxima over the decisions before the first
+        // start reaches the goal (predicted, Gauss-Hermite, Gaussian closure,
+        // through the model, the system's own).
+        let mut maxima_before_goal: [Vec<[f64; 5]>; 2] = [Vec::new(), Vec::new()];
         for (r, (reset, iso)) in rs.iter().zip(&traces) {
             for (b, (label, tr)) in [("run", reset), ("isotropic", iso)].into_iter().enumerate() {
                 let n = tr.system.len();
@@ -543,12 +595,13 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         if b == 1 {
                             iso_maxima.push(max_over(cs, cs.len()));
                         }
-                        triples[b].push((
+                        maxima_before_goal[b].push([
                             max_over(cs, n),
                             max_over(&tr.gauss_hermite, n),
+                            max_over(&tr.gaussian_closure, n),
                             max_over(&tr.through_model, n),
                             max_over(&tr.system, n),
-                        ));
+                        ]);
                     }
                     Err(why) => notes.push(format!(
                         "{} seed {}: the prediction from the {label} belief failed ({why}).",
@@ -566,6 +619,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         t.to_string(),
                         cell(predicted.get(t)),
                         cell(tr.gauss_hermite.get(t)),
+                        cell(tr.gaussian_closure.get(t)),
                         cell(tr.through_model.get(t)),
                         cell(tr.system.get(t)),
                     ]);
@@ -573,16 +627,9 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             }
         }
         if method == Method::Dkl {
-            let means: Vec<[f64; 4]> = triples
+            let means: Vec<[f64; 5]> = maxima_before_goal
                 .iter()
-                .map(|ts| {
-                    [
-                        mean_sd(&ts.iter().map(|t| t.0).collect::<Vec<_>>()).0,
-                        mean_sd(&ts.iter().map(|t| t.1).collect::<Vec<_>>()).0,
-                        mean_sd(&ts.iter().map(|t| t.2).collect::<Vec<_>>()).0,
-                        mean_sd(&ts.iter().map(|t| t.3).collect::<Vec<_>>()).0,
-                    ]
-                })
+                .map(|ts| std::array::from_fn(|k| mean_sd(&ts.iter().map(|t| t[k]).collect::<Vec<_>>()).0))
                 .collect();
             if let [reset, iso] = means.as_slice() {
                 notes.push(format!(
@@ -593,26 +640,23 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                      ill-conditioned, the propagation's few points are: the unscented transform's 2N + 1 \
                      sigma points, carried through a closed loop whose policy changes steeply across the \
                      belief, lose the spread across the trajectory, most where the car turns; a 3-point \
-                     Gauss-Hermite product rule through the same model (9 points) gives {:.1} and {:.1}.",
-                    reset[2], iso[2], reset[3], iso[3], reset[0], iso[0], reset[1], iso[1]
+                     Gauss-Hermite product rule through the same model (9 points) gives {:.1} and {:.1}, \
+                     and a Gaussian belief whose every step is Monte Carlo through the model {:.1} and \
+                     {:.1} (what a Gaussian belief costs however its step's moments are computed).",
+                    reset[3], iso[3], reset[4], iso[4], reset[0], iso[0], reset[1], iso[1], reset[2], iso[2]
                 ));
             }
         }
         let (im, is) = mean_sd(&iso_maxima);
         let iso_largest = iso_maxima.iter().copied().fold(f64::NAN, f64::max);
-        for (belief, ts) in ["the run's", "isotropic"].iter().zip(&triples) {
-            let cell = |f: fn(&(f64, f64, f64, f64)) -> f64| {
-                let (m, s) = mean_sd(&ts.iter().map(f).collect::<Vec<_>>());
+        for (belief, ts) in ["the run's", "isotropic"].iter().zip(&maxima_before_goal) {
+            let cell = |k: usize| {
+                let (m, s) = mean_sd(&ts.iter().map(|t| t[k]).collect::<Vec<_>>());
                 format!("{m:.1} +- {s:.1}")
             };
-            mc_rows.push(vec![
-                method.name().into(),
-                (*belief).into(),
-                cell(|t| t.0),
-                cell(|t| t.1),
-                cell(|t| t.2),
-                cell(|t| t.3),
-            ]);
+            let mut row = vec![method.name().into(), (*belief).into()];
+            row.extend((0..5).map(cell));
+            mc_rows.push(row);
         }
         let (mm, ms) = mean_sd(&maxima);
         let (sm, ss) = mean_sd(&scaled_maxima);
@@ -712,6 +756,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "t",
             "predicted",
             "gauss_hermite",
+            "gaussian_closure",
             "through_the_model",
             "system",
         ],
@@ -788,8 +833,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
              run's planning belief and from the isotropic one, predicted by the run's propagation under \
              the model trained on all the run's trials, against a deterministic Gauss-Hermite \
              propagation through the same model's mean (3 points per state dimension, the policy \
-             evaluated at every point) and Monte Carlo ({} starts drawn from the initial belief) \
-             through the same model's mean and on the system itself; scaled \
+             evaluated at every point), a Gaussian belief whose every step is Monte Carlo through \
+             the model ({0} states drawn afresh from the belief at each decision, their sample mean \
+             and covariance the next belief) and Monte Carlo ({0} starts drawn from the initial \
+             belief) through the same model's mean and on the system itself; scaled \
              coordinates, largest over the decisions before the first start reaches the goal \
              (its episode ends there), mean +- sd over seeds.\n\n",
             if ctx.quick { 200 } else { MC_SAMPLES }
@@ -800,6 +847,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 "initial belief",
                 "predicted",
                 "Gauss-Hermite, 3 points per dimension, through the model",
+                "Gaussian at every decision, Monte Carlo step through the model",
                 "Monte Carlo through the model",
                 "the system's own (Monte Carlo)",
             ],
