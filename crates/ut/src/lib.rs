@@ -131,7 +131,9 @@ pub use error::{Result, UtError};
 pub use ops::{sym_sum, symmetrize};
 pub use rewards::{ExponentialReward, LinearReward, Reward, RewardConfig, RewardMoments, WeightedRewardConfig};
 pub use rollout::{RolloutOptions, TapeRollout, Trajectory, rollout, rollout_values};
-pub use sigma::{MAX_GAUSS_HERMITE_POINTS, PointSet, SigmaPoints, SigmaWeights, UtParams};
+pub use sigma::{
+    MAX_GAUSS_HERMITE_POINTS, PointSet, ROTATION_TOLERANCE, SigmaPoints, SigmaWeights, UtParams, gauss_hermite_rule,
+};
 pub use step::{
     ModelFn, ModelMoments, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, model_moments,
     model_stage, tanh_squash, ut_step, ut_step_turned,

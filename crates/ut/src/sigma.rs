@@ -192,7 +192,15 @@ impl PointSet {
 }
 
 /// Nodes and weights of the probabilists' Gauss-Hermite rule for `N(0, 1)`
-/// with `q` (3 or 5) points.
+/// with `points_per_dim` (3 or 5) points: `sum_i w_i f(x_i) = E[f(x)]`
+/// exactly for polynomials of degree up to `2 q - 1`. Other counts are an
+/// error.
+pub fn gauss_hermite_rule(points_per_dim: usize) -> Result<(&'static [f64], &'static [f64])> {
+    PointSet::GaussHermite { points_per_dim }.validate("gauss_hermite_rule")?;
+    Ok(hermite_rule(points_per_dim))
+}
+
+/// [`gauss_hermite_rule`] for a `q` already checked to be 3 or 5.
 fn hermite_rule(q: usize) -> (&'static [f64], &'static [f64]) {
     const X3: [f64; 3] = [-1.732_050_807_568_877_2, 0.0, 1.732_050_807_568_877_2];
     const W3: [f64; 3] = [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0];
@@ -513,13 +521,17 @@ mod tests {
     }
 
     #[test]
-    fn the_five_point_rule_is_exact_to_degree_nine() {
-        let (x, w) = hermite_rule(5);
-        // E[x^6] = 15, E[x^8] = 105 for N(0, 1).
-        for (k, want) in [(6, 15.0), (8, 105.0)] {
-            let got: f64 = x.iter().zip(w).map(|(x, w)| w * x.powi(k)).sum();
-            assert!((got - want).abs() < 1e-11, "E[x^{k}] = {got}");
+    fn the_rules_have_the_standard_normal_moments() {
+        // E[x^k] of N(0, 1) for k = 0..8: exact to degree 5 (3 points) and 9 (5 points).
+        let want = [1.0, 0.0, 1.0, 0.0, 3.0, 0.0, 15.0, 0.0, 105.0];
+        for (q, degree) in [(3, 5), (5, 8)] {
+            let (x, w) = gauss_hermite_rule(q).unwrap();
+            for (k, m) in want.iter().enumerate().take(degree + 1) {
+                let got: f64 = x.iter().zip(w).map(|(x, w)| w * x.powi(k as i32)).sum();
+                assert!((got - m).abs() < 1e-11, "q = {q}: E[x^{k}] = {got}");
+            }
         }
+        assert!(gauss_hermite_rule(4).unwrap_err().to_string().contains("3 or 5 points"));
     }
 
     #[test]

@@ -399,33 +399,6 @@ fn closed_loop_step(
     Ok(())
 }
 
-/// Probabilists' Gauss-Hermite nodes and weights for `N(0, 1)` with `q`
-/// points (3 or 5): exact for polynomials up to degree `2q - 1`.
-fn gauss_hermite(q: usize) -> (Vec<f64>, Vec<f64>) {
-    match q {
-        3 => (
-            vec![-3f64.sqrt(), 0.0, 3f64.sqrt()],
-            vec![1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0],
-        ),
-        _ => (
-            vec![
-                -2.856_970_013_872_806,
-                -1.355_626_179_974_266,
-                0.0,
-                1.355_626_179_974_266,
-                2.856_970_013_872_806,
-            ],
-            vec![
-                0.011_257_411_327_720_69,
-                0.222_075_922_005_612_6,
-                8.0 / 15.0,
-                0.222_075_922_005_612_6,
-                0.011_257_411_327_720_69,
-            ],
-        ),
-    }
-}
-
 /// The state covariances of a deterministic Gauss-Hermite propagation of
 /// the closed loop: at each decision the Gaussian belief is replaced by the
 /// product rule's `q^d` nodes, each moved by the model's mean change under
@@ -441,7 +414,7 @@ fn gauss_hermite_covariances(
     let p = &config.planning;
     let d = p.initial_mean.len();
     let features = features_of(config);
-    let (nodes, weights) = gauss_hermite(q);
+    let (nodes, weights) = ut::gauss_hermite_rule(q).context("the Gauss-Hermite rule")?;
     let k = nodes.len().pow(d as u32);
     let mut mean = p.initial_mean.clone();
     let mut cov = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
@@ -907,23 +880,6 @@ mod tests {
         }
         let mean1 = xs.iter().map(|x| x[1]).sum::<f64>() / xs.len() as f64;
         assert!((mean1 - 0.01).abs() < 1e-4, "{mean1}");
-    }
-
-    #[test]
-    fn gauss_hermite_rules_have_the_standard_normal_moments() {
-        for q in [3, 5] {
-            let (x, w) = gauss_hermite(q);
-            let moment = |k: i32| x.iter().zip(&w).map(|(x, w)| w * x.powi(k)).sum::<f64>();
-            // E[x^k] of N(0, 1): 1, 0, 1, 0, 3 (and 15 for the 5-point rule, exact to degree 9).
-            let want = [1.0, 0.0, 1.0, 0.0, 3.0, 0.0, 15.0];
-            for (k, m) in want.iter().enumerate().take(if q == 3 { 5 } else { 7 }) {
-                assert!(
-                    (moment(k as i32) - m).abs() < 1e-12,
-                    "q = {q}, E[x^{k}] = {}",
-                    moment(k as i32)
-                );
-            }
-        }
     }
 
     #[test]
