@@ -550,12 +550,16 @@ impl Planner<'_> {
         theta: &[f64],
         grad: Option<&mut [f64]>,
     ) -> Result<f64, ObjectiveError> {
-        self.objective_drawn(tape, policy, theta, grad, None)
+        self.objective_turned(tape, policy, theta, grad, None)
     }
 
-    /// [`objective`](Self::objective) with the points of evaluation `draw`
-    /// turned ([`Self::rollout`]).
-    fn objective_drawn(
+    /// [`objective`](Self::objective) with the model stage's points turned
+    /// by the rotations of evaluation `draw` (one per prediction step, from
+    /// the planner's rotation seed), as [`optimise`](Self::optimise) draws
+    /// them when [`UtPropagationConfig::rotate_points`] is on (evaluations
+    /// `1, 2, ...`); `None` is [`objective`](Self::objective). Moment
+    /// matching has no points and ignores `draw`.
+    pub fn objective_turned(
         &self,
         tape: &mut Tape,
         policy: &AnyPolicy,
@@ -626,7 +630,7 @@ impl Planner<'_> {
                     draws += 1;
                     draws
                 });
-                let j = self.objective_drawn(tape, fixed, theta, Some(&mut *g), draw)?;
+                let j = self.objective_turned(tape, fixed, theta, Some(&mut *g), draw)?;
                 g.iter_mut().for_each(|v| *v = -*v);
                 Ok(-j)
             };

@@ -21,7 +21,7 @@ use ad_core::optim::{AdamConfig, AdamState, Control};
 use anyhow::{Context, Result, anyhow};
 use envs::derive_seed;
 use pilco::RunConfig;
-use pilco::{DynamicsModel, Learner, ModelConfig, OptimiserConfig};
+use pilco::{DynamicsModel, Learner, ModelConfig, OptimiserConfig, PropagationConfig};
 use policies::{AnyPolicy, Policy};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -79,10 +79,14 @@ fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
     let mut state = AdamState::new(theta.len());
     let (mut tape, mut tape2) = (Tape::new(), Tape::new());
     let mut out = Vec::new();
+    // With rotate_points the optimisation turns its points as a run's does
+    // (the planner's default rotation seed).
+    let rotate = matches!(&config.propagation, PropagationConfig::Ut(u) if u.rotate_points);
     for it in 0..adam.max_iters {
+        let draw = rotate.then_some(it as u64 + 1);
         let j = match learner
             .planner(&model)
-            .objective(&mut tape, &policy, &theta, Some(&mut grad))
+            .objective_turned(&mut tape, &policy, &theta, Some(&mut grad), draw)
         {
             Ok(j) => j,
             Err(e) => return Ok(Err(format!("the objective failed at step {it}: {e}"))),
