@@ -249,6 +249,26 @@ fn seed_traces(ctx: &Ctx, r: &RunOutcome) -> Result<(BeliefTraces, BeliefTraces)
     ))
 }
 
+/// What the means of the per-seed maxima `[predicted, Gauss-Hermite,
+/// Gaussian closure, through the model, system]` say about the prediction.
+fn closure_reading(m: &[f64; 5]) -> String {
+    let (predicted, closure, monte_carlo) = (m[0], m[2], m[3]);
+    if predicted <= 1.5 * monte_carlo {
+        "The unscented prediction keeps the spread the closed loop has: the model and the propagation \
+         agree with Monte Carlo."
+            .into()
+    } else {
+        format!(
+            "The model is not what makes S_t ill-conditioned, the propagation is: a Gaussian belief \
+             alone, however its steps are computed, multiplies the closed loop's condition number by \
+             {:.1}, and the unscented transform's 2N + 1 points, carried through a closed loop whose \
+             policy changes steeply across the belief, by {:.1} more, most where the car turns.",
+            closure / monte_carlo,
+            predicted / closure
+        )
+    }
+}
+
 /// The largest of `cs[1..n]` (after the initial belief, before step `n`).
 fn max_over(cs: &[f64], n: usize) -> f64 {
     cs.iter().take(n).skip(1).copied().fold(f64::NAN, f64::max)
@@ -611,16 +631,22 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             if let [reset, iso] = means.as_slice() {
                 notes.push(format!(
                     "Where DKL-PILCO's condition numbers come from (table below; before the first start \
-                     reaches the goal): Monte Carlo through the same model and policy stays at {:.1} from \
-                     the run's belief and {:.1} from the isotropic one, the system's own at {:.1} and {:.1}, \
-                     while the unscented prediction reaches {:.1} and {:.1}. The model is not what makes S_t \
-                     ill-conditioned, the propagation's few points are: the unscented transform's 2N + 1 \
-                     sigma points, carried through a closed loop whose policy changes steeply across the \
-                     belief, lose the spread across the trajectory, most where the car turns; a 3-point \
-                     Gauss-Hermite product rule through the same model (9 points) gives {:.1} and {:.1}, \
-                     and a Gaussian belief whose every step is Monte Carlo through the model {:.1} and \
-                     {:.1} (what a Gaussian belief costs however its step's moments are computed).",
-                    reset[3], iso[3], reset[4], iso[4], reset[0], iso[0], reset[1], iso[1], reset[2], iso[2]
+                     reaches the goal, from the run's belief / the isotropic one): Monte Carlo through the \
+                     same model and policy {:.1} / {:.1}, the system's own {:.1} / {:.1}, the unscented \
+                     prediction {:.1} / {:.1}, a 3-point Gauss-Hermite product rule through the same model \
+                     (9 points) {:.1} / {:.1}, and a Gaussian belief whose every step is Monte Carlo \
+                     through the model {:.1} / {:.1}. {}",
+                    reset[3],
+                    iso[3],
+                    reset[4],
+                    iso[4],
+                    reset[0],
+                    iso[0],
+                    reset[1],
+                    iso[1],
+                    reset[2],
+                    iso[2],
+                    closure_reading(reset)
                 ));
             }
         }
@@ -884,6 +910,14 @@ mod tests {
         }
         let mean1 = xs.iter().map(|x| x[1]).sum::<f64>() / xs.len() as f64;
         assert!((mean1 - 0.01).abs() < 1e-4, "{mean1}");
+    }
+
+    #[test]
+    fn the_reading_follows_the_numbers() {
+        // [predicted, Gauss-Hermite, Gaussian closure, through the model, system]
+        assert!(closure_reading(&[4.3, 4.6, 4.8, 4.9, 4.9]).contains("agree with Monte Carlo"));
+        let r = closure_reading(&[40.0, 15.0, 20.0, 8.0, 8.0]);
+        assert!(r.contains("by 2.5, and") && r.contains("by 2.0 more"), "{r}");
     }
 
     #[test]
