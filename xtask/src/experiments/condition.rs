@@ -33,25 +33,32 @@ use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
 use envs::standard_normal as normal;
 
-/// The largest condition number along the horizon of `policy` under `model`.
+/// The largest condition number along the horizon of `policy` under
+/// `model`: of `S_t` itself and in the scaled coordinates `x / scale`.
 fn max_condition(
     learner: &Learner,
     model: &DynamicsModel,
     policy: &policies::AnyPolicy,
+    scale: &[f64],
     tape: &mut Tape,
-) -> Result<f64> {
+) -> Result<(f64, f64)> {
     let pred = learner
         .planner(model)
         .predict(tape, policy)
         .map_err(|e| anyhow!("predicting during policy optimisation: {e}"))?;
-    Ok(max_over(&pred.condition_numbers, pred.condition_numbers.len()))
+    let scaled: Vec<f64> = pred.covs.iter().map(|c| scaled_condition(c, scale)).collect();
+    Ok((
+        max_over(&pred.condition_numbers, pred.condition_numbers.len()),
+        max_over(&scaled, scaled.len()),
+    ))
 }
 
 /// Figure 4-14 (b): the max condition number at each Adam step of the first
 /// policy optimisation of seed 0.
 /// `(step, max condition number, predicted return)` per Adam step, or why
 /// the method's config is not available.
-type OptimisationTrace = std::result::Result<Vec<(f64, f64, f64)>, String>;
+/// (The second is the largest in the scaled coordinates.)
+type OptimisationTrace = std::result::Result<Vec<(f64, f64, f64, f64)>, String>;
 
 fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
     let config = match run_config(ctx, method, Start::Valley, 0) {
@@ -92,11 +99,11 @@ fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
             Err(e) => return Ok(Err(format!("the objective failed at step {it}: {e}"))),
         };
         policy.set_params(&theta).context("setting policy parameters")?;
-        let c = match max_condition(&learner, &model, &policy, &mut tape2) {
+        let (c, c_scaled) = match max_condition(&learner, &model, &policy, &config.features.scale, &mut tape2) {
             Ok(c) => c,
             Err(e) => return Ok(Err(format!("the prediction failed at step {it}: {e}"))),
         };
-        out.push((it as f64, c, j));
+        out.push((it as f64, c, c_scaled, j));
         grad.iter_mut().for_each(|g| *g = -*g);
         state
             .step(&adam, adam.learning_rate, &mut theta, &mut grad)
@@ -670,9 +677,9 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             Ok(v) => {
                 out.csv(
                     &format!("during_optimisation_{}.csv", method.name().to_lowercase()),
-                    &["step", "max_condition", "predicted_return"],
+                    &["step", "max_condition", "max_condition_scaled", "predicted_return"],
                     &v.iter()
-                        .map(|p| vec![p.0.to_string(), p.1.to_string(), p.2.to_string()])
+                        .map(|p| vec![p.0.to_string(), p.1.to_string(), p.2.to_string(), p.3.to_string()])
                         .collect::<Vec<_>>(),
                 )?;
                 opt_series.push(Series::line(
@@ -680,18 +687,21 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     v.iter().map(|p| (p.0, p.1)).collect(),
                     method.colour(),
                 ));
-                v.iter().map(|p| p.1).fold(f64::NAN, f64::max)
+                (
+                    v.iter().map(|p| p.1).fold(f64::NAN, f64::max),
+                    v.iter().map(|p| p.2).fold(f64::NAN, f64::max),
+                )
             }
             Err(why) => {
                 notes.push(format!("{} during optimisation: {why}.", method.name()));
-                f64::NAN
+                (f64::NAN, f64::NAN)
             }
         };
         rows.push(vec![
             method.name().into(),
             format!("{mm:.1} +- {ms:.1}"),
             format!("{largest:.1}"),
-            format!("{opt_max:.1}"),
+            format!("{:.1} ({:.1} scaled)", opt_max.0, opt_max.1),
             format!("{sm:.1} +- {ss:.1}"),
             format!("{gm:.1} +- {gs:.1}"),
             format!("{im:.1} +- {is:.1} (largest {iso_largest:.1})"),
@@ -870,7 +880,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          example starts from the identity in its standardised coordinates in the same way, and \
          the thesis does not give its own. Figure 4-14 (b) re-runs the first \
          policy optimisation of seed 0 (the model of the random trial, Adam from the initial policy) \
-         and records the largest condition number along the predicted horizon at every step. The \
+         and records the largest condition number along the predicted horizon at every step (the table gives it raw and scaled). The \
          noise levels of Figure 4-15 are variances in data units, the same for both outputs (the \
          thesis does not give its levels or units); the model is retrained with the noise fixed and \
          the final policy is kept. The thesis's values are read from its figures.\n",
