@@ -31,7 +31,9 @@
 //! - `ad-core`, `gp`, `dkl`, `ut`, `mm`, `policies`, `envs`: the parts being tied together
 //!   (`ut` and `mm` are the two propagators a config chooses between, or
 //!   combines: `mm`'s exact policy moments before `ut`'s model stage).
-//! - `faer`: the matrices they exchange.
+//! - `faer`: the matrices they exchange (and the QR factorisation of the
+//!   random rotations of `propagation.rotate_points`).
+//! - `rand`, `rand_xoshiro`: the seeded generator of those rotations.
 //! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
 //! - `thiserror`: the [`PilcoError`] type.
 //! - `plotters`: the figures of a run ([`figures`]: return per iteration,

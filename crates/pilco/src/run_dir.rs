@@ -33,7 +33,7 @@ pub struct RunDir {
 
 impl RunDir {
     /// Opens `path` for a new run: creates it if needed and refuses one that
-    /// already holds a run (use [`RunDir::resume`]).
+    /// already holds a run (use [`RunDir::open`]).
     pub fn create(path: &Path) -> Result<Self> {
         std::fs::create_dir_all(path).map_err(|source| PilcoError::Io {
             path: path.to_path_buf(),
