@@ -115,10 +115,6 @@ pub const NOT_DONE: &[(&str, &str)] = &[
         "Figure 4-17",
         "the failed swimmer policy: no swimmer policy is learned here (swimmer-prediction compares the models only).",
     ),
-    (
-        "Figure 4-27, GP with mini-batching",
-        "the `gp` crate trains on the full data set only.",
-    ),
 ];
 
 /// Runs one experiment, timing it and writing its `section.md`.
