@@ -655,6 +655,16 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     iso[2],
                     closure_reading(reset)
                 ));
+                notes.push(format!(
+                    "Before the first start reaches the goal (the stretch of the horizon the system's \
+                     own episodes all still traverse), DKL-PILCO's predicted belief has a largest \
+                     condition number of {:.1} in the scaled coordinates (mean of the per-seed maxima \
+                     from the run's belief), {} the thesis's 20; the maxima over longer stretches \
+                     (columns above) include decisions after episodes have ended at the goal, where \
+                     the model has no data.",
+                    reset[0],
+                    if reset[0] <= 20.0 { "within" } else { "above" }
+                ));
             }
         }
         let (im, is) = mean_sd(&iso_maxima);
