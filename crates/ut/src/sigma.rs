@@ -12,7 +12,8 @@
 //!
 //! The sigma points are the rows of one `(2N + 1) x N` matrix on the tape:
 //! drawing them adds two nodes (the Cholesky factor, with the tape's jitter
-//! policy, and the fused point matrix) whatever `N` is.
+//! policy, and the fused point matrix) whatever `N` is, and two more (the
+//! constant `R` and `L R`) when a caller turns them by a rotation.
 
 use std::sync::Arc;
 
