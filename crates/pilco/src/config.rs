@@ -115,9 +115,10 @@ impl Default for RunConfig {
             policy: default_policy(),
             reward: default_reward(),
             planning: PlanningConfig {
-                // Twice the reset's position variance, and the same spread
-                // in scaled units on the velocity (docs/results.md, session 7).
-                initial_cov: vec![vec![2.0 * 0.2 * 0.2 / 12.0, 0.0], vec![0.0, 2.4e-5]],
+                // The reset's position spread, and the same spread in
+                // scaled units on the velocity (docs/results.md, session 6;
+                // twice that variance, session 7, was measured and not kept).
+                initial_cov: vec![vec![0.2 * 0.2 / 12.0, 0.0], vec![0.0, 1.2e-5]],
                 restarts: 1,
                 action_cost: 0.05,
                 solved_action_cost: Some(0.4),
