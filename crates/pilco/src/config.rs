@@ -359,7 +359,9 @@ pub struct UtPropagationConfig {
     /// for the single-stage scheme; a sigma-point policy stage of the
     /// two-stage scheme is not turned. Default `false`; needs the Adam
     /// optimiser (the objective becomes random, which a line search cannot
-    /// take).
+    /// take). Measured on mountain car (docs/results.md, session 7): the
+    /// predicted condition number before the goal 35.0 instead of 40.8,
+    /// final return 94.8 instead of 95.6.
     pub rotate_points: bool,
 }
 
