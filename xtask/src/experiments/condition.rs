@@ -55,9 +55,8 @@ fn max_condition(
 
 /// Figure 4-14 (b): the max condition number at each Adam step of the first
 /// policy optimisation of seed 0.
-/// `(step, max condition number, predicted return)` per Adam step, or why
-/// the method's config is not available.
-/// (The second is the largest in the scaled coordinates.)
+/// `(step, max condition number, the same in scaled coordinates, predicted
+/// return)` per Adam step, or why the method's config is not available.
 type OptimisationTrace = std::result::Result<Vec<(f64, f64, f64, f64)>, String>;
 
 fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
