@@ -11,8 +11,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 /// over the orthogonal group).
 pub(crate) fn random_rotation(seed: u64, n: usize) -> Mat<f64> {
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    let mut draws = std::iter::repeat_with(|| envs::standard_normal(&mut rng));
-    let g = Mat::from_fn(n, n, |_, _| draws.next().unwrap_or(0.0));
+    let g = Mat::from_fn(n, n, |_, _| envs::standard_normal(&mut rng));
     let qr = g.qr();
     let q = qr.compute_Q();
     let r = qr.R();
