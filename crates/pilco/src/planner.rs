@@ -455,23 +455,33 @@ impl Planner<'_> {
             PolicyMoments::Unscented => None,
         };
         let costly = self.planning.action_cost > 0.0;
-        // The rotation of step `t`'s model-stage points (`n` dimensions).
-        let rotation = |t: usize, n: usize| {
-            draw.map(|k| crate::rotation::random_rotation(derive_seed(derive_seed(self.rotation_seed, k), t as u64), n))
+        // The dimension of the model stage's points: the Gaussian over the
+        // model's inputs `[z, u]`, over `(x, u)`, or over `x` alone for the
+        // single stage.
+        let f = policy.action_dim();
+        let turned_dim = match (&exact_policy, u.model_stage, u.step.scheme) {
+            (Some(_), ModelStageSpace::Features, _) => self.features.dim() + f,
+            (None, _, ut::Scheme::SingleStage) => d,
+            _ => d + f,
+        };
+        // The rotation of step `t`'s model-stage points.
+        let rotation = |t: usize| {
+            draw.map(|k| {
+                crate::rotation::random_rotation(derive_seed(derive_seed(self.rotation_seed, k), t as u64), turned_dim)
+            })
         };
         // One step from `b` (step `t`): the successor and, when the
         // objective charges for actions, `E[|u|^2]` of the action taken at `b`.
         let step = |tape: &mut Tape, b: &Belief, t: usize| -> ut::Result<(Belief, Option<Var>)> {
             let (next, action) = match &exact_policy {
                 Some(pol) if u.model_stage == ModelStageSpace::Features => {
-                    let n = self.features.dim() + pol.action_dim();
-                    let r = rotation(t, n);
+                    let r = rotation(t);
                     let (next, action) = self.feature_space_step(tape, u, pol, b, r.as_ref().map(Mat::as_ref))?;
                     (next, Some(action))
                 }
                 Some(pol) => {
                     let joint = self.exact_policy_joint(tape, pol, b)?;
-                    let r = rotation(t, tape.shape(joint.mean)?.1);
+                    let r = rotation(t);
                     let next = ut::model_stage(tape, b, &joint, &u.step, &model_fn, r.as_ref().map(Mat::as_ref))?.next;
                     let (_, e) = tape.shape(joint.mean)?;
                     let action = if costly {
@@ -484,11 +494,7 @@ impl Planner<'_> {
                     (next, action)
                 }
                 None => {
-                    let n = match u.step.scheme {
-                        ut::Scheme::SingleStage => d,
-                        _ => d + policy.action_dim(),
-                    };
-                    let r = rotation(t, n);
+                    let r = rotation(t);
                     let detail =
                         ut::ut_step_turned(tape, b, &u.step, &policy_fn, &model_fn, r.as_ref().map(Mat::as_ref))?;
                     let action = match (detail.action_mean, detail.action_cov) {
