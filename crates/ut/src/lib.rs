@@ -132,7 +132,7 @@ pub use ops::{sym_sum, symmetrize};
 pub use rewards::{ExponentialReward, LinearReward, Reward, RewardConfig, RewardMoments, WeightedRewardConfig};
 pub use rollout::{RolloutOptions, TapeRollout, Trajectory, rollout, rollout_values};
 pub use sigma::{
-    MAX_GAUSS_HERMITE_POINTS, PointSet, ROTATION_TOLERANCE, SigmaPoints, SigmaWeights, UtParams, gauss_hermite_rule,
+    MAX_GAUSS_HERMITE_POINTS, PointSet, ROTATION_TOLERANCE, SigmaPoints, SigmaWeights, UtParams, gauss_hermite_nodes,
 };
 pub use step::{
     ModelFn, ModelMoments, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, model_moments,

@@ -193,15 +193,8 @@ impl PointSet {
 }
 
 /// Nodes and weights of the probabilists' Gauss-Hermite rule for `N(0, 1)`
-/// with `points_per_dim` (3 or 5) points: `sum_i w_i f(x_i) = E[f(x)]`
-/// exactly for polynomials of degree up to `2 q - 1`. Other counts are an
-/// error.
-pub fn gauss_hermite_rule(points_per_dim: usize) -> Result<(&'static [f64], &'static [f64])> {
-    PointSet::GaussHermite { points_per_dim }.validate("gauss_hermite_rule")?;
-    Ok(hermite_rule(points_per_dim))
-}
-
-/// [`gauss_hermite_rule`] for a `q` already checked to be 3 or 5.
+/// with `q` (3 or 5, checked by the caller) points: `sum_i w_i f(x_i) =
+/// E[f(x)]` exactly for polynomials of degree up to `2 q - 1`.
 fn hermite_rule(q: usize) -> (&'static [f64], &'static [f64]) {
     const X3: [f64; 3] = [-1.732_050_807_568_877_2, 0.0, 1.732_050_807_568_877_2];
     const W3: [f64; 3] = [1.0 / 6.0, 2.0 / 3.0, 1.0 / 6.0];
@@ -222,15 +215,42 @@ fn hermite_rule(q: usize) -> (&'static [f64], &'static [f64]) {
     if q == 3 { (&X3, &W3) } else { (&X5, &W5) }
 }
 
-/// The `q^N x N` nodes of the product rule for `N(0, I)` (row `r`: the
-/// base-`q` digits of `r`, first coordinate fastest) and their weights.
-fn hermite_product(q: usize, n: usize) -> (Mat<f64>, Vec<f64>) {
+/// The Gauss-Hermite product rule for `N(0, I)` in `dim` dimensions with
+/// `points_per_dim` (3 or 5) nodes per dimension: the `q^N x N` nodes (row
+/// `r`: the base-`q` digits of `r`, first coordinate fastest) and their
+/// positive weights, which sum to 1; exact for every polynomial of degree up
+/// to `2 q - 1` in each coordinate. `mu + xi L^T` carries the nodes `xi` to
+/// `N(mu, L L^T)`. Errors (naming `stage`): another count per dimension, no
+/// dimension, or more than [`MAX_GAUSS_HERMITE_POINTS`] points.
+pub fn gauss_hermite_nodes(points_per_dim: usize, dim: usize, stage: &'static str) -> Result<(Mat<f64>, Vec<f64>)> {
+    let (q, n) = (points_per_dim, dim);
+    PointSet::GaussHermite { points_per_dim: q }.validate(stage)?;
+    if n == 0 {
+        return Err(UtError::Shape {
+            what: "mean of the Gaussian",
+            expected: "at least one dimension".into(),
+            got: (1, 0),
+        });
+    }
+    let fits = u32::try_from(n)
+        .ok()
+        .and_then(|e| q.checked_pow(e))
+        .is_some_and(|k| k <= MAX_GAUSS_HERMITE_POINTS);
+    if !fits {
+        return Err(UtError::InvalidConfig {
+            name: "points",
+            reason: format!(
+                "{stage} stage: a Gauss-Hermite rule with {q} points per dimension in {n} dimensions \
+                 needs more than {MAX_GAUSS_HERMITE_POINTS} points"
+            ),
+        });
+    }
     let (x, w) = hermite_rule(q);
     let k = q.pow(n as u32);
     let digit = |r: usize, j: usize| (r / q.pow(j as u32)) % q;
     let nodes = Mat::from_fn(k, n, |r, j| x[digit(r, j)]);
     let weights = (0..k).map(|r| (0..n).map(|j| w[digit(r, j)]).product()).collect();
-    (nodes, weights)
+    Ok((nodes, weights))
 }
 
 /// How far from orthogonal a rotation may be: `max |R R^T - I| <= ROTATION_TOLERANCE`.
@@ -364,27 +384,7 @@ impl SigmaPoints {
     ) -> Result<Self> {
         PointSet::GaussHermite { points_per_dim: q }.validate(stage)?;
         let n = gaussian_dim(tape, mean, cov, ("mean of the Gaussian", "covariance of the Gaussian"))?;
-        if n == 0 {
-            return Err(UtError::Shape {
-                what: "mean of the Gaussian",
-                expected: "at least one dimension".into(),
-                got: (1, 0),
-            });
-        }
-        let fits = u32::try_from(n)
-            .ok()
-            .and_then(|e| q.checked_pow(e))
-            .is_some_and(|k| k <= MAX_GAUSS_HERMITE_POINTS);
-        if !fits {
-            return Err(UtError::InvalidConfig {
-                name: "points",
-                reason: format!(
-                    "{stage} stage: a Gauss-Hermite rule with {q} points per dimension in {n} dimensions \
-                     needs more than {MAX_GAUSS_HERMITE_POINTS} points"
-                ),
-            });
-        }
-        let (nodes, w) = hermite_product(q, n);
+        let (nodes, w) = gauss_hermite_nodes(q, n, stage)?;
         let w: Arc<[f64]> = w.into();
         let (chol, root) = square_root(tape, cov, n, rotation, stage)?;
         let xi = tape.constant(nodes);
@@ -526,13 +526,22 @@ mod tests {
         // E[x^k] of N(0, 1) for k = 0..8: exact to degree 5 (3 points) and 9 (5 points).
         let want = [1.0, 0.0, 1.0, 0.0, 3.0, 0.0, 15.0, 0.0, 105.0];
         for (q, degree) in [(3, 5), (5, 8)] {
-            let (x, w) = gauss_hermite_rule(q).unwrap();
+            let (x, w) = hermite_rule(q);
             for (k, m) in want.iter().enumerate().take(degree + 1) {
                 let got: f64 = x.iter().zip(w).map(|(x, w)| w * x.powi(k as i32)).sum();
                 assert!((got - m).abs() < 1e-11, "q = {q}: E[x^{k}] = {got}");
             }
         }
-        assert!(gauss_hermite_rule(4).unwrap_err().to_string().contains("3 or 5 points"));
+        assert!(
+            gauss_hermite_nodes(4, 1, "test")
+                .unwrap_err()
+                .to_string()
+                .contains("3 or 5 points")
+        );
+        // The product rule in 1 dimension is the rule itself.
+        let (nodes, w) = gauss_hermite_nodes(3, 1, "test").unwrap();
+        assert_eq!(w, hermite_rule(3).1);
+        assert!((0..3).all(|r| nodes[(r, 0)] == hermite_rule(3).0[r]));
     }
 
     #[test]

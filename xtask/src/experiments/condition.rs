@@ -46,7 +46,7 @@ fn max_condition(
         .planner(model)
         .predict(tape, policy)
         .map_err(|e| anyhow!("predicting during policy optimisation: {e}"))?;
-    let scaled: Vec<f64> = pred.covs.iter().map(|c| scaled_condition(c, scale)).collect();
+    let scaled = scaled_conditions(&pred.covs, scale);
     Ok((
         max_over(&pred.condition_numbers, pred.condition_numbers.len()),
         max_over(&scaled, scaled.len()),
@@ -158,6 +158,11 @@ fn scaled_condition(s: &ad_core::Mat<f64>, scale: &[f64]) -> f64 {
     ut::spectrum::spectrum(m.as_ref()).map_or(f64::NAN, |sp| sp.condition_number)
 }
 
+/// [`scaled_condition`] of each of `covs`.
+fn scaled_conditions(covs: &[ad_core::Mat<f64>], scale: &[f64]) -> Vec<f64> {
+    covs.iter().map(|c| scaled_condition(c, scale)).collect()
+}
+
 /// `config` with the initial belief `var * I` in the scaled coordinates,
 /// `var` the belief's position variance in scaled units, so that the belief
 /// has its position spread in every scaled coordinate (the DKL default's
@@ -215,7 +220,7 @@ fn belief_traces(
     stream: u64,
 ) -> Result<BeliefTraces> {
     let scale = &config.features.scale;
-    let conditions = |covs: &[Mat<f64>]| -> Vec<f64> { covs.iter().map(|c| scaled_condition(c, scale)).collect() };
+    let conditions = |covs: &[Mat<f64>]| scaled_conditions(covs, scale);
     let samples = if ctx.quick { 200 } else { MC_SAMPLES };
     let starts = draw_starts(config, samples, derive_seed(r.seed, stream))?;
     let system = conditions(&system_covariances(config, r.policy(), &starts)?);
@@ -307,11 +312,17 @@ fn draw_gaussian(mean: &[f64], cov: &Mat<f64>, samples: usize, rng: &mut Xoshiro
     Ok((0..samples)
         .map(|_| {
             eps.iter_mut().for_each(|e| *e = normal(rng));
-            (0..d)
-                .map(|i| mean[i] + (0..=i).map(|j| l[(i, j)] * eps[j]).sum::<f64>())
-                .collect()
+            from_standard(mean, &l, &eps)
         })
         .collect())
+}
+
+/// `mean + L xi`: a point `xi` of `N(0, I)` carried to `N(mean, L L^T)`
+/// (`L` lower triangular).
+fn from_standard(mean: &[f64], l: &Mat<f64>, xi: &[f64]) -> Vec<f64> {
+    (0..mean.len())
+        .map(|i| mean[i] + (0..=i).map(|j| l[(i, j)] * xi[j]).sum::<f64>())
+        .collect()
 }
 
 /// The state covariances of a Gaussian propagation whose one-step moments
@@ -339,9 +350,7 @@ fn gaussian_closure_covariances(
         let mut xs =
             draw_gaussian(&mean, &cov, samples, &mut rng).with_context(|| format!("the belief at decision {t}"))?;
         closed_loop_step(&features, model, policy, &mut xs, t)?;
-        let n = xs.len() as f64;
-        mean = (0..d).map(|j| xs.iter().map(|x| x[j]).sum::<f64>() / n).collect();
-        cov = sample_covariance(&xs);
+        (mean, cov) = sample_moments(&xs);
         covs.push(cov.clone());
     }
     Ok(covs)
@@ -444,8 +453,7 @@ fn gauss_hermite_covariances(
     let p = &config.planning;
     let d = p.initial_mean.len();
     let features = features_of(config);
-    let (nodes, weights) = ut::gauss_hermite_rule(q).context("the Gauss-Hermite rule")?;
-    let k = nodes.len().pow(d as u32);
+    let (nodes, weights) = ut::gauss_hermite_nodes(q, d, "condition").context("the Gauss-Hermite rule")?;
     let mut mean = p.initial_mean.clone();
     let mut cov = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
     let mut covs = vec![cov.clone()];
@@ -460,29 +468,19 @@ fn gauss_hermite_covariances(
             "the Gauss-Hermite belief",
         )
         .with_context(|| format!("factorising the belief at decision {t}"))?;
-        let mut xs = Vec::with_capacity(k);
-        let mut ws = Vec::with_capacity(k);
-        for idx in 0..k {
-            let (mut rest, mut xi, mut w) = (idx, vec![0.0; d], 1.0);
-            for e in xi.iter_mut() {
-                *e = nodes[rest % nodes.len()];
-                w *= weights[rest % nodes.len()];
-                rest /= nodes.len();
-            }
-            xs.push(
-                (0..d)
-                    .map(|i| mean[i] + (0..=i).map(|j| l[(i, j)] * xi[j]).sum::<f64>())
-                    .collect(),
-            );
-            ws.push(w);
-        }
+        let mut xs: Vec<Vec<f64>> = (0..nodes.nrows())
+            .map(|r| {
+                let xi: Vec<f64> = (0..d).map(|j| nodes[(r, j)]).collect();
+                from_standard(&mean, &l, &xi)
+            })
+            .collect();
         closed_loop_step(&features, model, policy, &mut xs, t)?;
         mean = (0..d)
-            .map(|j| xs.iter().zip(&ws).map(|(x, w)| w * x[j]).sum())
+            .map(|j| xs.iter().zip(&weights).map(|(x, w)| w * x[j]).sum())
             .collect();
         cov = Mat::from_fn(d, d, |i, j| {
             xs.iter()
-                .zip(&ws)
+                .zip(&weights)
                 .map(|(x, w)| w * (x[i] - mean[i]) * (x[j] - mean[j]))
                 .sum()
         });
@@ -493,12 +491,18 @@ fn gauss_hermite_covariances(
 
 /// The sample covariance (divisor `n - 1`) of the rows `xs`.
 fn sample_covariance(xs: &[Vec<f64>]) -> Mat<f64> {
+    sample_moments(xs).1
+}
+
+/// The sample mean and covariance (divisor `n - 1`) of the rows `xs`.
+fn sample_moments(xs: &[Vec<f64>]) -> (Vec<f64>, Mat<f64>) {
     let n = xs.len() as f64;
     let d = xs.first().map_or(0, |x| x.len());
     let mean: Vec<f64> = (0..d).map(|j| xs.iter().map(|x| x[j]).sum::<f64>() / n).collect();
-    Mat::from_fn(d, d, |i, j| {
+    let cov = Mat::from_fn(d, d, |i, j| {
         xs.iter().map(|x| (x[i] - mean[i]) * (x[j] - mean[j])).sum::<f64>() / (n - 1.0)
-    })
+    });
+    (mean, cov)
 }
 
 /// Runs the experiment.
@@ -546,11 +550,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             if let Some(p) = &r.predicted {
                 let m = max_over(&p.condition_numbers, p.condition_numbers.len());
                 maxima.push(m);
-                let scaled: Vec<f64> = p
-                    .covs
-                    .iter()
-                    .map(|c| scaled_condition(c, &r.config.features.scale))
-                    .collect();
+                let scaled = scaled_conditions(&p.covs, &r.config.features.scale);
                 scaled_maxima.push(max_over(&scaled, scaled.len()));
                 // Up to and including the first decision whose predicted
                 // mean position is at the goal.
