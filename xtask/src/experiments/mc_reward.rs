@@ -22,12 +22,22 @@ fn thesis(method: Method) -> (f64, f64) {
 /// Evaluation episodes per seed and iteration.
 const EPISODES: usize = 5;
 
+/// Evaluation episodes per seed of the final policy in the wider check (the
+/// first [`EPISODES`] of them are the thesis protocol's own): five starts
+/// per seed can miss a policy that fails from part of the start range.
+const WIDE_EPISODES: usize = 100;
+
+/// [`WIDE_EPISODES`] under `--quick`.
+const WIDE_EPISODES_QUICK: usize = 20;
+
 /// Runs the experiment.
 pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut rows = Vec::new();
     let mut csv = Vec::new();
     let mut series = Vec::new();
     let mut notes = Vec::new();
+    let mut wide_csv = Vec::new();
+    let wide_episodes = if ctx.quick { WIDE_EPISODES_QUICK } else { WIDE_EPISODES };
     for method in [Method::Dkl, Method::Pilco] {
         let (tm, ts) = thesis(method);
         let rs = match runs(ctx, method, Start::Valley)? {
@@ -35,6 +45,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 rows.push(vec![
                     method.name().into(),
                     format!("not run: PILCO config not available ({why})"),
+                    "".into(),
                     "".into(),
                     "".into(),
                     format!("{tm} +- {ts}"),
@@ -86,11 +97,40 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         }
         let (fm, fs) = mean_sd(&per_iter[iterations]);
         let (sm, ss) = mean_sd(&seed_means_final);
+        let wide = par_returns(&rs, |r| {
+            evaluate(
+                &r.config,
+                r.policy(),
+                Start::Valley,
+                Noise::default(),
+                wide_episodes,
+                r.seed,
+                None,
+            )
+        })?;
+        let wide_returns: Vec<f64> = wide.iter().flatten().map(|e| e.ret).collect();
+        let wide_successes = wide.iter().flatten().filter(|e| e.success).count();
+        for (r, eps) in rs.iter().zip(&wide) {
+            for (e, ep) in eps.iter().enumerate() {
+                wide_csv.push(vec![
+                    method.name().into(),
+                    r.seed.to_string(),
+                    e.to_string(),
+                    format!("{:.4}", ep.ret),
+                    ep.success.to_string(),
+                ]);
+            }
+        }
+        let (wm, ws) = mean_sd(&wide_returns);
         rows.push(vec![
             method.name().into(),
             format!("{fm:.1} +- {fs:.2}"),
             format!("{sm:.1} +- {ss:.2}"),
             format!("{successes_final} of {}", per_iter[iterations].len()),
+            format!(
+                "{wm:.1} +- {ws:.2} ({wide_successes} of {} at the goal)",
+                wide_returns.len()
+            ),
             format!("{tm} +- {ts}"),
         ]);
         let curve: Vec<(f64, f64, f64)> = (0..=iterations)
@@ -146,7 +186,34 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             )
         };
         notes.push(format!("{}: {verdict}.", method.name()));
+        let missed: Vec<String> = rs
+            .iter()
+            .zip(&wide)
+            .filter_map(|(r, eps)| {
+                let misses = eps.iter().filter(|e| !e.success).count();
+                (misses > 0).then(|| format!("seed {} misses {misses}", r.seed))
+            })
+            .collect();
+        notes.push(format!(
+            "{} over {wide_episodes} episodes per seed of the final policy: {wm:.1} +- {ws:.2}, {}.",
+            method.name(),
+            if missed.is_empty() {
+                "every episode at the goal".to_string()
+            } else {
+                format!(
+                    "{} of {} at the goal ({})",
+                    wide_successes,
+                    wide_returns.len(),
+                    missed.join(", ")
+                )
+            }
+        ));
     }
+    out.csv(
+        "rewards_final_wide.csv",
+        &["method", "seed", "episode", "return", "success"],
+        &wide_csv,
+    )?;
     out.csv(
         "rewards.csv",
         &["method", "seed", "iteration", "episode", "return", "success"],
@@ -164,12 +231,14 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         .save(&out.path("reward_per_iteration"))?;
         figures.push("reward_per_iteration.png".to_string());
     }
+    let wide_header = format!("final reward over {wide_episodes} episodes per seed (ours)");
     let mut body = table(
         &[
             "method",
             "final reward, mean +- sd over all episodes (ours)",
             "mean +- sd of the seed means (ours)",
             "episodes at the goal",
+            &wide_header,
             "thesis",
         ],
         &rows,
@@ -185,7 +254,9 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          Gymnasium episode (at most 999 system steps; the learned trials themselves are 40 \
          decisions = 200 steps). The reward is Gymnasium's: 100 at the goal minus 0.1 per squared \
          action. The thesis does not say over what its standard deviation is taken; we give both \
-         the spread of all episodes and that of the seed means.\n",
+         the spread of all episodes and that of the seed means. The wider check runs each seed's \
+         final policy for {wide_episodes} episodes from the same start range (the first {EPISODES} \
+         are the protocol's own), mean +- sd over all of them.\n",
         ctx.seeds
     ));
     Ok(Section {
