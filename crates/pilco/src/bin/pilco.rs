@@ -48,6 +48,12 @@ enum Command {
         /// Number of episodes.
         #[arg(long, default_value_t = 10)]
         episodes: usize,
+        /// Decisions per episode (default: the task's `episode_steps`, the
+        /// length of a learned trial). The system's own time limit still
+        /// ends an episode (mountain car: 999 system steps), so a large
+        /// value runs full Gymnasium episodes, as the thesis scores them.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        decisions: Option<u64>,
         /// Half-width of uniform action noise.
         #[arg(long)]
         action_noise: Option<f64>,
@@ -92,11 +98,12 @@ fn main() -> ExitCode {
         Command::Eval {
             run,
             episodes,
+            decisions,
             action_noise,
             obs_noise,
             init_range,
             filter,
-        } => eval(run, episodes, action_noise, obs_noise, init_range, filter),
+        } => eval(run, episodes, decisions, action_noise, obs_noise, init_range, filter),
         Command::Predict { run, episodes, seed } => predict(run, episodes, seed),
     };
     match result {
@@ -227,6 +234,7 @@ fn predict(run: PathBuf, episodes: usize, seed: u64) -> Result<(), PilcoError> {
 fn eval(
     run: PathBuf,
     episodes: usize,
+    decisions: Option<u64>,
     action_noise: Option<f64>,
     obs_noise: Option<f64>,
     init_range: Option<Vec<f64>>,
@@ -262,11 +270,15 @@ fn eval(
     } else {
         None
     };
+    let steps = match decisions {
+        // Clamped only on a target whose usize is narrower than u64.
+        Some(d) => usize::try_from(d).unwrap_or(usize::MAX),
+        None => config.task.episode_steps,
+    };
     let mut returns = Vec::with_capacity(episodes);
     let mut successes = 0;
     for e in 0..episodes {
         let seed = envs::derive_seed(config.seed, 900_000 + e as u64);
-        let steps = config.task.episode_steps;
         let trial = match filter.as_mut() {
             Some(f) => pilco::run_filtered_policy_on(env.as_mut(), learner.policy(), f, seed, steps)?,
             None => pilco::run_policy_on(env.as_mut(), learner.policy(), learner.features(), seed, steps)?,
@@ -277,6 +289,8 @@ fn eval(
     let n = returns.len().max(1) as f64;
     let mean = returns.iter().sum::<f64>() / n;
     let sd = (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n).sqrt();
-    println!("{episodes} episodes: return {mean:.3} +- {sd:.3} (sd), {successes} successful");
+    println!(
+        "{episodes} episodes of at most {steps} decisions: return {mean:.3} +- {sd:.3} (sd), {successes} successful"
+    );
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! The test modules, and the set-ups they share.
 
 mod bad_input;
+mod cli_eval;
 mod filter;
 mod gymnasium;
 mod moment_matching;

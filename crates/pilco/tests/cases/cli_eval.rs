@@ -1,0 +1,58 @@
+//! `pilco eval` on a run directory: the episode length it runs and its
+//! refusal of a zero length.
+
+use std::process::Command;
+
+use ad_core::optim::Control;
+use pilco::{Learner, OptimiserConfig, RunConfig, RunDir};
+
+/// A run directory after the random trial and one learned iteration of a
+/// small mountain-car run (trials of 20 decisions).
+fn small_run(path: &std::path::Path) {
+    let mut c = RunConfig {
+        seed: 3,
+        ..RunConfig::default()
+    };
+    c.task.iterations = 1;
+    c.task.random_rollout_steps = 20;
+    c.task.episode_steps = 20;
+    c.planning.horizon = 6;
+    if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+        a.max_iters = 5;
+    }
+    let mut learner = Learner::new(c, Some(RunDir::create(path).expect("run dir"))).expect("learner");
+    learner.run(None, &mut |_| Control::Continue).expect("run");
+}
+
+fn eval(path: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_pilco"))
+        .arg("eval")
+        .arg("--run")
+        .arg(path)
+        .args(["--episodes", "2"])
+        .args(extra)
+        .output()
+        .expect("the pilco binary runs")
+}
+
+#[test]
+fn eval_runs_the_asked_episode_length_and_refuses_zero() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let path = tmp.path().join("run");
+    small_run(&path);
+
+    let default = eval(&path, &[]);
+    assert!(default.status.success(), "{}", String::from_utf8_lossy(&default.stderr));
+    let out = String::from_utf8_lossy(&default.stdout);
+    assert!(out.contains("2 episodes of at most 20 decisions"), "{out}");
+
+    let long = eval(&path, &["--decisions", "200"]);
+    assert!(long.status.success(), "{}", String::from_utf8_lossy(&long.stderr));
+    let out = String::from_utf8_lossy(&long.stdout);
+    assert!(out.contains("2 episodes of at most 200 decisions"), "{out}");
+
+    let zero = eval(&path, &["--decisions", "0"]);
+    assert!(!zero.status.success());
+    let err = String::from_utf8_lossy(&zero.stderr);
+    assert!(err.contains("--decisions"), "{err}");
+}
