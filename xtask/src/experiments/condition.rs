@@ -21,7 +21,7 @@ use ad_core::optim::{AdamConfig, AdamState, Control};
 use anyhow::{Context, Result, anyhow};
 use envs::derive_seed;
 use pilco::RunConfig;
-use pilco::{DynamicsModel, Learner, ModelConfig, OptimiserConfig, PropagationConfig};
+use pilco::{DynamicsModel, Learner, ModelConfig, OptimiserConfig, PolicyMoments, PropagationConfig};
 use policies::{AnyPolicy, Policy};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -183,11 +183,17 @@ fn isotropic_config(config: &RunConfig) -> RunConfig {
 }
 
 /// Condition numbers (scaled coordinates) along the horizon of a seed's
-/// final policy from one initial belief, four ways.
+/// final policy from one initial belief, six ways.
 struct BeliefTraces {
     /// Predicted by the run's propagation (UT or moment matching) under the
     /// model trained on all the run's trials, or why the prediction failed.
     predicted: std::result::Result<Vec<f64>, String>,
+    /// Predicted by the thesis's Algorithm 3 as printed (sigma points
+    /// through the policy, its (3-24) to (3-26) uncorrected, no model
+    /// variance) under the same model and policy: the propagation the
+    /// thesis's own condition numbers describe. `None` unless the run's
+    /// propagation is the unscented transform.
+    thesis_algorithm3: Option<std::result::Result<Vec<f64>, String>>,
     /// The deterministic propagation of [`gauss_hermite_covariances`] (3
     /// points per dimension) under the same model's mean.
     gauss_hermite: Vec<f64>,
@@ -233,21 +239,44 @@ fn belief_traces(
         samples,
         derive_seed(r.seed, stream + 100),
     )?);
-    // Only its features, reward and planning settings are used.
-    let learner = Learner::new(config.clone(), None).context("building the learner")?;
-    let mut tape = Tape::new();
-    let predicted = learner
-        .planner(model)
-        .predict(&mut tape, r.policy())
-        .map(|p| conditions(&p.covs))
-        .map_err(|e| e.to_string());
+    let predict = |config: &RunConfig| -> Result<std::result::Result<Vec<f64>, String>> {
+        // Only its features, reward, propagation and planning settings are used.
+        let learner = Learner::new(config.clone(), None).context("building the learner")?;
+        let mut tape = Tape::new();
+        Ok(learner
+            .planner(model)
+            .predict(&mut tape, r.policy())
+            .map(|p| conditions(&p.covs))
+            .map_err(|e| e.to_string()))
+    };
+    let predicted = predict(config)?;
+    let thesis_algorithm3 = match thesis_propagation(config) {
+        Some(c) => Some(predict(&c)?),
+        None => None,
+    };
     Ok(BeliefTraces {
         predicted,
+        thesis_algorithm3,
         gauss_hermite,
         gaussian_closure,
         through_model,
         system,
     })
+}
+
+/// `config` with its unscented propagation replaced by the thesis's
+/// Algorithm 3 as printed (sigma-point policy stage, uncorrected, no model
+/// variance), or `None` when `config` does not propagate by the UT.
+fn thesis_propagation(config: &RunConfig) -> Option<RunConfig> {
+    let mut c = config.clone();
+    match &mut c.propagation {
+        PropagationConfig::Ut(u) => {
+            u.step = ut::StepConfig::thesis_algorithm3();
+            u.policy_moments = PolicyMoments::Unscented;
+            Some(c)
+        }
+        PropagationConfig::MomentMatching(_) => None,
+    }
 }
 
 /// `(from the run's belief, from the isotropic one)` for one seed, under
@@ -261,8 +290,9 @@ fn seed_traces(ctx: &Ctx, r: &RunOutcome) -> Result<(BeliefTraces, BeliefTraces)
 }
 
 /// What the means of the per-seed maxima `[predicted, Gauss-Hermite,
-/// Gaussian closure, through the model, system]` say about the prediction.
-fn closure_reading(m: &[f64; 5]) -> String {
+/// Gaussian closure, through the model, system, the thesis's Algorithm 3]`
+/// say about the prediction.
+fn closure_reading(m: &[f64; 6]) -> String {
     let (predicted, closure, monte_carlo) = (m[0], m[2], m[3]);
     if predicted <= 1.5 * monte_carlo {
         "The unscented prediction keeps the spread the closed loop has: the model and the propagation \
@@ -278,6 +308,27 @@ fn closure_reading(m: &[f64; 5]) -> String {
             predicted / closure
         )
     }
+}
+
+/// What the thesis's own propagation on our policies (largest condition
+/// number before the goal, mean over seeds) says beside the system's.
+fn thesis_algorithm3_reading(thesis_alg3: f64, system: f64) -> String {
+    format!(
+        "The thesis's own propagation, its Algorithm 3 as printed (sigma points through the policy, \
+         (3-24) to (3-26) uncorrected, no model variance), predicts the same final policies under the \
+         same models with a largest condition number of {thesis_alg3:.1} before the goal, {} the \
+         thesis's 20{}. Its (3-24) and (3-26) multiply the state-action and state-change covariances \
+         by S (whose variances start at 3e-3 and 1e-5 here), which all but removes both: the next \
+         belief is the current one plus a change independent of it. The thesis's <= 20 describes that \
+         propagation; the corrected one (SPEC 4.1) keeps the correlations, and its few points \
+         overstate the closed loop's elongation (above).",
+        if thesis_alg3 <= 20.0 { "within" } else { "above" },
+        if thesis_alg3 < system {
+            format!(" (and below the system's own {system:.1}: a rounder belief than the real one)")
+        } else {
+            String::new()
+        }
+    )
 }
 
 /// The largest of `cs[1..n]` (after the initial belief, before step `n`).
@@ -589,7 +640,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         // Per belief: per seed the maxima over the decisions before the first
         // start reaches the goal (predicted, Gauss-Hermite, Gaussian closure,
         // through the model, the system's own).
-        let mut maxima_before_goal: [Vec<[f64; 5]>; 2] = [Vec::new(), Vec::new()];
+        let mut maxima_before_goal: [Vec<[f64; 6]>; 2] = [Vec::new(), Vec::new()];
         for (r, (reset, iso)) in rs.iter().zip(&traces) {
             for (b, (label, tr)) in [("run", reset), ("isotropic", iso)].into_iter().enumerate() {
                 let n = tr.system.len();
@@ -604,6 +655,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                             max_over(&tr.gaussian_closure, n),
                             max_over(&tr.through_model, n),
                             max_over(&tr.system, n),
+                            match &tr.thesis_algorithm3 {
+                                Some(Ok(cs)) => max_over(cs, n),
+                                _ => f64::NAN,
+                            },
                         ]);
                     }
                     Err(why) => notes.push(format!(
@@ -612,7 +667,18 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         r.seed
                     )),
                 }
+                if let Some(Err(why)) = &tr.thesis_algorithm3 {
+                    notes.push(format!(
+                        "{} seed {}: the thesis's Algorithm 3 from the {label} belief failed ({why}).",
+                        method.name(),
+                        r.seed
+                    ));
+                }
                 let predicted = tr.predicted.as_deref().unwrap_or(&[]);
+                let thesis_alg3 = match &tr.thesis_algorithm3 {
+                    Some(Ok(cs)) => cs.as_slice(),
+                    _ => &[],
+                };
                 for t in 0..tr.through_model.len() {
                     let cell = |v: Option<&f64>| v.map_or(String::new(), |c| c.to_string());
                     mc_csv.push(vec![
@@ -625,12 +691,13 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         cell(tr.gaussian_closure.get(t)),
                         cell(tr.through_model.get(t)),
                         cell(tr.system.get(t)),
+                        cell(thesis_alg3.get(t)),
                     ]);
                 }
             }
         }
         if method == Method::Dkl {
-            let means: Vec<[f64; 5]> = maxima_before_goal
+            let means: Vec<[f64; 6]> = maxima_before_goal
                 .iter()
                 .map(|ts| std::array::from_fn(|k| mean_sd(&ts.iter().map(|t| t[k]).collect::<Vec<_>>()).0))
                 .collect();
@@ -664,6 +731,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     reset[0],
                     if reset[0] <= 20.0 { "within" } else { "above" }
                 ));
+                notes.push(thesis_algorithm3_reading(reset[5], reset[4]));
             }
         }
         let (im, is) = mean_sd(&iso_maxima);
@@ -675,6 +743,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             };
             let mut row = vec![method.name().into(), (*belief).into()];
             row.extend((0..5).map(cell));
+            row.push(if method == Method::Dkl {
+                cell(5)
+            } else {
+                "not a UT method".into()
+            });
             mc_rows.push(row);
         }
         let (mm, ms) = mean_sd(&maxima);
@@ -781,6 +854,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "gaussian_closure",
             "through_the_model",
             "system",
+            "thesis_algorithm3",
         ],
         &mc_csv,
     )?;
@@ -858,7 +932,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
              evaluated at every point), a Gaussian belief whose every step is Monte Carlo through \
              the model ({0} states drawn afresh from the belief at each decision, their sample mean \
              and covariance the next belief) and Monte Carlo ({0} starts drawn from the initial \
-             belief) through the same model's mean and on the system itself; scaled \
+             belief) through the same model's mean and on the system itself, and the same \
+             policy and model predicted by the thesis's Algorithm 3 as printed; scaled \
              coordinates, largest over the decisions before the first start reaches the goal \
              (its episode ends there), mean +- sd over seeds.\n\n",
             if ctx.quick { 200 } else { MC_SAMPLES }
@@ -872,6 +947,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 "Gaussian at every decision, Monte Carlo step through the model",
                 "Monte Carlo through the model",
                 "the system's own (Monte Carlo)",
+                "the thesis's Algorithm 3 as printed, same model and policy",
             ],
             &mc_rows,
         ));
@@ -933,10 +1009,15 @@ mod tests {
 
     #[test]
     fn the_reading_follows_the_numbers() {
-        // [predicted, Gauss-Hermite, Gaussian closure, through the model, system]
-        assert!(closure_reading(&[4.3, 4.6, 4.8, 4.9, 4.9]).contains("agree with Monte Carlo"));
-        let r = closure_reading(&[40.0, 15.0, 20.0, 8.0, 8.0]);
+        // [predicted, Gauss-Hermite, Gaussian closure, through the model,
+        // system, the thesis's Algorithm 3]
+        assert!(closure_reading(&[4.3, 4.6, 4.8, 4.9, 4.9, 4.0]).contains("agree with Monte Carlo"));
+        let r = closure_reading(&[40.0, 15.0, 20.0, 8.0, 8.0, 4.0]);
         assert!(r.contains("by 2.5, and") && r.contains("by 2.0 more"), "{r}");
+        let rounder = thesis_algorithm3_reading(3.8, 7.6);
+        assert!(rounder.contains("3.8 before the goal, within") && rounder.contains("below the system's own 7.6"));
+        let wider = thesis_algorithm3_reading(25.0, 7.6);
+        assert!(wider.contains("25.0 before the goal, above") && !wider.contains("below the system"));
     }
 
     #[test]
