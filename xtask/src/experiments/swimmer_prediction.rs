@@ -25,7 +25,7 @@ use ad_core::Tape;
 use ad_core::optim::Control;
 use anyhow::{Context, Result};
 use envs::{EnvConfig, SwimmerConfig, SystemConfig, derive_seed};
-use pilco::{DynamicsModel, Learner, RunConfig};
+use pilco::{DynamicsModel, Learner, PredictedTrajectory, RunConfig};
 use policies::{PolicyConfig, RbfConfig, Squash};
 
 use super::Ctx;
@@ -34,7 +34,8 @@ use super::runs::{Method, base_config};
 use crate::output::{OutDir, Section, figure, mean_sd, sci, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style, qq_points};
 
-const NAMES: [&str; 8] = [
+/// The swimmer's observations, in order.
+pub const NAMES: [&str; 8] = [
     "theta_0", "theta_1", "theta_2", "v_x", "v_y", "omega_0", "omega_1", "omega_2",
 ];
 
@@ -87,6 +88,83 @@ fn swimmer_config(mut c: RunConfig, s: &Sizes) -> RunConfig {
         }
     }
     c
+}
+
+/// The mean observation of `runs` at every step all of them reach.
+pub fn mean_observations(runs: &[envs::Trajectory]) -> Vec<Vec<f64>> {
+    let steps = runs.iter().map(|r| r.observations.len()).min().unwrap_or(0);
+    let dim = runs.first().and_then(|r| r.observations.first()).map_or(0, Vec::len);
+    (0..steps)
+        .map(|t| {
+            (0..dim)
+                .map(|a| runs.iter().map(|r| r.observations[t][a]).sum::<f64>() / runs.len() as f64)
+                .collect()
+        })
+        .collect()
+}
+
+/// A multi-step prediction drawn against the system's mean, one panel per
+/// state dimension, and how well they agree.
+pub struct PredictionPanels {
+    /// Per state dimension: the predicted mean with its 95% band and the
+    /// system's mean (dashed).
+    pub panels: Vec<Panel>,
+    /// Steps compared (the shorter of prediction and system mean).
+    pub steps: usize,
+    /// Share of (step, dimension) pairs whose system mean lies inside the
+    /// predicted 95% band.
+    pub inside: f64,
+    /// Mean absolute gap between the predicted and the system's mean.
+    pub abs_err: f64,
+}
+
+/// [`PredictionPanels`] of `pred` against `real_mean` (one row per step),
+/// the prediction in palette colour `colour`.
+pub fn prediction_panels(pred: &PredictedTrajectory, real_mean: &[Vec<f64>], colour: usize) -> PredictionPanels {
+    let steps = pred.means.len().min(real_mean.len());
+    let dim = pred.means.first().map_or(0, Vec::len);
+    let cells = (steps * dim).max(1) as f64;
+    let (mut inside, mut abs_err) = (0usize, 0.0);
+    let mut panels = Vec::new();
+    for a in 0..dim {
+        let sd = |t: usize| pred.covs[t][(a, a)].max(0.0).sqrt();
+        let mean: Vec<(f64, f64)> = (0..steps).map(|t| (t as f64, pred.means[t][a])).collect();
+        let band: Vec<(f64, f64, f64)> = (0..steps)
+            .map(|t| {
+                (
+                    t as f64,
+                    pred.means[t][a] - 1.96 * sd(t),
+                    pred.means[t][a] + 1.96 * sd(t),
+                )
+            })
+            .collect();
+        for t in 0..steps {
+            let d = (real_mean[t][a] - pred.means[t][a]).abs();
+            inside += usize::from(d <= 1.96 * sd(t));
+            abs_err += d / cells;
+        }
+        panels.push(Panel::Line(LinePlot {
+            title: NAMES.get(a).map_or_else(|| format!("state {a}"), |n| (*n).to_string()),
+            x_label: "step".into(),
+            y_label: "".into(),
+            series: vec![
+                Series::line("prediction", mean, colour).with_band(band),
+                Series::line(
+                    "system (mean)",
+                    (0..steps).map(|t| (t as f64, real_mean[t][a])).collect(),
+                    7,
+                )
+                .with_style(Style::Dashed),
+            ],
+            ..LinePlot::default()
+        }));
+    }
+    PredictionPanels {
+        panels,
+        steps,
+        inside: inside as f64 / cells,
+        abs_err,
+    }
 }
 
 fn to_mat(m: &envs::Matrix) -> ad_core::Mat<f64> {
@@ -265,14 +343,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     .context("a rollout of the fixed policy")
                 })
                 .collect::<Result<_>>()?;
-            let steps = runs.iter().map(|r| r.observations.len()).min().unwrap_or(0);
-            real_mean = (0..steps)
-                .map(|t| {
-                    (0..8)
-                        .map(|a| runs.iter().map(|r| r.observations[t][a]).sum::<f64>() / runs.len() as f64)
-                        .collect()
-                })
-                .collect();
+            real_mean = mean_observations(&runs);
         }
         let mut tape = Tape::new();
         let pred = match learner.planner(&model).predict(&mut tape, &pol) {
@@ -289,40 +360,12 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 continue;
             }
         };
-        let steps = pred.means.len().min(real_mean.len());
-        let mut inside = 0usize;
-        let mut abs_err = 0.0;
-        let mut panels = Vec::new();
-        for a in 0..8 {
-            let mean: Vec<(f64, f64)> = (0..steps).map(|t| (t as f64, pred.means[t][a])).collect();
-            let band: Vec<(f64, f64, f64)> = (0..steps)
-                .map(|t| {
-                    let sd = pred.covs[t][(a, a)].max(0.0).sqrt();
-                    (t as f64, pred.means[t][a] - 1.96 * sd, pred.means[t][a] + 1.96 * sd)
-                })
-                .collect();
-            for t in 0..steps {
-                let sd = pred.covs[t][(a, a)].max(0.0).sqrt();
-                let d = (real_mean[t][a] - pred.means[t][a]).abs();
-                inside += usize::from(d <= 1.96 * sd);
-                abs_err += d / (steps * 8) as f64;
-            }
-            panels.push(Panel::Line(LinePlot {
-                title: NAMES[a].into(),
-                x_label: "step".into(),
-                y_label: "".into(),
-                series: vec![
-                    Series::line("prediction", mean, method.colour()).with_band(band),
-                    Series::line(
-                        "system (mean)",
-                        (0..steps).map(|t| (t as f64, real_mean[t][a])).collect(),
-                        7,
-                    )
-                    .with_style(Style::Dashed),
-                ],
-                ..LinePlot::default()
-            }));
-        }
+        let PredictionPanels {
+            panels,
+            steps,
+            inside,
+            abs_err,
+        } = prediction_panels(&pred, &real_mean, method.colour());
         let name = format!("multi_step_{}", method.name().to_lowercase());
         Figure {
             panels,
@@ -346,7 +389,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         msa_rows.push(vec![
             method.name().into(),
             steps.saturating_sub(1).to_string(),
-            format!("{:.0}%", 100.0 * inside as f64 / (steps * 8) as f64),
+            format!("{:.0}%", 100.0 * inside),
             sci(abs_err),
             format!("{cfirst:.1} / {cmax:.1} / {clast:.1}"),
         ]);
