@@ -322,13 +322,18 @@ where
             .filter(|q| q.0.is_finite() && q.1.is_finite())
             .collect();
         let legend_colour = colour;
+        // An unnamed series (a reference line) stays out of the legend.
+        let named = !s.name.is_empty();
         match s.style {
             Style::Line | Style::LinePoints => {
-                chart
+                let drawn = chart
                     .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
-                    .map_err(err)?
-                    .label(&s.name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], legend_colour.stroke_width(2)));
+                    .map_err(err)?;
+                if named {
+                    drawn.label(&s.name).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], legend_colour.stroke_width(2))
+                    });
+                }
                 if s.style == Style::LinePoints {
                     chart
                         .draw_series(pts.iter().map(|&q| Circle::new(q, 3, colour.filled())))
@@ -336,18 +341,24 @@ where
                 }
             }
             Style::Dashed => {
-                chart
+                let drawn = chart
                     .draw_series(DashedLineSeries::new(pts.clone(), 6, 4, colour.stroke_width(2)))
-                    .map_err(err)?
-                    .label(&s.name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], legend_colour.stroke_width(1)));
+                    .map_err(err)?;
+                if named {
+                    drawn.label(&s.name).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], legend_colour.stroke_width(1))
+                    });
+                }
             }
             Style::Points => {
-                chart
+                let drawn = chart
                     .draw_series(pts.iter().map(|&q| Circle::new(q, 2, colour.mix(0.7).filled())))
-                    .map_err(err)?
-                    .label(&s.name)
-                    .legend(move |(x, y)| Circle::new((x + 8, y), 3, legend_colour.filled()));
+                    .map_err(err)?;
+                if named {
+                    drawn
+                        .label(&s.name)
+                        .legend(move |(x, y)| Circle::new((x + 8, y), 3, legend_colour.filled()));
+                }
             }
         }
     }

@@ -29,6 +29,7 @@ pub mod mc_reward;
 pub mod mc_robust_init;
 pub mod mc_robust_noise;
 pub mod runs;
+pub mod swimmer_policy;
 pub mod swimmer_prediction;
 pub mod ut_vs_mc;
 
@@ -101,21 +102,16 @@ pub const EXPERIMENTS: &[(&str, Run)] = &[
     ("mc-prediction", mc_prediction::run),
     ("condition", condition::run),
     ("swimmer-prediction", swimmer_prediction::run),
+    ("swimmer-policy", swimmer_policy::run),
     ("loss-curves", loss_curves::run),
     ("complexity", complexity::run),
 ];
 
 /// Thesis figures of chapter 4 that no experiment reproduces, and why.
-pub const NOT_DONE: &[(&str, &str)] = &[
-    (
-        "Figure 4-5",
-        "the SAC and TD3 policies: we have neither agent (the thesis took trained agents from a public baseline).",
-    ),
-    (
-        "Figure 4-17",
-        "the failed swimmer policy: no swimmer policy is learned here (swimmer-prediction compares the models only).",
-    ),
-];
+pub const NOT_DONE: &[(&str, &str)] = &[(
+    "Figure 4-5",
+    "the SAC and TD3 policies: we have neither agent (the thesis took trained agents from a public baseline).",
+)];
 
 /// Runs one experiment, timing it and writing its `section.md`.
 pub fn run_one(ctx: &Ctx, id: &str) -> Result<Section> {

@@ -256,7 +256,42 @@ pub fn run_one(method: Method, start: Start, config: RunConfig) -> Result<RunOut
 }
 
 /// A predicted trajectory on file: means, covariances (row by row), rewards.
-type CachedPrediction = (Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>, Vec<f64>);
+pub type CachedPrediction = (Vec<Vec<f64>>, Vec<Vec<Vec<f64>>>, Vec<f64>);
+
+/// The file form of a predicted trajectory.
+pub fn prediction_to_file(p: &PredictedTrajectory) -> CachedPrediction {
+    (
+        p.means.clone(),
+        p.covs
+            .iter()
+            .map(|c| {
+                (0..c.nrows())
+                    .map(|i| (0..c.ncols()).map(|j| c[(i, j)]).collect())
+                    .collect()
+            })
+            .collect(),
+        p.rewards.clone(),
+    )
+}
+
+/// A predicted trajectory from its file form (the condition numbers
+/// recomputed from the covariances).
+pub fn prediction_from_file((means, covs, rewards): CachedPrediction) -> PredictedTrajectory {
+    let covs: Vec<ad_core::Mat<f64>> = covs
+        .iter()
+        .map(|c| ad_core::Mat::from_fn(c.len(), c.len(), |i, j| c[i][j]))
+        .collect();
+    let condition_numbers = covs
+        .iter()
+        .map(|c| ut::spectrum::spectrum(c.as_ref()).map_or(f64::NAN, |s| s.condition_number))
+        .collect();
+    PredictedTrajectory {
+        means,
+        covs,
+        rewards,
+        condition_numbers,
+    }
+}
 
 /// The file form of a [`RunOutcome`] (`<out>/_runs/*.json`), so that a
 /// later `reproduce` with the identical config reuses the run instead of
@@ -298,20 +333,7 @@ fn save_cached(ctx: &Ctx, r: &RunOutcome) -> Result<()> {
             .map(|p| p.to_json().map_err(|e| anyhow!("policy as JSON: {e}")))
             .collect::<Result<_>>()?,
         trials: r.trials.clone(),
-        predicted: r.predicted.as_ref().map(|p| {
-            (
-                p.means.clone(),
-                p.covs
-                    .iter()
-                    .map(|c| {
-                        (0..c.nrows())
-                            .map(|i| (0..c.ncols()).map(|j| c[(i, j)]).collect())
-                            .collect()
-                    })
-                    .collect(),
-                p.rewards.clone(),
-            )
-        }),
+        predicted: r.predicted.as_ref().map(prediction_to_file),
         seconds: r.seconds,
     };
     let text = serde_json::to_string(&c).context("serialising a run")?;
@@ -330,22 +352,7 @@ fn load_cached(ctx: &Ctx, method: Method, start: Start, config: &RunConfig) -> O
         .iter()
         .map(|p| AnyPolicy::from_json(p).ok())
         .collect::<Option<Vec<_>>>()?;
-    let predicted = c.predicted.map(|(means, covs, rewards)| {
-        let covs: Vec<ad_core::Mat<f64>> = covs
-            .iter()
-            .map(|c| ad_core::Mat::from_fn(c.len(), c.len(), |i, j| c[i][j]))
-            .collect();
-        let condition_numbers = covs
-            .iter()
-            .map(|c| ut::spectrum::spectrum(c.as_ref()).map_or(f64::NAN, |s| s.condition_number))
-            .collect();
-        PredictedTrajectory {
-            means,
-            covs,
-            rewards,
-            condition_numbers,
-        }
-    });
+    let predicted = c.predicted.map(prediction_from_file);
     Some(RunOutcome {
         method,
         seed: config.seed,
