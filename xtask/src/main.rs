@@ -4,7 +4,8 @@
 //!   warnings as errors, the workspace tests), then
 //!   `cargo xtask reproduce all --quick` so the experiments cannot rot.
 //! - `cargo xtask reproduce <id> [--quick] [--seeds N] [--out DIR]`: one
-//!   experiment of the thesis (SPEC section 9; module [`experiments`]) or
+//!   experiment of the thesis (SPEC section 9 and Figure 4-17; module
+//!   [`experiments`]) or
 //!   `all` of them, writing data, figures and a markdown section under
 //!   `target/experiments/<id>/`; `all` without `--quick` also writes
 //!   `docs/experiments.md`.

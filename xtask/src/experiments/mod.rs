@@ -1,5 +1,6 @@
 //! `cargo xtask reproduce <id>`: the experiments of the thesis's chapter 4
-//! (and Table 3-2), SPEC section 9, one module each.
+//! (and Table 3-2), SPEC section 9, one module each, and one beyond SPEC's
+//! list: `swimmer-policy` (Figure 4-17, DKL-PILCO learning the swimmer).
 //!
 //! Every experiment gets a [`Ctx`] (quick mode, number of seeds, output
 //! root, the memo of shared learning runs) and an output directory
