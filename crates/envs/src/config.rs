@@ -55,6 +55,10 @@ pub struct Disturbances {
     pub action_noise: f64,
     /// Half-width `sigma` of the uniform observation noise (default 0).
     pub observation_noise: f64,
+    /// Per-component multipliers of `observation_noise`, one per
+    /// observation component (default `None`: 1 on every component); a zero
+    /// leaves that component clean.
+    pub observation_noise_weights: Option<Vec<f64>>,
     /// Seed of the noise generators (default 0); each episode's noise is
     /// derived from it and the reset seed.
     pub noise_seed: u64,
@@ -72,6 +76,7 @@ impl Default for Disturbances {
         Self {
             action_noise: 0.0,
             observation_noise: 0.0,
+            observation_noise_weights: None,
             noise_seed: 0,
             initial_state: None,
             action_repeat: 1,
@@ -137,7 +142,10 @@ impl EnvConfig {
         };
         let env = ActionRepeat::new(env, d.action_repeat)?;
         let env = ActionNoise::new(env, d.action_noise, d.noise_seed)?;
-        let env = ObservationNoise::new(env, d.observation_noise, d.noise_seed)?;
+        let env = match &d.observation_noise_weights {
+            Some(w) => ObservationNoise::with_weights(env, d.observation_noise, w, d.noise_seed)?,
+            None => ObservationNoise::new(env, d.observation_noise, d.noise_seed)?,
+        };
         Ok(match d.episode_length {
             Some(n) => Box::new(TimeLimit::new(env, n)?),
             None => Box::new(env),
@@ -200,6 +208,25 @@ mod tests {
             c.system,
             SystemConfig::CartPole(CartPoleConfig { substeps: 10, .. })
         ));
+    }
+
+    #[test]
+    fn observation_noise_weights_are_built_and_checked() {
+        let c = parse(
+            r#"{"system": {"kind": "mountain_car"},
+                "disturbances": {"observation_noise": 0.5, "observation_noise_weights": [1.0, 0.0]}}"#,
+        )
+        .unwrap();
+        let mut env = c.build().unwrap();
+        let obs = env.reset(3).unwrap();
+        assert_eq!(obs[1], env.state()[1], "the velocity is observed clean");
+        let bad = parse(
+            r#"{"system": {"kind": "mountain_car"},
+                "disturbances": {"observation_noise": 0.5, "observation_noise_weights": [1.0]}}"#,
+        )
+        .unwrap();
+        let err = bad.build().err().expect("one weight for two observations");
+        assert!(err.to_string().contains("observation_noise_weights"), "{err}");
     }
 
     #[test]

@@ -157,8 +157,9 @@ impl<'a> BeliefFilter<'a> {
     /// `initial_state` range draws (low < high, or a point other than the
     /// planner's mean) gets that uniform range's mean and variance
     /// (uncorrelated with the others); the observation-noise variance on
-    /// every coordinate is that of the environment's
-    /// `observation_noise` (uniform, [`uniform_noise_variance`]).
+    /// coordinate `k` is that of the environment's `observation_noise`
+    /// times its weight `observation_noise_weights[k]` (1 when not given;
+    /// uniform, [`uniform_noise_variance`]).
     pub fn for_config(model: &'a DynamicsModel, features: &'a Features, config: &RunConfig) -> Result<Self> {
         let mut mean = config.planning.initial_mean.clone();
         let mut cov = config.planning.initial_cov.clone();
@@ -180,8 +181,14 @@ impl<'a> BeliefFilter<'a> {
                 }
             }
         }
-        let noise = uniform_noise_variance(config.env.disturbances.observation_noise);
-        Self::new(model, features, &mean, &cov, &vec![noise; mean.len()])
+        let d = &config.env.disturbances;
+        let noise: Vec<f64> = (0..mean.len())
+            .map(|k| {
+                let weight = d.observation_noise_weights.as_ref().and_then(|w| w.get(k)).copied();
+                uniform_noise_variance(weight.unwrap_or(1.0) * d.observation_noise)
+            })
+            .collect();
+        Self::new(model, features, &mean, &cov, &noise)
     }
 
     /// Back to the initial belief (a new episode).

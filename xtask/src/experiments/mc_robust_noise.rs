@@ -44,6 +44,15 @@ fn random_baseline(ctx: &Ctx, start: Start, episodes: usize) -> Result<(f64, f64
     Ok(mean_sd(&rets))
 }
 
+/// What a `kind` of noise disturbs, for tables and sentences.
+fn noise_on(kind: &str) -> &'static str {
+    match kind {
+        "action" => "action",
+        "position" => "observation, position only",
+        _ => "observation",
+    }
+}
+
 /// Runs the experiment.
 pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let per_seed = if ctx.quick { 2 } else { 20 };
@@ -68,16 +77,18 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             Err(_) => Ok(Vec::new()),
         })
         .collect::<Result<_>>()?;
-    for (kind, label) in [("action", "action noise"), ("observation", "observation noise")] {
+    // "position": the observation noise on the position only, a reading of
+    // (4-3) under which the velocity the policy sees stays clean.
+    for (kind, label) in [
+        ("action", "action noise"),
+        ("observation", "observation noise"),
+        ("position", "observation noise on the position only"),
+    ] {
         for start in [Start::Centre, Start::Valley] {
             let mut series = Vec::new();
             // Observation noise also with the policy acting on the filtered
             // state.
-            let variants: &[bool] = if kind == "observation" {
-                &[false, true]
-            } else {
-                &[false]
-            };
+            let variants: &[bool] = if kind == "action" { &[false] } else { &[false, true] };
             for ((method, rs), models) in methods
                 .iter()
                 .zip(&filter_models)
@@ -99,16 +110,20 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     .flat_map(|i| sigmas.iter().map(move |&s| (i, s)))
                     .collect();
                 let results = par_returns(&jobs, |&(i, s)| {
-                    let noise = if kind == "action" {
-                        Noise {
+                    let noise = match kind {
+                        "action" => Noise {
                             action: s,
-                            observation: 0.0,
-                        }
-                    } else {
-                        Noise {
-                            action: 0.0,
+                            ..Noise::default()
+                        },
+                        "position" => Noise {
                             observation: s,
-                        }
+                            observation_weights: Some([1.0, 0.0]),
+                            ..Noise::default()
+                        },
+                        _ => Noise {
+                            observation: s,
+                            ..Noise::default()
+                        },
                     };
                     let r = &rs[i];
                     evaluate(
@@ -175,7 +190,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     Figure {
         panels,
         cols: 2,
-        size: (1000, 700),
+        size: (1000, 1050),
     }
     .save(&out.path("reward_vs_noise"))?;
     // Figure 4-11: one episode of seed 0's policy per case (nominal, action
@@ -188,14 +203,14 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "action noise 0.5",
             Noise {
                 action: SHOWN_SIGMA,
-                observation: 0.0,
+                ..Noise::default()
             },
         ),
         (
             "observation noise 0.5",
             Noise {
-                action: 0.0,
                 observation: SHOWN_SIGMA,
+                ..Noise::default()
             },
         ),
     ];
@@ -252,7 +267,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let at = |s: f64| curve.iter().find(|c| (c.0 - s).abs() < 1e-9).map_or(f64::NAN, |c| c.1);
         rows.push(vec![
             name.clone(),
-            (*kind).into(),
+            noise_on(kind).into(),
             start.label().into(),
             format!("{base:.1}"),
             format!("{:.1}", at(0.5)),
@@ -301,7 +316,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 .last()
                 .map_or(0.0, |c| c.0);
             format!(
-                "{kind} noise from {}{}: within 5 of the undisturbed reward up to sigma = {to:.1}",
+                "{} noise from {}{}: within 5 of the undisturbed reward up to sigma = {to:.1}",
+                noise_on(kind),
                 start.label(),
                 if *filtered { ", filtered" } else { "" }
             )
@@ -312,9 +328,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          Setup: {} seeds x {per_seed} full episodes per level; noise is uniform, applied to each \
          action the policy gives (held for the 5 system steps) or to each observation the policy \
          sees (both coordinates, so sigma = 1 swamps the velocity, whose range is 0.14), as the \
-         thesis's (4-3) states it. The filtered rows run the same policies acting on the state \
+         thesis's (4-3) states it; the rows 'observation, position only' add it to the position \
+         alone (`env.disturbances.observation_noise_weights = [1, 0]`), a reading under which the \
+         velocity the policy sees stays clean. The filtered rows run the same policies acting on the state \
          estimated by a Kalman update of the model's one-step prediction (the run's model kind \
-         retrained on all of its trials; noise variance sigma^2 / 3 on both coordinates; \
+         retrained on all of its trials; noise variance (w sigma)^2 / 3 on a coordinate of weight w; \
          `pilco::BeliefFilter`, `pilco eval --filter`): the thesis has no filter, so these rows \
          measure our policies with a state estimator, not the policy alone.\n",
         ours.join("; "),

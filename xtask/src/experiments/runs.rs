@@ -450,6 +450,8 @@ pub struct Noise {
     pub action: f64,
     /// Half-width of the uniform observation noise.
     pub observation: f64,
+    /// Multipliers of `observation` on (position, velocity); `None`: both 1.
+    pub observation_weights: Option<[f64; 2]>,
 }
 
 /// Runs `policy` for `episodes` full episodes from `start` with `noise`;
@@ -475,6 +477,7 @@ pub fn trajectories(
     });
     d.action_noise = noise.action;
     d.observation_noise = noise.observation;
+    d.observation_noise_weights = noise.observation_weights.map(|w| w.to_vec());
     d.noise_seed = derive_seed(seed, 77);
     d.episode_length = None;
     let mut env = c.env.build().context("building the evaluation environment")?;

@@ -60,6 +60,10 @@ enum Command {
         /// Half-width of uniform observation noise.
         #[arg(long)]
         obs_noise: Option<f64>,
+        /// Per-coordinate multipliers of `--obs-noise`, one per observation
+        /// (e.g. `1 0`: noise on the position only).
+        #[arg(long, num_args = 1.., allow_negative_numbers = true)]
+        obs_noise_weights: Option<Vec<f64>>,
         /// Initial-state range of the first state coordinate (the others keep
         /// the system's reset), as `A B`.
         #[arg(long, num_args = 2, allow_negative_numbers = true)]
@@ -101,9 +105,21 @@ fn main() -> ExitCode {
             decisions,
             action_noise,
             obs_noise,
+            obs_noise_weights,
             init_range,
             filter,
-        } => eval(run, episodes, decisions, action_noise, obs_noise, init_range, filter),
+        } => eval(
+            run,
+            episodes,
+            decisions,
+            Disturbance {
+                action_noise,
+                obs_noise,
+                obs_noise_weights,
+                init_range,
+            },
+            filter,
+        ),
         Command::Predict { run, episodes, seed } => predict(run, episodes, seed),
     };
     match result {
@@ -231,15 +247,27 @@ fn predict(run: PathBuf, episodes: usize, seed: u64) -> Result<(), PilcoError> {
     Ok(())
 }
 
+/// What `pilco eval` changes about the run's environment.
+struct Disturbance {
+    action_noise: Option<f64>,
+    obs_noise: Option<f64>,
+    obs_noise_weights: Option<Vec<f64>>,
+    init_range: Option<Vec<f64>>,
+}
+
 fn eval(
     run: PathBuf,
     episodes: usize,
     decisions: Option<u64>,
-    action_noise: Option<f64>,
-    obs_noise: Option<f64>,
-    init_range: Option<Vec<f64>>,
+    disturbance: Disturbance,
     filter: bool,
 ) -> Result<(), PilcoError> {
+    let Disturbance {
+        action_noise,
+        obs_noise,
+        obs_noise_weights,
+        init_range,
+    } = disturbance;
     let dir = RunDir::open(&run)?;
     let learner = Learner::resume(dir)?;
     let mut config = learner.config().clone();
@@ -249,6 +277,9 @@ fn eval(
     }
     if let Some(o) = obs_noise {
         d.observation_noise = o;
+    }
+    if let Some(w) = obs_noise_weights {
+        d.observation_noise_weights = Some(w);
     }
     let mut env_probe = config.env.build()?;
     if let Some(r) = init_range {

@@ -1,5 +1,5 @@
-//! `pilco eval` on a run directory: the episode length it runs and its
-//! refusal of a zero length.
+//! `pilco eval` on a run directory: the episode length it runs, its
+//! refusal of a zero length, and per-coordinate observation noise.
 
 use std::process::Command;
 
@@ -55,4 +55,30 @@ fn eval_runs_the_asked_episode_length_and_refuses_zero() {
     assert!(!zero.status.success());
     let err = String::from_utf8_lossy(&zero.stderr);
     assert!(err.contains("--decisions"), "{err}");
+}
+
+#[test]
+fn eval_takes_per_coordinate_observation_noise_and_names_a_bad_length() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let path = tmp.path().join("run");
+    small_run(&path);
+
+    let clean = eval(&path, &[]);
+    let position_only = eval(&path, &["--obs-noise", "0.3", "--obs-noise-weights", "1", "0"]);
+    assert!(
+        position_only.status.success(),
+        "{}",
+        String::from_utf8_lossy(&position_only.stderr)
+    );
+    let both = eval(&path, &["--obs-noise", "0.3"]);
+    assert!(both.status.success());
+    // The noise changes what the policy sees, so the returns differ from the
+    // clean ones (the outputs are one line each).
+    assert_ne!(clean.stdout, position_only.stdout);
+    assert_ne!(position_only.stdout, both.stdout);
+
+    let bad = eval(&path, &["--obs-noise", "0.3", "--obs-noise-weights", "1"]);
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("observation_noise_weights has 1 components"), "{err}");
 }
