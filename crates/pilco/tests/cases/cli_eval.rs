@@ -4,22 +4,13 @@
 use std::process::Command;
 
 use ad_core::optim::Control;
-use pilco::{Learner, OptimiserConfig, RunConfig, RunDir};
+use pilco::{Learner, RunDir};
 
 /// A run directory after the random trial and one learned iteration of a
 /// small mountain-car run (trials of 20 decisions).
 fn small_run(path: &std::path::Path) {
-    let mut c = RunConfig {
-        seed: 3,
-        ..RunConfig::default()
-    };
+    let mut c = super::small_mountain_car();
     c.task.iterations = 1;
-    c.task.random_rollout_steps = 20;
-    c.task.episode_steps = 20;
-    c.planning.horizon = 6;
-    if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
-        a.max_iters = 5;
-    }
     let mut learner = Learner::new(c, Some(RunDir::create(path).expect("run dir"))).expect("learner");
     learner.run(None, &mut |_| Control::Continue).expect("run");
 }

@@ -9,7 +9,7 @@ mod resume;
 mod rotated_points;
 
 use ad_core::optim::Control;
-use pilco::{DynamicsModel, Learner, RunConfig};
+use pilco::{DynamicsModel, Learner, OptimiserConfig, RunConfig};
 
 /// A config of `configs/`.
 fn shipped(name: &str) -> RunConfig {
@@ -26,4 +26,21 @@ fn model_after_a_random_trial(config: &RunConfig) -> (Learner, DynamicsModel) {
     let (x, y) = learner.training_data().expect("data");
     let (model, _) = DynamicsModel::train(&config.model, &x, &y, 1).expect("model");
     (learner, model)
+}
+
+/// A small mountain-car run (seed 7): three learned trials of 20 decisions
+/// after a random one of 20, horizon 8, 10 Adam steps.
+fn small_mountain_car() -> RunConfig {
+    let mut c = RunConfig {
+        seed: 7,
+        ..RunConfig::default()
+    };
+    c.task.iterations = 3;
+    c.task.random_rollout_steps = 20;
+    c.task.episode_steps = 20;
+    c.planning.horizon = 8;
+    if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+        a.max_iters = 10;
+    }
+    c
 }

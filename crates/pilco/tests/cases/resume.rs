@@ -2,22 +2,7 @@
 //! uninterrupted run with the same seed.
 
 use ad_core::optim::Control;
-use pilco::{IterationMetrics, Learner, OptimiserConfig, RunConfig, RunDir};
-
-fn small_config() -> RunConfig {
-    let mut c = RunConfig {
-        seed: 7,
-        ..RunConfig::default()
-    };
-    c.task.iterations = 3;
-    c.task.random_rollout_steps = 20;
-    c.task.episode_steps = 20;
-    c.planning.horizon = 8;
-    if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
-        a.max_iters = 10;
-    }
-    c
-}
+use pilco::{IterationMetrics, Learner, RunDir};
 
 /// Everything but the wall-clock fields.
 fn outcome(m: &[IterationMetrics]) -> Vec<(usize, usize, f64, Option<f64>, bool)> {
@@ -30,12 +15,16 @@ fn outcome(m: &[IterationMetrics]) -> Vec<(usize, usize, f64, Option<f64>, bool)
 fn interrupted_and_resumed_equals_uninterrupted() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let whole_dir = RunDir::create(&tmp.path().join("whole")).expect("run dir");
-    let mut whole = Learner::new(small_config(), Some(whole_dir)).expect("learner");
+    let mut whole = Learner::new(super::small_mountain_car(), Some(whole_dir)).expect("learner");
     whole.run(None, &mut |_| Control::Continue).expect("run");
     assert_eq!(whole.metrics().len(), 4);
 
     let path = tmp.path().join("split");
-    let mut first = Learner::new(small_config(), Some(RunDir::create(&path).expect("run dir"))).expect("learner");
+    let mut first = Learner::new(
+        super::small_mountain_car(),
+        Some(RunDir::create(&path).expect("run dir")),
+    )
+    .expect("learner");
     // Random trials and the first learned iteration, then "interrupt".
     first.run(Some(2), &mut |_| Control::Continue).expect("first half");
     assert_eq!(first.metrics().len(), 2);
