@@ -111,7 +111,10 @@ pub const EXPERIMENTS: &[(&str, Run)] = &[
 /// Thesis figures of chapter 4 that no experiment reproduces, and why.
 pub const NOT_DONE: &[(&str, &str)] = &[(
     "Figure 4-5",
-    "the SAC and TD3 policies: we have neither agent (the thesis took trained agents from a public baseline).",
+    "the SAC and TD3 policies: we have neither agent. The thesis took trained agents from a public \
+     baseline, whose model files this machine cannot fetch (it reaches only crates.io, PyPI and \
+     Debian's packages); training them here would need PyTorch and, by the thesis's Figure 4-2, \
+     50 000 (SAC) and 300 000 (TD3) environment steps.",
 )];
 
 /// Runs one experiment, timing it and writing its `section.md`.
