@@ -302,7 +302,11 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let evaluated: Vec<(Episodes, Episodes)> = runs
         .par_iter()
         .map(|o| {
-            let c = config(ctx, o.seed)?;
+            // The seed's config: the base with its seed (not read again).
+            let c = RunConfig {
+                seed: o.seed,
+                ..base.clone()
+            };
             Ok((
                 episodes(&c, &o.policy, eval_episodes, trial)?,
                 episodes(&c, &o.policy, eval_episodes, full)?,
