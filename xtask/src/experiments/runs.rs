@@ -321,9 +321,6 @@ fn cache_path(ctx: &Ctx, method: Method, start: Start, seed: u64) -> std::path::
 }
 
 fn save_cached(ctx: &Ctx, r: &RunOutcome) -> Result<()> {
-    let path = cache_path(ctx, r.method, r.start, r.seed);
-    let dir = path.parent().context("cache directory")?;
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let c = CachedRun {
         config_toml: r.config.to_toml().context("config as TOML")?,
         metrics: r.metrics.clone(),
@@ -336,14 +333,11 @@ fn save_cached(ctx: &Ctx, r: &RunOutcome) -> Result<()> {
         predicted: r.predicted.as_ref().map(prediction_to_file),
         seconds: r.seconds,
     };
-    let text = serde_json::to_string(&c).context("serialising a run")?;
-    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    write_json(&cache_path(ctx, r.method, r.start, r.seed), &c)
 }
 
 fn load_cached(ctx: &Ctx, method: Method, start: Start, config: &RunConfig) -> Option<RunOutcome> {
-    let path = cache_path(ctx, method, start, config.seed);
-    let text = std::fs::read_to_string(path).ok()?;
-    let c: CachedRun = serde_json::from_str(&text).ok()?;
+    let c: CachedRun = read_json(&cache_path(ctx, method, start, config.seed))?;
     if c.config_toml != config.to_toml().ok()? {
         return None;
     }
@@ -496,6 +490,36 @@ pub fn trajectories(
             .with_context(|| format!("evaluation episode {e} (seed {seed})"))
         })
         .collect()
+}
+
+/// `count` rollouts of `policy` on `env`, `steps` decisions each (the
+/// system may end one sooner), rollout `k` reset with seed `seed_of(k)`;
+/// `what` names a failed rollout.
+pub fn policy_rollouts(
+    env: &mut dyn envs::Env,
+    policy: &AnyPolicy,
+    features: &Features,
+    count: usize,
+    steps: usize,
+    seed_of: impl Fn(usize) -> u64,
+    what: &str,
+) -> Result<Vec<envs::Trajectory>> {
+    (0..count)
+        .map(|k| pilco::run_policy_on(env, policy, features, seed_of(k), steps).with_context(|| format!("{what} {k}")))
+        .collect()
+}
+
+/// The value kept as JSON at `path`, if the file is there and parses.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Option<T> {
+    serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
+/// Keeps `value` as JSON at `path` (its directory made if needed).
+pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> Result<()> {
+    let dir = path.parent().context("the file's directory")?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let text = serde_json::to_string(value).context("serialising to JSON")?;
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 
 /// [`trajectories`], summarised.

@@ -31,7 +31,10 @@ use serde::{Deserialize, Serialize};
 
 use super::Ctx;
 use super::gait::Gait;
-use super::runs::{CachedPrediction, prediction_from_file, prediction_to_file, seed_bar, shrink};
+use super::runs::{
+    CachedPrediction, features_of, policy_rollouts, prediction_from_file, prediction_to_file, read_json, seed_bar,
+    shrink, write_json,
+};
 use super::swimmer_prediction::{PredictionPanels, mean_observations, prediction_panels};
 use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style};
@@ -98,8 +101,7 @@ fn cache_path(ctx: &Ctx, seed: u64) -> std::path::PathBuf {
 /// The run of `config` from file, if one with the identical config is
 /// there.
 fn load(ctx: &Ctx, config: &RunConfig) -> Option<Outcome> {
-    let text = std::fs::read_to_string(cache_path(ctx, config.seed)).ok()?;
-    let r: SwimRun = serde_json::from_str(&text).ok()?;
+    let r: SwimRun = read_json(&cache_path(ctx, config.seed))?;
     if r.config_toml != config.to_toml().ok()? {
         return None;
     }
@@ -113,9 +115,6 @@ fn load(ctx: &Ctx, config: &RunConfig) -> Option<Outcome> {
 }
 
 fn save(ctx: &Ctx, config: &RunConfig, o: &Outcome) -> Result<()> {
-    let path = cache_path(ctx, o.seed);
-    let dir = path.parent().context("cache directory")?;
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let r = SwimRun {
         config_toml: config.to_toml().context("config as TOML")?,
         metrics: o.metrics.clone(),
@@ -123,8 +122,7 @@ fn save(ctx: &Ctx, config: &RunConfig, o: &Outcome) -> Result<()> {
         predicted: prediction_to_file(&o.predicted),
         seconds: o.seconds,
     };
-    let text = serde_json::to_string(&r).context("serialising a swimmer run")?;
-    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    write_json(&cache_path(ctx, o.seed), &r)
 }
 
 /// Runs `config` to the end.
@@ -216,19 +214,16 @@ impl Episodes {
 /// `episodes` episodes of `steps` decisions of `policy` from the reset.
 fn episodes(config: &RunConfig, policy: &AnyPolicy, episodes: usize, steps: usize) -> Result<Episodes> {
     let mut env = config.env.build().context("building the swimmer")?;
-    let features = super::runs::features_of(config);
-    let trajectories = (0..episodes)
-        .map(|e| {
-            pilco::run_policy_on(
-                env.as_mut(),
-                policy,
-                &features,
-                derive_seed(config.seed, 900_000 + e as u64),
-                steps,
-            )
-            .with_context(|| format!("evaluation episode {e} (seed {})", config.seed))
-        })
-        .collect::<Result<_>>()?;
+    let features = features_of(config);
+    let trajectories = policy_rollouts(
+        env.as_mut(),
+        policy,
+        &features,
+        episodes,
+        steps,
+        |e| derive_seed(config.seed, 900_000 + e as u64),
+        &format!("seed {}: evaluation episode", config.seed),
+    )?;
     Ok(Episodes { trajectories })
 }
 
@@ -374,19 +369,16 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
 
     // Figure 4-17: seed 0's prediction against its real rollouts.
     let mut env = base.env.build().context("building the swimmer")?;
-    let features = super::runs::features_of(&base);
-    let real: Vec<envs::Trajectory> = (0..eval_episodes.max(10))
-        .map(|k| {
-            pilco::run_policy_on(
-                env.as_mut(),
-                &first.policy,
-                &features,
-                derive_seed(99, k as u64),
-                base.planning.horizon,
-            )
-            .context("a rollout of the final policy")
-        })
-        .collect::<Result<_>>()?;
+    let features = features_of(&base);
+    let real = policy_rollouts(
+        env.as_mut(),
+        &first.policy,
+        &features,
+        eval_episodes.max(10),
+        base.planning.horizon,
+        |k| derive_seed(99, k as u64),
+        "a rollout of the final policy",
+    )?;
     let real_mean = mean_observations(&real);
     let PredictionPanels {
         panels,

@@ -30,7 +30,7 @@ use policies::{PolicyConfig, RbfConfig, Squash};
 
 use super::Ctx;
 use super::gait::{self, Gait};
-use super::runs::{Method, base_config};
+use super::runs::{Method, base_config, policy_rollouts};
 use crate::output::{OutDir, Section, figure, mean_sd, sci, table};
 use crate::plot::{Figure, LinePlot, Panel, Series, Style, qq_points};
 
@@ -245,18 +245,15 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let clone_rms = gait::clone_error(&clone, &wave_runs)?;
     let features = pilco::Features::new(8, &[], &[]);
     // Fresh test rollouts of the clone.
-    let tests: Vec<envs::Trajectory> = (0..sizes.test_rollouts)
-        .map(|k| {
-            pilco::run_policy_on(
-                env.as_mut(),
-                &clone,
-                &features,
-                derive_seed(77, k as u64),
-                sizes.train_steps,
-            )
-            .context("a test rollout of the cloned gait")
-        })
-        .collect::<Result<_>>()?;
+    let tests = policy_rollouts(
+        env.as_mut(),
+        &clone,
+        &features,
+        sizes.test_rollouts,
+        sizes.train_steps,
+        |k| derive_seed(77, k as u64),
+        "a test rollout of the cloned gait",
+    )?;
     let clone_return = mean_sd(&tests.iter().map(|t| t.total_reward()).collect::<Vec<_>>()).0;
     notes.push(format!(
         "The fixed policy: the travelling wave a = 0.9 (sin(2 pi t / {:.0}), sin(2 pi t / {:.0} - {:.2})) \
@@ -331,18 +328,15 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let pol = clone.clone();
         if real_mean.is_empty() {
             let mut env = config.env.build().context("building the swimmer")?;
-            let runs: Vec<envs::Trajectory> = (0..sizes.real_rollouts)
-                .map(|k| {
-                    pilco::run_policy_on(
-                        env.as_mut(),
-                        &pol,
-                        learner.features(),
-                        derive_seed(99, k as u64),
-                        sizes.horizon,
-                    )
-                    .context("a rollout of the fixed policy")
-                })
-                .collect::<Result<_>>()?;
+            let runs = policy_rollouts(
+                env.as_mut(),
+                &pol,
+                learner.features(),
+                sizes.real_rollouts,
+                sizes.horizon,
+                |k| derive_seed(99, k as u64),
+                "a rollout of the fixed policy",
+            )?;
             real_mean = mean_observations(&runs);
         }
         let mut tape = Tape::new();
