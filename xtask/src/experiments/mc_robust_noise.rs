@@ -44,12 +44,65 @@ fn random_baseline(ctx: &Ctx, start: Start, episodes: usize) -> Result<(f64, f64
     Ok(mean_sd(&rets))
 }
 
-/// What a `kind` of noise disturbs, for tables and sentences.
-fn noise_on(kind: &str) -> &'static str {
-    match kind {
-        "action" => "action",
-        "position" => "observation, position only",
-        _ => "observation",
+/// What a curve disturbs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum NoiseKind {
+    /// Each action the policy gives.
+    Action,
+    /// Each observation, both coordinates (the thesis's (4-3) as stated).
+    Observation,
+    /// Each observation's position only: a reading of (4-3) under which
+    /// the velocity the policy sees stays clean.
+    Position,
+}
+
+impl NoiseKind {
+    const ALL: [NoiseKind; 3] = [NoiseKind::Action, NoiseKind::Observation, NoiseKind::Position];
+
+    /// The disturbance of level `sigma`.
+    fn noise(self, sigma: f64) -> Noise {
+        match self {
+            NoiseKind::Action => Noise {
+                action: sigma,
+                ..Noise::default()
+            },
+            NoiseKind::Observation => Noise {
+                observation: sigma,
+                ..Noise::default()
+            },
+            NoiseKind::Position => Noise {
+                observation: sigma,
+                observation_weights: Some([1.0, 0.0]),
+                ..Noise::default()
+            },
+        }
+    }
+
+    /// Its name in the CSV.
+    fn id(self) -> &'static str {
+        match self {
+            NoiseKind::Action => "action",
+            NoiseKind::Observation => "observation",
+            NoiseKind::Position => "position",
+        }
+    }
+
+    /// Its panel title.
+    fn label(self) -> &'static str {
+        match self {
+            NoiseKind::Action => "action noise",
+            NoiseKind::Observation => "observation noise",
+            NoiseKind::Position => "observation noise on the position only",
+        }
+    }
+
+    /// What it disturbs, for tables and sentences.
+    fn noise_on(self) -> &'static str {
+        match self {
+            NoiseKind::Action => "action",
+            NoiseKind::Observation => "observation",
+            NoiseKind::Position => "observation, position only",
+        }
     }
 }
 
@@ -77,18 +130,17 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             Err(_) => Ok(Vec::new()),
         })
         .collect::<Result<_>>()?;
-    // "position": the observation noise on the position only, a reading of
-    // (4-3) under which the velocity the policy sees stays clean.
-    for (kind, label) in [
-        ("action", "action noise"),
-        ("observation", "observation noise"),
-        ("position", "observation noise on the position only"),
-    ] {
+    for kind in NoiseKind::ALL {
+        let label = kind.label();
         for start in [Start::Centre, Start::Valley] {
             let mut series = Vec::new();
             // Observation noise also with the policy acting on the filtered
             // state.
-            let variants: &[bool] = if kind == "action" { &[false] } else { &[false, true] };
+            let variants: &[bool] = if kind == NoiseKind::Action {
+                &[false]
+            } else {
+                &[false, true]
+            };
             for ((method, rs), models) in methods
                 .iter()
                 .zip(&filter_models)
@@ -110,21 +162,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     .flat_map(|i| sigmas.iter().map(move |&s| (i, s)))
                     .collect();
                 let results = par_returns(&jobs, |&(i, s)| {
-                    let noise = match kind {
-                        "action" => Noise {
-                            action: s,
-                            ..Noise::default()
-                        },
-                        "position" => Noise {
-                            observation: s,
-                            observation_weights: Some([1.0, 0.0]),
-                            ..Noise::default()
-                        },
-                        _ => Noise {
-                            observation: s,
-                            ..Noise::default()
-                        },
-                    };
+                    let noise = kind.noise(s);
                     let r = &rs[i];
                     evaluate(
                         &r.config,
@@ -147,7 +185,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     let (m, sd) = mean_sd(&rets);
                     csv.push(vec![
                         name.clone(),
-                        kind.into(),
+                        kind.id().into(),
                         start.label().replace(", ", ";"),
                         format!("{s:.1}"),
                         format!("{m:.4}"),
@@ -267,7 +305,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         let at = |s: f64| curve.iter().find(|c| (c.0 - s).abs() < 1e-9).map_or(f64::NAN, |c| c.1);
         rows.push(vec![
             name.clone(),
-            noise_on(kind).into(),
+            kind.noise_on().into(),
             start.label().into(),
             format!("{base:.1}"),
             format!("{:.1}", at(0.5)),
@@ -317,7 +355,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 .map_or(0.0, |c| c.0);
             format!(
                 "{} noise from {}{}: within 5 of the undisturbed reward up to sigma = {to:.1}",
-                noise_on(kind),
+                kind.noise_on(),
                 start.label(),
                 if *filtered { ", filtered" } else { "" }
             )
