@@ -84,3 +84,60 @@ fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objectiv
         );
     }
 }
+
+#[test]
+fn restarts_compared_on_turned_points_keep_the_best_turned_mean() {
+    let mut config = small(|u| {
+        u.rotate_points = false;
+        u.restart_comparison_draws = 4;
+    });
+    config.planning.restarts = 1;
+    let (learner, model) = model_after_a_random_trial(&config);
+    let planner = learner.planner(&model);
+    let mut tape = Tape::new();
+    let warm = policies::Policy::params(learner.policy());
+    let other: Vec<f64> = warm
+        .iter()
+        .enumerate()
+        .map(|(i, v)| 0.5 * v + 0.3 * (i as f64).sin())
+        .collect();
+    // Each start optimised alone (no comparison: one start), then both.
+    let alone = |start: &[f64]| {
+        let mut policy = learner.policy().clone();
+        policies::Policy::set_params(&mut policy, start).expect("set");
+        let mut tape = Tape::new();
+        planner
+            .optimise(&mut tape, &mut policy, &[], |_, _| Control::Continue)
+            .expect("optimise");
+        policies::Policy::params(&policy)
+    };
+    let (a, b) = (alone(&warm), alone(&other));
+    let mut policy = learner.policy().clone();
+    let report = planner
+        .optimise(&mut tape, &mut policy, std::slice::from_ref(&other), |_, _| {
+            Control::Continue
+        })
+        .expect("optimise");
+    let turned = |theta: &[f64]| {
+        planner
+            .turned_mean_objective(&mut Tape::new(), &policy, theta, 4)
+            .expect("turned")
+    };
+    let (ta, tb) = (turned(&a), turned(&b));
+    let (winner, expected) = if ta >= tb { (&a, 0) } else { (&b, 1) };
+    assert_eq!(
+        report.best_start, expected,
+        "turned means {ta} (warm start) and {tb} (restart)"
+    );
+    assert_eq!(&policies::Policy::params(&policy), winner);
+    let unturned = planner.objective(&mut tape, &policy, winner, None).expect("objective");
+    assert_eq!(
+        report.predicted_return, unturned,
+        "the report is the unturned objective"
+    );
+    // The turned mean is another estimate than the unturned points', but of
+    // the same size.
+    let j = if expected == 0 { ta } else { tb };
+    assert_ne!(j, unturned);
+    assert!((j - unturned).abs() < 0.1 * unturned.abs(), "{j} vs {unturned}");
+}
