@@ -363,17 +363,6 @@ pub struct UtPropagationConfig {
     /// predicted condition number before the goal 35.0 instead of 40.8,
     /// final return 94.8 instead of 95.6.
     pub rotate_points: bool,
-    /// Compare the policy optimisation's starts (the warm start and the
-    /// [`PlanningConfig::restarts`]) by the mean of `J` over this many
-    /// fresh random rotations of the model stage's points (the rotations of
-    /// [`rotate_points`](Self::rotate_points), drawn apart from the
-    /// optimisation's own) instead of `J` with the unturned points. Each
-    /// start's optimisation fits its policy to the unturned points, so `J`
-    /// on those points flatters it by an amount that differs from start to
-    /// start; on turned points it does not. Default 0 (the unturned
-    /// points); the reported predicted return stays `J` on the unturned
-    /// points either way.
-    pub restart_comparison_draws: usize,
 }
 
 impl Default for UtPropagationConfig {
@@ -386,7 +375,6 @@ impl Default for UtPropagationConfig {
             model_stage: ModelStageSpace::default(),
             repair_tolerance: 1e-2,
             rotate_points: false,
-            restart_comparison_draws: 0,
         }
     }
 }

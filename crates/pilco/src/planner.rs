@@ -585,24 +585,6 @@ impl Planner<'_> {
         Ok(j)
     }
 
-    /// The mean of `J` over `draws` random rotations of the model stage's
-    /// points, numbered apart from the optimisation's own evaluations
-    /// ([`UtPropagationConfig::restart_comparison_draws`]); the same
-    /// rotations for every policy compared.
-    pub fn turned_mean_objective(
-        &self,
-        tape: &mut Tape,
-        policy: &AnyPolicy,
-        theta: &[f64],
-        draws: usize,
-    ) -> Result<f64, ObjectiveError> {
-        let mut sum = 0.0;
-        for d in 0..draws as u64 {
-            sum += self.objective_turned(tape, policy, theta, None, Some(COMPARISON_DRAWS + d))?;
-        }
-        Ok(sum / draws as f64)
-    }
-
     /// The predicted trajectory of the current policy (no gradient).
     pub fn predict(&self, tape: &mut Tape, policy: &AnyPolicy) -> Result<PredictedTrajectory, ObjectiveError> {
         tape.clear();
@@ -631,8 +613,7 @@ impl Planner<'_> {
     /// [`UtPropagationConfig::rotate_points`] every evaluation turns the
     /// points afresh (Adam keeps the iterate of the best value it saw under
     /// its draw), and the starts are compared by `J` with the unturned
-    /// points, or by its mean over turned points when
-    /// [`UtPropagationConfig::restart_comparison_draws`] is set.
+    /// points.
     pub fn optimise(
         &self,
         tape: &mut Tape,
@@ -644,13 +625,8 @@ impl Planner<'_> {
             .chain(restarts.iter().cloned())
             .collect();
         let rotate = matches!(self.propagation, PropagationConfig::Ut(u) if u.rotate_points);
-        let comparison_draws = match self.propagation {
-            PropagationConfig::Ut(u) => u.restart_comparison_draws,
-            PropagationConfig::MomentMatching(_) => 0,
-        };
         let mut draws = 0u64;
-        // (comparison score, J, parameters, start, stop reason)
-        let mut best: Option<(f64, f64, Vec<f64>, usize, String)> = None;
+        let mut best: Option<(f64, Vec<f64>, usize, String)> = None;
         let mut iterations = 0;
         for (k, x0) in starts.iter().enumerate() {
             let fixed: &AnyPolicy = policy;
@@ -675,16 +651,11 @@ impl Planner<'_> {
             } else {
                 -report.value
             };
-            let score = if starts.len() > 1 && comparison_draws > 0 {
-                self.turned_mean_objective(tape, fixed, &report.x, comparison_draws)?
-            } else {
-                j
-            };
-            if best.as_ref().is_none_or(|(bs, ..)| score > *bs) {
-                best = Some((score, j, report.x, k, report.stop.to_string()));
+            if best.as_ref().is_none_or(|(bj, ..)| j > *bj) {
+                best = Some((j, report.x, k, report.stop.to_string()));
             }
         }
-        let (_, j, theta, best_start, stop) = best.expect("at least the warm start ran");
+        let (j, theta, best_start, stop) = best.expect("at least the warm start ran");
         policy.set_params(&theta)?;
         Ok(PlanReport {
             predicted_return: j,
@@ -695,10 +666,6 @@ impl Planner<'_> {
         })
     }
 }
-
-/// The first rotation number of [`Planner::turned_mean_objective`]: the
-/// optimisation's evaluations count up from 1 and never reach it.
-const COMPARISON_DRAWS: u64 = 1 << 62;
 
 /// What [`Planner::repaired_model_input_cov`] names in its errors.
 const MODEL_INPUTS: &str = "the Gaussian over the model inputs [z, u]";
