@@ -18,7 +18,7 @@ const POS: (f64, f64) = (-1.2, 0.6);
 const VEL: (f64, f64) = (-0.07, 0.07);
 
 /// The policy's action on a grid of (position, velocity).
-fn heat(r: &RunOutcome, nx: usize, ny: usize) -> Result<HeatMap> {
+pub(crate) fn heat(r: &RunOutcome, nx: usize, ny: usize) -> Result<HeatMap> {
     let features = r.features();
     let xs: Vec<f64> = (0..nx)
         .map(|i| POS.0 + (POS.1 - POS.0) * (i as f64 + 0.5) / nx as f64)

@@ -1,6 +1,7 @@
 //! `cargo xtask reproduce <id>`: the experiments of the thesis's chapter 4
 //! (and Table 3-2), SPEC section 9, one module each, and one beyond SPEC's
-//! list: `swimmer-policy` (Figure 4-17, DKL-PILCO learning the swimmer).
+//! list: `swimmer-policy` (Figure 4-17, DKL-PILCO learning the swimmer)
+//! and `mc-baselines` (Figure 4-5, SAC's and TD3's policies).
 //!
 //! Every experiment gets a [`Ctx`] (quick mode, number of seeds, output
 //! root, the memo of shared learning runs) and an output directory
@@ -23,6 +24,7 @@ pub mod complexity;
 pub mod condition;
 pub mod gait;
 pub mod loss_curves;
+pub mod mc_baselines;
 pub mod mc_efficiency;
 pub mod mc_policy_maps;
 pub mod mc_prediction;
@@ -100,6 +102,7 @@ pub const EXPERIMENTS: &[(&str, Run)] = &[
     ("mc-robust-init", mc_robust_init::run),
     ("mc-robust-noise", mc_robust_noise::run),
     ("mc-policy-maps", mc_policy_maps::run),
+    ("mc-baselines", mc_baselines::run),
     ("mc-prediction", mc_prediction::run),
     ("condition", condition::run),
     ("swimmer-prediction", swimmer_prediction::run),
@@ -107,15 +110,6 @@ pub const EXPERIMENTS: &[(&str, Run)] = &[
     ("loss-curves", loss_curves::run),
     ("complexity", complexity::run),
 ];
-
-/// Thesis figures of chapter 4 that no experiment reproduces, and why.
-pub const NOT_DONE: &[(&str, &str)] = &[(
-    "Figure 4-5",
-    "the SAC and TD3 policies: we have neither agent. The thesis took trained agents from a public \
-     baseline, whose model files this machine cannot fetch (it reaches only crates.io, PyPI and \
-     Debian's packages); training them here would need PyTorch and, by the thesis's Figure 4-2, \
-     50 000 (SAC) and 300 000 (TD3) environment steps.",
-)];
 
 /// Runs one experiment, timing it and writing its `section.md`.
 pub fn run_one(ctx: &Ctx, id: &str) -> Result<Section> {
@@ -224,10 +218,6 @@ fn assemble(ctx: &Ctx, sections: &[Section], total: f64) -> String {
     for sec in sections {
         s.push_str(&sec.markdown(&format!("experiments/{}", sec.id)));
         s.push('\n');
-    }
-    s.push_str("## Not done\n\n");
-    for (what, why) in NOT_DONE {
-        s.push_str(&format!("- {what}: {why}\n"));
     }
     s
 }
