@@ -2,10 +2,12 @@
 //!
 //! - `cargo xtask ci`: what `.ci/run` does (format check, clippy with
 //!   warnings as errors, the workspace tests), then
-//!   `cargo xtask reproduce all --quick` so the experiments cannot rot.
+//!   `cargo xtask reproduce all --quick` so the experiments cannot rot
+//!   (the Python environment of `.ci/run` is not made here: run `bash
+//!   .ci/python-env --baselines` once first).
 //! - `cargo xtask reproduce <id> [--quick] [--seeds N] [--out DIR]`: one
-//!   experiment of the thesis (SPEC section 9 and Figure 4-17; module
-//!   [`experiments`]) or
+//!   experiment of the thesis (SPEC section 9, Figures 4-5 and 4-17;
+//!   module [`experiments`]) or
 //!   `all` of them, writing data, figures and a markdown section under
 //!   `target/experiments/<id>/`; `all` without `--quick` also writes
 //!   `docs/experiments.md`.
@@ -16,7 +18,11 @@
 //! quantiles of Q-Q plots; `serde`/`serde_json` for the data files;
 //! `rand`/`rand_xoshiro` for the Monte Carlo samples of Table 3-2; `faer` for
 //! matrices; and the workspace's own crates, whose public APIs the
-//! experiments drive.
+//! experiments drive. One experiment, `mc-baselines`, also drives Python:
+//! the SAC and TD3 agents of Figure 4-5 are trained by Stable-Baselines3
+//! (`xtask/python/sb3_baselines.py`, in the interpreter that `bash
+//! .ci/python-env --baselines` prepares), the library the thesis's agents
+//! came from, rather than by a reimplementation here.
 
 use std::path::PathBuf;
 use std::process::Command;
