@@ -19,7 +19,7 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use super::Ctx;
-use super::mc_policy_maps::heat;
+use super::mc_policy_maps::{grid_rows, heat};
 use super::runs::{Method, Noise, Start, evaluate, read_json, runs};
 use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, HeatMap, Panel};
@@ -329,16 +329,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut csv = Vec::new();
     for (algo, a) in &agents {
         let h = agent_heat(*algo, a);
-        for (i, x) in h.xs.iter().enumerate() {
-            for (j, y) in h.ys.iter().enumerate() {
-                csv.push(vec![
-                    algo.name().into(),
-                    format!("{x:.5}"),
-                    format!("{y:.6}"),
-                    format!("{:.5}", h.values[i][j]),
-                ]);
-            }
-        }
+        csv.extend(grid_rows(algo.name(), &h));
         let (m, sd) = mean_sd(&a.returns);
         let thesis = match algo {
             Algo::Sac => "around 50 000 steps (thesis, from the Zoo)",
@@ -371,6 +362,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     };
     if let Some(r) = &dkl {
         let h = heat(r, grid.0, grid.1)?;
+        csv.extend(grid_rows(Method::Dkl.name(), &h));
         let repeat = r.config.env.disturbances.action_repeat.max(1);
         let steps: usize = r.trials.iter().map(|t| t.len()).sum::<usize>() * repeat;
         let eps = evaluate(

@@ -50,6 +50,22 @@ pub(crate) fn heat(r: &RunOutcome, nx: usize, ny: usize) -> Result<HeatMap> {
     })
 }
 
+/// The CSV rows `(method, position, velocity, action)` of a policy map.
+pub(crate) fn grid_rows(method: &str, h: &HeatMap) -> Vec<Vec<String>> {
+    let mut rows = Vec::new();
+    for (i, x) in h.xs.iter().enumerate() {
+        for (j, y) in h.ys.iter().enumerate() {
+            rows.push(vec![
+                method.to_string(),
+                format!("{x:.5}"),
+                format!("{y:.6}"),
+                format!("{:.5}", h.values[i][j]),
+            ]);
+        }
+    }
+    rows
+}
+
 /// Phase-portrait points `(position, velocity, action)` of `episodes`
 /// episodes from `start`; also the number that reached the goal.
 /// `(position, velocity, action)` points.
@@ -89,16 +105,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         };
         let r = &rs[0];
         let h = heat(r, nx, ny)?;
-        for (i, x) in h.xs.iter().enumerate() {
-            for (j, y) in h.ys.iter().enumerate() {
-                csv.push(vec![
-                    method.name().into(),
-                    format!("{x:.5}"),
-                    format!("{y:.6}"),
-                    format!("{:.5}", h.values[i][j]),
-                ]);
-            }
-        }
+        csv.extend(grid_rows(method.name(), &h));
         let left = h.values.iter().flatten().filter(|v| **v < -0.5).count() as f64 / (nx * ny) as f64;
         let right = h.values.iter().flatten().filter(|v| **v > 0.5).count() as f64 / (nx * ny) as f64;
         let mut cells = Vec::new();
