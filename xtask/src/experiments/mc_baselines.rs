@@ -332,8 +332,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         csv.extend(grid_rows(algo.name(), &h));
         let (m, sd) = mean_sd(&a.returns);
         let thesis = match algo {
-            Algo::Sac => "around 50 000 steps (thesis, from the Zoo)",
-            Algo::Td3 => "300 000 steps (the Zoo's budget)",
+            Algo::Sac => "50 000 steps (thesis Figure 4-2, from the Zoo)",
+            Algo::Td3 => "300 000 steps (thesis Figure 4-2, from the Zoo)",
         };
         rows.push(vec![
             algo.name().into(),
