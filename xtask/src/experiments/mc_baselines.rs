@@ -50,14 +50,13 @@ impl Algo {
     }
 
     /// Training steps: the RL Zoo's budgets for this environment (the
-    /// thesis: SAC "around 50k time steps"), or a few thousand in quick mode
-    /// (enough to exercise the pipeline, not to learn).
+    /// thesis's Figure 4-2), or 500 in quick mode (enough to exercise the
+    /// pipeline, learning included, not to learn the task).
     fn steps(self, quick: bool) -> usize {
         match (self, quick) {
             (Algo::Sac, false) => 50_000,
             (Algo::Td3, false) => 300_000,
-            (Algo::Sac, true) => 2_000,
-            (Algo::Td3, true) => 1_000,
+            (_, true) => 500,
         }
     }
 }
