@@ -176,14 +176,8 @@ fn agent(ctx: &Ctx, req: Request) -> Result<Agent> {
         })?;
     if !output.status.success() {
         let stderr = String::from_utf8_lossy(&output.stderr);
-        let tail: Vec<&str> = stderr
-            .lines()
-            .rev()
-            .take(12)
-            .collect::<Vec<_>>()
-            .into_iter()
-            .rev()
-            .collect();
+        let lines: Vec<&str> = stderr.lines().collect();
+        let tail = &lines[lines.len().saturating_sub(12)..];
         let hint = if stderr.contains("No module named") {
             format!(
                 "\n{} lacks a module the baselines need: `bash .ci/python-env --baselines` installs \
