@@ -14,7 +14,11 @@ are `--episodes` evaluation episodes (deterministic actions) from the
 environment's own reset, seeded `seed * 1000 + k`.
 
 Usage: python sb3_baselines.py --algo sac|td3 --steps N --seed S
-           --episodes E --grid NX NY --out FILE
+           --episodes E --grid NX NY --positions LO HI --velocities LO HI
+           --out FILE
+
+The grid's ranges and cell counts come from the caller (the xtask's
+policy-map grid), so the maps line up with DKL-PILCO's cell for cell.
 """
 
 import argparse
@@ -30,11 +34,6 @@ from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 
 ENV_ID = "MountainCarContinuous-v0"
-
-# The grid of the policy maps: the environment's whole state range.
-POSITION_RANGE = (-1.2, 0.6)
-VELOCITY_RANGE = (-0.07, 0.07)
-
 
 def sac_settings():
     """The RL Zoo's SAC hyperparameters for MountainCarContinuous-v0
@@ -73,12 +72,9 @@ def build(algo, env, seed):
     return TD3("MlpPolicy", env, action_noise=noise, seed=seed, device="cpu"), settings
 
 
-def grid(nx, ny):
-    """Cell centres of an nx x ny grid over the state range."""
-    def centres(lo, hi, n):
-        return [lo + (hi - lo) * (i + 0.5) / n for i in range(n)]
-
-    return centres(*POSITION_RANGE, nx), centres(*VELOCITY_RANGE, ny)
+def centres(lo, hi, n):
+    """Cell centres of n cells over [lo, hi] (as the xtask's grid_centres)."""
+    return [lo + (hi - lo) * (i + 0.5) / n for i in range(n)]
 
 
 def policy_map(model, positions, velocities):
@@ -117,6 +113,8 @@ def main(argv):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--grid", type=int, nargs=2, default=[120, 90])
+    parser.add_argument("--positions", type=float, nargs=2, required=True, metavar=("LO", "HI"))
+    parser.add_argument("--velocities", type=float, nargs=2, required=True, metavar=("LO", "HI"))
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
     if args.steps < 1 or args.episodes < 1 or min(args.grid) < 1:
@@ -131,7 +129,8 @@ def main(argv):
     model.learn(total_timesteps=args.steps)
     train_seconds = time.time() - start
 
-    positions, velocities = grid(*args.grid)
+    positions = centres(*args.positions, args.grid[0])
+    velocities = centres(*args.velocities, args.grid[1])
     returns, terminated, lengths = evaluate(model, args.episodes, args.seed)
     out = {
         "algo": args.algo,

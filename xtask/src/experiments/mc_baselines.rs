@@ -19,7 +19,7 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 
 use super::Ctx;
-use super::mc_policy_maps::{grid_rows, heat};
+use super::mc_policy_maps::{POS, VEL, grid_centres, grid_rows, grid_size, heat};
 use super::runs::{Method, Noise, Start, evaluate, read_json, runs};
 use crate::output::{OutDir, Section, figure, mean_sd, table};
 use crate::plot::{Figure, HeatMap, Panel};
@@ -109,14 +109,19 @@ struct Request {
 }
 
 impl Request {
-    /// Whether `a` is the result of this request.
+    /// Whether `a` is the result of this request: its settings, and its
+    /// map on the grid of [`grid_centres`] (DKL-PILCO's map's grid).
     fn matches(&self, a: &Agent) -> bool {
+        let (xs, ys) = grid_centres(self.grid.0, self.grid.1);
+        let same = |got: &[f64], want: &[f64]| {
+            got.len() == want.len() && got.iter().zip(want).all(|(g, w)| (g - w).abs() <= 1e-12)
+        };
         a.algo == self.algo.id()
             && a.steps == self.steps
             && a.seed == self.seed
             && a.returns.len() == self.episodes
-            && a.positions.len() == self.grid.0
-            && a.velocities.len() == self.grid.1
+            && same(&a.positions, &xs)
+            && same(&a.velocities, &ys)
             && a.actions.len() == self.grid.0
             && a.actions.iter().all(|row| row.len() == self.grid.1)
     }
@@ -163,6 +168,8 @@ fn agent(ctx: &Ctx, req: Request) -> Result<Agent> {
         .args(["--seed", &req.seed.to_string()])
         .args(["--episodes", &req.episodes.to_string()])
         .args(["--grid", &req.grid.0.to_string(), &req.grid.1.to_string()])
+        .args(["--positions", &POS.0.to_string(), &POS.1.to_string()])
+        .args(["--velocities", &VEL.0.to_string(), &VEL.1.to_string()])
         .arg("--out")
         .arg(&file)
         .output()
@@ -260,12 +267,12 @@ fn same_direction(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
             -1
         }
     };
-    let cells: Vec<bool> = a
-        .iter()
-        .zip(b)
-        .flat_map(|(ra, rb)| ra.iter().zip(rb).map(|(&x, &y)| side(x) == side(y)))
-        .collect();
-    cells.iter().filter(|&&s| s).count() as f64 / cells.len().max(1) as f64
+    let (mut alike, mut cells) = (0usize, 0usize);
+    for (&x, &y) in a.iter().zip(b).flat_map(|(ra, rb)| ra.iter().zip(rb)) {
+        alike += usize::from(side(x) == side(y));
+        cells += 1;
+    }
+    alike as f64 / cells.max(1) as f64
 }
 
 /// What the roughness of SAC's and TD3's maps says about the thesis's
@@ -288,7 +295,7 @@ fn smoothness_reading(sac: f64, td3: f64) -> String {
 
 /// Runs the experiment.
 pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
-    let grid = if ctx.quick { (40, 30) } else { (120, 90) };
+    let grid = grid_size(ctx.quick);
     let episodes = if ctx.quick { 5 } else { 100 };
     let seed = 0;
     // The two agents train at once, one thread each (the machine's two cores).
@@ -505,8 +512,8 @@ mod tests {
             hyperparameters: serde_json::Value::Null,
             train_seconds: 1.0,
             versions: Versions::default(),
-            positions: vec![0.0, 0.1],
-            velocities: vec![0.0],
+            positions: grid_centres(2, 1).0,
+            velocities: grid_centres(2, 1).1,
             actions: vec![vec![0.1], vec![0.2]],
             returns: vec![1.0, 2.0],
             terminated: vec![false, true],
@@ -516,6 +523,9 @@ mod tests {
         a.steps = 11;
         assert!(!req.matches(&a));
         a.steps = 10;
+        a.positions[1] += 1e-6;
+        assert!(!req.matches(&a), "a map on another grid is not the requested one");
+        a.positions = grid_centres(2, 1).0;
         a.actions[1].push(0.3);
         assert!(!req.matches(&a), "a ragged grid is not the requested one");
         assert!(!Request { algo: Algo::Td3, ..req }.matches(&Agent {

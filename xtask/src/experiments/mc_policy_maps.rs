@@ -14,18 +14,28 @@ use super::runs::{Method, Noise, RunOutcome, Start, runs, trajectories};
 use crate::output::{OutDir, Section, figure, table};
 use crate::plot::{Figure, HeatMap, Panel, Scatter};
 
-const POS: (f64, f64) = (-1.2, 0.6);
-const VEL: (f64, f64) = (-0.07, 0.07);
+/// The range of the policy maps' positions: the environment's whole range.
+pub(crate) const POS: (f64, f64) = (-1.2, 0.6);
+/// The range of their velocities.
+pub(crate) const VEL: (f64, f64) = (-0.07, 0.07);
+
+/// Cells of the policy maps along (position, velocity).
+pub(crate) fn grid_size(quick: bool) -> (usize, usize) {
+    if quick { (40, 30) } else { (120, 90) }
+}
+
+/// The cell centres of an `nx x ny` grid over [`POS`] x [`VEL`].
+pub(crate) fn grid_centres(nx: usize, ny: usize) -> (Vec<f64>, Vec<f64>) {
+    let centres = |(lo, hi): (f64, f64), n: usize| -> Vec<f64> {
+        (0..n).map(|i| lo + (hi - lo) * (i as f64 + 0.5) / n as f64).collect()
+    };
+    (centres(POS, nx), centres(VEL, ny))
+}
 
 /// The policy's action on a grid of (position, velocity).
 pub(crate) fn heat(r: &RunOutcome, nx: usize, ny: usize) -> Result<HeatMap> {
     let features = r.features();
-    let xs: Vec<f64> = (0..nx)
-        .map(|i| POS.0 + (POS.1 - POS.0) * (i as f64 + 0.5) / nx as f64)
-        .collect();
-    let ys: Vec<f64> = (0..ny)
-        .map(|j| VEL.0 + (VEL.1 - VEL.0) * (j as f64 + 0.5) / ny as f64)
-        .collect();
+    let (xs, ys) = grid_centres(nx, ny);
     let mut z = Vec::new();
     let mut u = [0.0];
     let mut values = vec![vec![0.0; ny]; nx];
@@ -87,7 +97,7 @@ fn portrait(r: &RunOutcome, start: Start, episodes: usize) -> Result<(Points, us
 
 /// Runs the experiment.
 pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
-    let (nx, ny) = if ctx.quick { (40, 30) } else { (120, 90) };
+    let (nx, ny) = grid_size(ctx.quick);
     let episodes = if ctx.quick { 5 } else { 20 };
     let mut heats = Vec::new();
     let mut phase = Vec::new();
