@@ -149,6 +149,13 @@ pub struct TaskConfig {
     pub stop_on_success: bool,
     /// What counts as solving the task.
     pub success: SuccessConfig,
+    /// Once a trial has succeeded, keep the policy that succeeded when a
+    /// newly optimised one then fails its own trial (default false): the
+    /// failed trial's data is kept, the next optimisation warm-starts from
+    /// the kept policy, and a run whose last trial fails ends with the last
+    /// policy that succeeded. A guard against a model that flatters a policy
+    /// it has no data for; it uses no trial beyond the loop's own.
+    pub keep_successful_policy: bool,
 }
 
 impl Default for TaskConfig {
@@ -160,6 +167,7 @@ impl Default for TaskConfig {
             iterations: 4,
             stop_on_success: false,
             success: SuccessConfig::Terminated,
+            keep_successful_policy: false,
         }
     }
 }

@@ -265,6 +265,7 @@ mod tests {
             policy_iterations: 0,
             policy_stop: String::new(),
             policy_best_start: None,
+            kept_previous_policy: false,
         };
         let stem = dir.path().join("returns");
         returns_figure(&stem, &[m(0, -3.0, None), m(1, 5.0, Some(4.0))]).unwrap();

@@ -265,6 +265,9 @@ impl Learner {
         let seed = self.config.seed;
         let mut model_seconds = 0.0;
         let mut policy_seconds = 0.0;
+        // The policy this iteration's trial ran, when the loop went back to
+        // the previous one after it.
+        let mut tried = None;
         // The plan report is `None` for the random trials.
         let (trial, plan) = if k == 0 {
             observer(Event::Stage {
@@ -312,6 +315,7 @@ impl Learner {
                 stage: Stage::PolicyOptimisation,
             });
             let t1 = Instant::now();
+            let previous = self.policy.clone();
             let report = self.optimise_policy(&model, k, observer)?;
             policy_seconds = t1.elapsed().as_secs_f64();
             self.model = Some(model);
@@ -326,6 +330,9 @@ impl Learner {
                 )
                 .map_err(|e| PilcoError::at(k, Stage::Interaction, e))?;
             self.trials.push(trial.clone());
+            if self.keeps_previous_policy(&trial) {
+                tried = Some(std::mem::replace(&mut self.policy, previous));
+            }
             (trial, Some(report))
         };
         let steps: usize = self.trials.iter().map(|t| t.len()).sum();
@@ -346,10 +353,11 @@ impl Learner {
             policy_iterations: plan.as_ref().map_or(0, |p| p.iterations),
             policy_best_start: plan.as_ref().map(|p| p.best_start),
             policy_stop: plan.map(|p| p.stop).unwrap_or_default(),
+            kept_previous_policy: tried.is_some(),
         };
         self.metrics.push(metrics);
         self.next_iteration = k + 1;
-        self.save(k)?;
+        self.save(k, tried.as_ref())?;
         let last = self
             .metrics
             .last()
@@ -429,12 +437,27 @@ impl Learner {
         run_policy_on(self.env.as_mut(), &self.policy, &self.features, seed, steps)
     }
 
-    fn save(&self, k: usize) -> Result<()> {
+    /// Whether, after `trial` (just run by a newly optimised policy), the
+    /// loop goes back to the previous policy: asked for, an earlier trial
+    /// succeeded (so the previous policy is one that did), and this one failed.
+    fn keeps_previous_policy(&self, trial: &envs::Trajectory) -> bool {
+        let task = &self.config.task;
+        task.keep_successful_policy && self.metrics.iter().any(|m| m.success) && !succeeded(&task.success, trial)
+    }
+
+    /// Writes iteration `k`'s files: `policy.json` is the policy the loop
+    /// carries on with, `policy_{k}.json` the one trial `k` ran (`tried`
+    /// when the loop went back to the previous policy after it).
+    fn save(&self, k: usize, tried: Option<&AnyPolicy>) -> Result<()> {
         let Some(dir) = &self.run_dir else { return Ok(()) };
         dir.write_json("data.json", &self.trials)?;
         let policy = self.policy.to_json()?;
         dir.write_atomic("policy.json", policy.as_bytes())?;
-        dir.write_atomic(&format!("policy_{k:03}.json"), policy.as_bytes())?;
+        let ran = match tried {
+            Some(p) => p.to_json()?,
+            None => policy,
+        };
+        dir.write_atomic(&format!("policy_{k:03}.json"), ran.as_bytes())?;
         if let Some(m) = self.model.as_ref().filter(|_| k > 0) {
             dir.write_atomic(&format!("model_{k:03}.json"), m.to_json()?.as_bytes())?;
         }
@@ -510,4 +533,64 @@ fn feature_belief(config: &RunConfig, features: &Features) -> Result<(Vec<f64>, 
     let m = tape.value(tr.mean)?;
     let mean = (0..m.ncols()).map(|j| m[(0, j)]).collect();
     Ok((mean, tape.value(tr.cov)?.to_owned()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::OptimiserConfig;
+
+    /// A small mountain-car run whose learned trials (3 decisions, 15
+    /// system steps from the valley) cannot reach the goal.
+    fn short_trials(keep: bool) -> RunConfig {
+        let mut c = RunConfig {
+            seed: 3,
+            ..RunConfig::default()
+        };
+        c.task.iterations = 1;
+        c.task.random_rollout_steps = 20;
+        c.task.episode_steps = 3;
+        c.task.keep_successful_policy = keep;
+        c.planning.horizon = 4;
+        if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+            a.max_iters = 5;
+        }
+        c
+    }
+
+    /// Runs the random trial, pretends it succeeded, then one learned
+    /// iteration; returns the policies before and after it and the learner.
+    fn after_a_failure_following_a_success(keep: bool, dir: &std::path::Path) -> (AnyPolicy, Learner) {
+        let run_dir = RunDir::create(dir).expect("run dir");
+        let mut learner = Learner::new(short_trials(keep), Some(run_dir)).expect("learner");
+        learner.iteration(&mut |_| Control::Continue).expect("random trial");
+        learner.metrics[0].success = true;
+        let before = learner.policy().clone();
+        let m = learner.iteration(&mut |_| Control::Continue).expect("learned trial");
+        assert!(!m.success, "a 3-decision trial cannot reach the goal");
+        (before, learner)
+    }
+
+    #[test]
+    fn a_failed_trial_after_a_success_goes_back_to_the_policy_that_succeeded() {
+        let dir = tempfile::tempdir().unwrap();
+        let (before, learner) = after_a_failure_following_a_success(true, dir.path());
+        assert!(learner.metrics()[1].kept_previous_policy);
+        assert_eq!(learner.policy(), &before);
+        // policy.json carries on with the kept policy (a resumed run does
+        // too); policy_001.json is the one trial 1 ran.
+        let file = |name: &str| AnyPolicy::from_json(&std::fs::read_to_string(dir.path().join(name)).unwrap()).unwrap();
+        assert_eq!(&file("policy.json"), &before);
+        assert_ne!(file("policy_001.json"), before);
+        let resumed = Learner::resume(RunDir::open(dir.path()).unwrap()).unwrap();
+        assert_eq!(resumed.policy(), &before);
+    }
+
+    #[test]
+    fn without_the_option_the_loop_keeps_the_new_policy() {
+        let dir = tempfile::tempdir().unwrap();
+        let (before, learner) = after_a_failure_following_a_success(false, dir.path());
+        assert!(!learner.metrics()[1].kept_previous_policy);
+        assert_ne!(learner.policy(), &before);
+    }
 }

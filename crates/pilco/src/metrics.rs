@@ -49,16 +49,21 @@ pub struct IterationMetrics {
     /// random trials).
     #[serde(default)]
     pub policy_best_start: Option<usize>,
+    /// Whether the loop went back to the previous policy after this
+    /// iteration's trial (`TaskConfig::keep_successful_policy`: the new
+    /// policy failed where the previous one had succeeded).
+    #[serde(default)]
+    pub kept_previous_policy: bool,
 }
 
 impl IterationMetrics {
     /// The CSV header matching [`to_csv_row`](Self::to_csv_row).
-    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start";
+    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start,kept_previous_policy";
 
     /// One CSV row.
     pub fn to_csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{},{}",
             self.iteration,
             self.trials,
             self.random_trials,
@@ -75,7 +80,8 @@ impl IterationMetrics {
             self.policy_iterations,
             // The stop reasons are short phrases; keep the CSV one field.
             self.policy_stop.replace(',', ";"),
-            self.policy_best_start.map_or(String::new(), |s| s.to_string())
+            self.policy_best_start.map_or(String::new(), |s| s.to_string()),
+            self.kept_previous_policy
         )
     }
 
@@ -113,6 +119,7 @@ mod tests {
             policy_iterations: 600,
             policy_stop: stop.into(),
             policy_best_start: best_start,
+            kept_previous_policy: false,
         }
     }
 
@@ -124,8 +131,8 @@ mod tests {
             assert_eq!(row.split(',').count(), fields, "{row}");
         }
         let row = learned(Some(1), "max iterations").to_csv_row();
-        assert!(row.ends_with(",max iterations,1"), "{row}");
-        assert!(learned(None, "").to_csv_row().ends_with(",,"));
+        assert!(row.ends_with(",max iterations,1,false"), "{row}");
+        assert!(learned(None, "").to_csv_row().ends_with(",,,false"));
     }
 
     #[test]
