@@ -133,13 +133,18 @@ fn main() -> ExitCode {
 
 fn summary(m: &IterationMetrics) -> String {
     format!(
-        "iteration {:>2}: real return {:>9.3}  predicted {:>8}  success {:<5}  data {:>5}  {:>7.2} s",
+        "iteration {:>2}: real return {:>9.3}  predicted {:>8}  success {:<5}  data {:>5}  {:>7.2} s{}",
         m.iteration,
         m.real_return,
         m.predicted_return.map_or("-".to_string(), |p| format!("{p:.3}")),
         m.success,
         m.data_size,
-        m.seconds
+        m.seconds,
+        if m.kept_previous_policy {
+            "  (kept the previous policy)"
+        } else {
+            ""
+        }
     )
 }
 
