@@ -183,7 +183,7 @@ fn isotropic_config(config: &RunConfig) -> RunConfig {
 }
 
 /// Condition numbers (scaled coordinates) along the horizon of a seed's
-/// final policy from one initial belief, six ways.
+/// final policy from one initial belief, seven ways.
 struct BeliefTraces {
     /// Predicted by the run's propagation (UT or moment matching) under the
     /// model trained on all the run's trials, or why the prediction failed.
@@ -194,6 +194,12 @@ struct BeliefTraces {
     /// thesis's own condition numbers describe. `None` unless the run's
     /// propagation is the unscented transform.
     thesis_algorithm3: Option<std::result::Result<Vec<f64>, String>>,
+    /// Predicted by the run's two-stage step with the model stage's points
+    /// replaced by the 3-point Gauss-Hermite product rule over the joint
+    /// Gaussian of state and action (27 points for mountain car instead of
+    /// the UT's 7): what more points over the same Gaussian change. `None`
+    /// unless the run's propagation is the two-stage unscented step.
+    joint_gauss_hermite: Option<std::result::Result<Vec<f64>, String>>,
     /// The deterministic propagation of [`gauss_hermite_covariances`] (3
     /// points per dimension) under the same model's mean.
     gauss_hermite: Vec<f64>,
@@ -254,9 +260,14 @@ fn belief_traces(
         Some(c) => Some(predict(&c)?),
         None => None,
     };
+    let joint_gauss_hermite = match joint_gauss_hermite_propagation(config) {
+        Some(c) => Some(predict(&c)?),
+        None => None,
+    };
     Ok(BeliefTraces {
         predicted,
         thesis_algorithm3,
+        joint_gauss_hermite,
         gauss_hermite,
         gaussian_closure,
         through_model,
@@ -279,6 +290,20 @@ fn thesis_propagation(config: &RunConfig) -> Option<RunConfig> {
     }
 }
 
+/// `config` with the model stage of its two-stage unscented step on the
+/// 3-point Gauss-Hermite product rule over the joint Gaussian of state and
+/// action, or `None` when `config` does not propagate by that step.
+fn joint_gauss_hermite_propagation(config: &RunConfig) -> Option<RunConfig> {
+    let mut c = config.clone();
+    match &mut c.propagation {
+        PropagationConfig::Ut(u) if u.step.scheme == ut::Scheme::TwoStage => {
+            u.step.model_points = ut::PointSet::GaussHermite { points_per_dim: 3 };
+            Some(c)
+        }
+        _ => None,
+    }
+}
+
 /// `(from the run's belief, from the isotropic one)` for one seed, under
 /// the run's model kind trained on all its trials.
 fn seed_traces(ctx: &Ctx, r: &RunOutcome) -> Result<(BeliefTraces, BeliefTraces)> {
@@ -289,25 +314,45 @@ fn seed_traces(ctx: &Ctx, r: &RunOutcome) -> Result<(BeliefTraces, BeliefTraces)
     ))
 }
 
-/// What the means of the per-seed maxima `[predicted, Gauss-Hermite,
-/// Gaussian closure, through the model, system, the thesis's Algorithm 3]`
-/// say about the prediction.
-fn closure_reading(m: &[f64; 6]) -> String {
-    let (predicted, closure, monte_carlo) = (m[0], m[2], m[3]);
+/// The per-seed maxima before the goal, in this order: predicted,
+/// Gauss-Hermite over the state, Gaussian closure, through the model, the
+/// system, the thesis's Algorithm 3, Gauss-Hermite over the joint Gaussian.
+type BeforeGoal = [f64; 7];
+
+/// What the means of the per-seed maxima ([`BeforeGoal`]) say about the
+/// prediction.
+fn closure_reading(m: &BeforeGoal) -> String {
+    let (predicted, state_rule, closure, monte_carlo, joint_rule) = (m[0], m[1], m[2], m[3], m[6]);
     if predicted <= 1.5 * monte_carlo {
-        "The unscented prediction keeps the spread the closed loop has: the model and the propagation \
-         agree with Monte Carlo."
-            .into()
+        return "The unscented prediction keeps the spread the closed loop has: the model and the \
+                propagation agree with Monte Carlo."
+            .into();
+    }
+    let gaussian = format!(
+        "The model is not what makes S_t ill-conditioned, the propagation is: a Gaussian belief \
+         alone, however its steps are computed, multiplies the closed loop's condition number by \
+         {:.1}, and the unscented prediction is {:.1} times that again, most where the car turns.",
+        closure / monte_carlo,
+        predicted / closure
+    );
+    let points = if joint_rule.is_nan() {
+        String::new()
+    } else if joint_rule > 0.75 * predicted && state_rule < 0.75 * predicted {
+        format!(
+            " More points over the same Gaussian of state and action do not remove that (27 \
+             Gauss-Hermite points instead of the UT's 7: {joint_rule:.1}), the same rule over the \
+             state alone with the policy evaluated at every point brings it to {state_rule:.1}: what the \
+             two-stage step loses is the Gaussian it forms over (x, u), which cannot follow a \
+             policy that bends across the belief."
+        )
     } else {
         format!(
-            "The model is not what makes S_t ill-conditioned, the propagation is: a Gaussian belief \
-             alone, however its steps are computed, multiplies the closed loop's condition number by \
-             {:.1}, and the unscented transform's 2N + 1 points, carried through a closed loop whose \
-             policy changes steeply across the belief, by {:.1} more, most where the car turns.",
-            closure / monte_carlo,
-            predicted / closure
+            " With 27 Gauss-Hermite points over the same Gaussian of state and action instead of the \
+             UT's 7: {joint_rule:.1}; with that rule over the state alone, the policy evaluated at \
+             every point: {state_rule:.1}."
         )
-    }
+    };
+    gaussian + &points
 }
 
 /// What the thesis's own propagation on our policies (largest condition
@@ -320,8 +365,8 @@ fn thesis_algorithm3_reading(thesis_alg3: f64, system: f64) -> String {
          thesis's 20{}. Its (3-24) and (3-26) multiply the state-action and state-change covariances \
          by S (whose variances start at 3e-3 and 1e-5 here), which all but removes both: the next \
          belief is the current one plus a change independent of it. The thesis's <= 20 describes that \
-         propagation; the corrected one (SPEC 4.1) keeps the correlations, and its few points \
-         overstate the closed loop's elongation (above).",
+         propagation; the corrected one (SPEC 4.1) keeps the correlations, and it \
+         overstates the closed loop's elongation (above).",
         if thesis_alg3 <= 20.0 { "within" } else { "above" },
         if thesis_alg3 < system {
             format!(" (and below the system's own {system:.1}: a rounder belief than the real one)")
@@ -329,6 +374,15 @@ fn thesis_algorithm3_reading(thesis_alg3: f64, system: f64) -> String {
             String::new()
         }
     )
+}
+
+/// The condition numbers of an optional prediction (none when it was not
+/// made or failed).
+fn optional_trace(trace: &Option<std::result::Result<Vec<f64>, String>>) -> &[f64] {
+    match trace {
+        Some(Ok(cs)) => cs,
+        _ => &[],
+    }
 }
 
 /// The largest of `cs[1..n]` (after the initial belief, before step `n`).
@@ -640,7 +694,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         // Per belief: per seed the maxima over the decisions before the first
         // start reaches the goal (predicted, Gauss-Hermite, Gaussian closure,
         // through the model, the system's own).
-        let mut maxima_before_goal: [Vec<[f64; 6]>; 2] = [Vec::new(), Vec::new()];
+        let mut maxima_before_goal: [Vec<BeforeGoal>; 2] = [Vec::new(), Vec::new()];
         for (r, (reset, iso)) in rs.iter().zip(&traces) {
             for (b, (label, tr)) in [("run", reset), ("isotropic", iso)].into_iter().enumerate() {
                 let n = tr.system.len();
@@ -655,10 +709,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                             max_over(&tr.gaussian_closure, n),
                             max_over(&tr.through_model, n),
                             max_over(&tr.system, n),
-                            match &tr.thesis_algorithm3 {
-                                Some(Ok(cs)) => max_over(cs, n),
-                                _ => f64::NAN,
-                            },
+                            max_over(optional_trace(&tr.thesis_algorithm3), n),
+                            max_over(optional_trace(&tr.joint_gauss_hermite), n),
                         ]);
                     }
                     Err(why) => notes.push(format!(
@@ -667,18 +719,19 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         r.seed
                     )),
                 }
-                if let Some(Err(why)) = &tr.thesis_algorithm3 {
-                    notes.push(format!(
-                        "{} seed {}: the thesis's Algorithm 3 from the {label} belief failed ({why}).",
-                        method.name(),
-                        r.seed
-                    ));
+                for (what, trace) in [
+                    ("the thesis's Algorithm 3", &tr.thesis_algorithm3),
+                    ("the joint Gauss-Hermite rule", &tr.joint_gauss_hermite),
+                ] {
+                    if let Some(Err(why)) = trace {
+                        notes.push(format!(
+                            "{} seed {}: {what} from the {label} belief failed ({why}).",
+                            method.name(),
+                            r.seed
+                        ));
+                    }
                 }
                 let predicted = tr.predicted.as_deref().unwrap_or(&[]);
-                let thesis_alg3 = match &tr.thesis_algorithm3 {
-                    Some(Ok(cs)) => cs.as_slice(),
-                    _ => &[],
-                };
                 for t in 0..tr.through_model.len() {
                     let cell = |v: Option<&f64>| v.map_or(String::new(), |c| c.to_string());
                     mc_csv.push(vec![
@@ -691,13 +744,14 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         cell(tr.gaussian_closure.get(t)),
                         cell(tr.through_model.get(t)),
                         cell(tr.system.get(t)),
-                        cell(thesis_alg3.get(t)),
+                        cell(optional_trace(&tr.thesis_algorithm3).get(t)),
+                        cell(optional_trace(&tr.joint_gauss_hermite).get(t)),
                     ]);
                 }
             }
         }
         if method == Method::Dkl {
-            let means: Vec<[f64; 6]> = maxima_before_goal
+            let means: Vec<BeforeGoal> = maxima_before_goal
                 .iter()
                 .map(|ts| std::array::from_fn(|k| mean_sd(&ts.iter().map(|t| t[k]).collect::<Vec<_>>()).0))
                 .collect();
@@ -706,8 +760,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     "Where DKL-PILCO's condition numbers come from (table below; before the first start \
                      reaches the goal, from the run's belief / the isotropic one): Monte Carlo through the \
                      same model and policy {:.1} / {:.1}, the system's own {:.1} / {:.1}, the unscented \
-                     prediction {:.1} / {:.1}, a 3-point Gauss-Hermite product rule through the same model \
-                     (9 points) {:.1} / {:.1}, and a Gaussian belief whose every step is Monte Carlo \
+                     prediction {:.1} / {:.1}, the same two-stage step with 27 Gauss-Hermite points over \
+                     its Gaussian of state and action instead of 7 {:.1} / {:.1}, a 3-point Gauss-Hermite \
+                     product rule over the state through the same model (9 points, the policy at every \
+                     point) {:.1} / {:.1}, and a Gaussian belief whose every step is Monte Carlo \
                      through the model {:.1} / {:.1}. {}",
                     reset[3],
                     iso[3],
@@ -715,6 +771,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     iso[4],
                     reset[0],
                     iso[0],
+                    reset[6],
+                    iso[6],
                     reset[1],
                     iso[1],
                     reset[2],
@@ -741,13 +799,16 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 let (m, s) = mean_sd(&ts.iter().map(|t| t[k]).collect::<Vec<_>>());
                 format!("{m:.1} +- {s:.1}")
             };
-            let mut row = vec![method.name().into(), (*belief).into()];
-            row.extend((0..5).map(cell));
-            row.push(if method == Method::Dkl {
-                cell(5)
-            } else {
-                "not a UT method".into()
-            });
+            let ut_only = |k: usize| {
+                if method == Method::Dkl {
+                    cell(k)
+                } else {
+                    "not a UT method".to_string()
+                }
+            };
+            let mut row = vec![method.name().into(), (*belief).into(), cell(0), ut_only(6)];
+            row.extend((1..5).map(cell));
+            row.push(ut_only(5));
             mc_rows.push(row);
         }
         let (mm, ms) = mean_sd(&maxima);
@@ -855,6 +916,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "through_the_model",
             "system",
             "thesis_algorithm3",
+            "joint_gauss_hermite",
         ],
         &mc_csv,
     )?;
@@ -927,9 +989,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         body.push_str(&format!(
             "\nWhere the large condition numbers come from: the final policy's belief from the \
              run's planning belief and from the isotropic one, predicted by the run's propagation under \
-             the model trained on all the run's trials, against a deterministic Gauss-Hermite \
-             propagation through the same model's mean (3 points per state dimension, the policy \
-             evaluated at every point), a Gaussian belief whose every step is Monte Carlo through \
+             the model trained on all the run's trials, by the same two-stage step with the 3-point \
+             Gauss-Hermite product rule over its joint Gaussian of state and action (27 points), \
+             against a deterministic Gauss-Hermite propagation through the same model's mean (3 \
+             points per state dimension, the policy evaluated at every point), a Gaussian belief whose every step is Monte Carlo through \
              the model ({0} states drawn afresh from the belief at each decision, their sample mean \
              and covariance the next belief) and Monte Carlo ({0} starts drawn from the initial \
              belief) through the same model's mean and on the system itself, and the same \
@@ -943,7 +1006,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 "method",
                 "initial belief",
                 "predicted",
-                "Gauss-Hermite, 3 points per dimension, through the model",
+                "the same step, Gauss-Hermite over (x, u) (27 points)",
+                "Gauss-Hermite over the state, 3 points per dimension, through the model",
                 "Gaussian at every decision, Monte Carlo step through the model",
                 "Monte Carlo through the model",
                 "the system's own (Monte Carlo)",
@@ -1009,11 +1073,23 @@ mod tests {
 
     #[test]
     fn the_reading_follows_the_numbers() {
-        // [predicted, Gauss-Hermite, Gaussian closure, through the model,
-        // system, the thesis's Algorithm 3]
-        assert!(closure_reading(&[4.3, 4.6, 4.8, 4.9, 4.9, 4.0]).contains("agree with Monte Carlo"));
-        let r = closure_reading(&[40.0, 15.0, 20.0, 8.0, 8.0, 4.0]);
-        assert!(r.contains("by 2.5, and") && r.contains("by 2.0 more"), "{r}");
+        // [predicted, Gauss-Hermite over the state, Gaussian closure,
+        // through the model, system, the thesis's Algorithm 3, Gauss-Hermite
+        // over the joint Gaussian]
+        assert!(closure_reading(&[4.3, 4.6, 4.8, 4.9, 4.9, 4.0, 4.4]).contains("agree with Monte Carlo"));
+        let r = closure_reading(&[40.0, 15.0, 20.0, 8.0, 8.0, 4.0, 38.0]);
+        assert!(r.contains("by 2.5, and") && r.contains("2.0 times that again"), "{r}");
+        assert!(
+            r.contains("7: 38.0), the same rule over the state") && r.contains("over (x, u)"),
+            "{r}"
+        );
+        let r = closure_reading(&[40.0, 15.0, 20.0, 8.0, 8.0, 4.0, 16.0]);
+        assert!(
+            r.contains("instead of the UT's 7: 16.0; with") && !r.contains("over (x, u)"),
+            "{r}"
+        );
+        let r = closure_reading(&[40.0, 15.0, 20.0, 8.0, 8.0, 4.0, f64::NAN]);
+        assert!(!r.contains("Gauss-Hermite"), "{r}");
         let rounder = thesis_algorithm3_reading(3.8, 7.6);
         assert!(rounder.contains("3.8 before the goal, within") && rounder.contains("below the system's own 7.6"));
         let wider = thesis_algorithm3_reading(25.0, 7.6);
