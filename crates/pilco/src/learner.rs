@@ -315,7 +315,8 @@ impl Learner {
                 stage: Stage::PolicyOptimisation,
             });
             let t1 = Instant::now();
-            let previous = self.policy.clone();
+            // Kept only when the loop may go back to it.
+            let previous = self.config.task.keep_successful_policy.then(|| self.policy.clone());
             let report = self.optimise_policy(&model, k, observer)?;
             policy_seconds = t1.elapsed().as_secs_f64();
             self.model = Some(model);
@@ -330,7 +331,7 @@ impl Learner {
                 )
                 .map_err(|e| PilcoError::at(k, Stage::Interaction, e))?;
             self.trials.push(trial.clone());
-            if self.keeps_previous_policy(&trial) {
+            if let Some(previous) = previous.filter(|_| self.keeps_previous_policy(&trial)) {
                 tried = Some(std::mem::replace(&mut self.policy, previous));
             }
             (trial, Some(report))
