@@ -182,6 +182,10 @@ fn isotropic_config(config: &RunConfig) -> RunConfig {
     c
 }
 
+/// Condition numbers along the horizon by a propagation made only for some
+/// runs: `None` when not made, the error when it failed.
+type OptionalTrace = Option<std::result::Result<Vec<f64>, String>>;
+
 /// Condition numbers (scaled coordinates) along the horizon of a seed's
 /// final policy from one initial belief, seven ways.
 struct BeliefTraces {
@@ -193,13 +197,13 @@ struct BeliefTraces {
     /// variance) under the same model and policy: the propagation the
     /// thesis's own condition numbers describe. `None` unless the run's
     /// propagation is the unscented transform.
-    thesis_algorithm3: Option<std::result::Result<Vec<f64>, String>>,
+    thesis_algorithm3: OptionalTrace,
     /// Predicted by the run's two-stage step with the model stage's points
     /// replaced by the 3-point Gauss-Hermite product rule over the joint
     /// Gaussian of state and action (27 points for mountain car instead of
     /// the UT's 7): what more points over the same Gaussian change. `None`
     /// unless the run's propagation is the two-stage unscented step.
-    joint_gauss_hermite: Option<std::result::Result<Vec<f64>, String>>,
+    joint_gauss_hermite: OptionalTrace,
     /// The deterministic propagation of [`gauss_hermite_covariances`] (3
     /// points per dimension) under the same model's mean.
     gauss_hermite: Vec<f64>,
@@ -256,14 +260,10 @@ fn belief_traces(
             .map_err(|e| e.to_string()))
     };
     let predicted = predict(config)?;
-    let thesis_algorithm3 = match thesis_propagation(config) {
-        Some(c) => Some(predict(&c)?),
-        None => None,
-    };
-    let joint_gauss_hermite = match joint_gauss_hermite_propagation(config) {
-        Some(c) => Some(predict(&c)?),
-        None => None,
-    };
+    let thesis_algorithm3 = thesis_propagation(config).map(|c| predict(&c)).transpose()?;
+    let joint_gauss_hermite = joint_gauss_hermite_propagation(config)
+        .map(|c| predict(&c))
+        .transpose()?;
     Ok(BeliefTraces {
         predicted,
         thesis_algorithm3,
@@ -378,7 +378,7 @@ fn thesis_algorithm3_reading(thesis_alg3: f64, system: f64) -> String {
 
 /// The condition numbers of an optional prediction (none when it was not
 /// made or failed).
-fn optional_trace(trace: &Option<std::result::Result<Vec<f64>, String>>) -> &[f64] {
+fn optional_trace(trace: &OptionalTrace) -> &[f64] {
     match trace {
         Some(Ok(cs)) => cs,
         _ => &[],
