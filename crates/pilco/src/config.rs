@@ -387,6 +387,15 @@ impl Default for UtPropagationConfig {
     }
 }
 
+impl UtPropagationConfig {
+    /// Whether the model stage's points are drawn at random at every
+    /// evaluation of the optimisation (turned, or a random set), so that
+    /// the objective is random.
+    pub fn draws_points(&self) -> bool {
+        self.rotate_points || self.step.model_points.is_random()
+    }
+}
+
 /// The space of the UT model stage's sigma points.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -685,6 +694,20 @@ impl RunConfig {
                         "makes the objective random, which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",
                     ));
                 }
+                if u.step.model_points.is_random() {
+                    if !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
+                        return Err(PilcoError::value(
+                            "propagation.step.model_points",
+                            "are random (redrawn at every evaluation), which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",
+                        ));
+                    }
+                    if u.rotate_points {
+                        return Err(PilcoError::value(
+                            "propagation.rotate_points",
+                            "turns a fixed point set; random_symmetric points are drawn afresh at every evaluation already: set rotate_points = false",
+                        ));
+                    }
+                }
                 if u.policy_moments == PolicyMoments::Exact {
                     if u.step.scheme != ut::Scheme::TwoStage {
                         return Err(PilcoError::value(
@@ -901,6 +924,27 @@ mod tests {
             err.contains("propagation.rotate_points") && err.contains("adam"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn random_points_need_adam_and_are_not_turned() {
+        let text = "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[propagation.step]\nscheme = \"single_stage\"\nmodel_points = { kind = \"random_symmetric\", pairs = 4 }\n";
+        let c = RunConfig::from_toml(text, "x.toml").unwrap();
+        assert!(matches!(&c.propagation, PropagationConfig::Ut(u) if u.draws_points() && !u.rotate_points));
+        let lbfgs = format!("{text}[planning.optimiser]\nkind = \"lbfgs\"\n");
+        let err = RunConfig::from_toml(&lbfgs, "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("propagation.step.model_points") && err.contains("adam"),
+            "{err}"
+        );
+        let turned = text.replace("policy_moments", "rotate_points = true\npolicy_moments");
+        let err = RunConfig::from_toml(&turned, "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("propagation.rotate_points") && err.contains("drawn afresh"),
+            "{err}"
+        );
+        let err = RunConfig::from_toml(&text.replace("pairs = 4", "pairs = 0"), "x.toml").unwrap_err();
+        assert!(err.to_string().contains("need 1 to 10000 pairs"), "{err}");
     }
 
     #[test]

@@ -33,7 +33,8 @@
 //!   combines: `mm`'s exact policy moments before `ut`'s model stage).
 //! - `faer`: the matrices they exchange (and the QR factorisation of the
 //!   random rotations of `propagation.rotate_points`).
-//! - `rand`, `rand_xoshiro`: the seeded generator of those rotations.
+//! - `rand`, `rand_xoshiro`: the seeded generator of those rotations and of
+//!   the draws of random symmetric points (`propagation.step.model_points`).
 //! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
 //! - `thiserror`: the [`PilcoError`] type.
 //! - `plotters`: the figures of a run ([`figures`]: return per iteration,

@@ -23,7 +23,6 @@
 use ad_core::optim::{Adam, Control, Lbfgs, Progress};
 use ad_core::{AdError, Mat, Tape, Var};
 use envs::derive_seed;
-use faer::MatRef;
 use policies::{AnyPolicy, Leaf, Policy, PolicyVars};
 use std::cell::{Cell, OnceCell};
 
@@ -247,7 +246,7 @@ impl Planner<'_> {
         u: &UtPropagationConfig,
         policy: &mm::MmPolicy,
         b: &Belief,
-        rotation: Option<MatRef<'_, f64>>,
+        draw: Option<ut::PointDraw<'_>>,
     ) -> ut::Result<(Belief, (Var, Var))> {
         let c = self.features.state_scaling();
         let d = c.len();
@@ -257,7 +256,7 @@ impl Planner<'_> {
         let (mz, sz) = joint.marginal(tape, &model_idx).map_err(into)?;
         let sz = self.repaired_model_input_cov(tape, u, sz)?;
         let model = |t: &mut Tape, x: Var, want_variance: bool| self.model.predict_on_tape(t, x, want_variance);
-        let delta = ut::model_moments(tape, &Belief { mean: mz, cov: sz }, d, &u.step, &model, rotation)?;
+        let delta = ut::model_moments(tape, &Belief { mean: mz, cov: sz }, d, &u.step, &model, draw)?;
         let (m_d, s_d, c_zd) = (delta.mean, delta.cov, delta.cross);
         let v = tape.spd_solve(sz, c_zd)?;
         // cov(x', Delta), then rows divided by c for cov(x, Delta).
@@ -338,7 +337,9 @@ impl Planner<'_> {
     /// and returns `J`, the beliefs `x_0..x_T` (observation coordinates)
     /// and the expected rewards `E[r(x_0)]..E[r(x_T)]`. `draw = Some(k)`
     /// turns the model stage's points by the rotations of evaluation `k`
-    /// ([`UtPropagationConfig::rotate_points`]).
+    /// ([`UtPropagationConfig::rotate_points`]) or draws a random point set
+    /// for it (`ut::PointSet::RandomSymmetric`; with `None` a random set
+    /// takes draw 0, the same at every call).
     fn rollout(
         &self,
         tape: &mut Tape,
@@ -464,10 +465,18 @@ impl Planner<'_> {
             (None, _, ut::Scheme::SingleStage) => d,
             _ => d + f,
         };
-        // The rotation of step `t`'s model-stage points.
-        let rotation = |t: usize| {
-            draw.map(|k| {
-                crate::rotation::random_rotation(derive_seed(derive_seed(self.rotation_seed, k), t as u64), turned_dim)
+        // The random draw of step `t`'s model-stage points: a rotation of a
+        // fixed set when turning, the draws of N(0, I) of a random set (draw
+        // 0, the same at every call, outside the optimisation).
+        let random_set = u.step.model_points.is_random();
+        let points = |t: usize| -> Option<Mat<f64>> {
+            let k = if random_set { Some(draw.unwrap_or(0)) } else { draw }?;
+            let seed = derive_seed(derive_seed(self.rotation_seed, k), t as u64);
+            Some(match u.step.model_points {
+                ut::PointSet::RandomSymmetric { pairs } => {
+                    crate::rotation::standard_normal_draws(seed, pairs, turned_dim)
+                }
+                _ => crate::rotation::random_rotation(seed, turned_dim),
             })
         };
         // One step from `b` (step `t`): the successor and, when the
@@ -475,14 +484,23 @@ impl Planner<'_> {
         let step = |tape: &mut Tape, b: &Belief, t: usize| -> ut::Result<(Belief, Option<Var>)> {
             let (next, action) = match &exact_policy {
                 Some(pol) if u.model_stage == ModelStageSpace::Features => {
-                    let r = rotation(t);
-                    let (next, action) = self.feature_space_step(tape, u, pol, b, r.as_ref().map(Mat::as_ref))?;
+                    let r = points(t);
+                    let (next, action) =
+                        self.feature_space_step(tape, u, pol, b, r.as_ref().map(|m| point_draw(random_set, m)))?;
                     (next, Some(action))
                 }
                 Some(pol) => {
                     let joint = self.exact_policy_joint(tape, pol, b)?;
-                    let r = rotation(t);
-                    let next = ut::model_stage(tape, b, &joint, &u.step, &model_fn, r.as_ref().map(Mat::as_ref))?.next;
+                    let r = points(t);
+                    let next = ut::model_stage(
+                        tape,
+                        b,
+                        &joint,
+                        &u.step,
+                        &model_fn,
+                        r.as_ref().map(|m| point_draw(random_set, m)),
+                    )?
+                    .next;
                     let (_, e) = tape.shape(joint.mean)?;
                     let action = if costly {
                         let m = tape.cols(joint.mean, d, e - d)?;
@@ -494,20 +512,17 @@ impl Planner<'_> {
                     (next, action)
                 }
                 None => {
-                    let r = rotation(t);
-                    let detail =
-                        ut::ut_step_turned(tape, b, &u.step, &policy_fn, &model_fn, r.as_ref().map(Mat::as_ref))?;
-                    let action = match (detail.action_mean, detail.action_cov) {
-                        (Some(m), Some(s)) => Some((m, s)),
-                        // The single stage forms no action belief: one UT of the policy.
-                        _ if costly => {
-                            let tr = ut::unscented_transform(tape, b.mean, b.cov, &u.step.policy_ut, |t, x| {
-                                policy_fn(t, x)
-                            })?;
-                            Some((tr.mean, tr.cov))
-                        }
-                        _ => None,
-                    };
+                    let r = points(t);
+                    let detail = ut::ut_step_turned(
+                        tape,
+                        b,
+                        &u.step,
+                        &policy_fn,
+                        &model_fn,
+                        r.as_ref().map(|m| point_draw(random_set, m)),
+                    )?;
+                    // Every scheme forms the action belief from its own points.
+                    let action = detail.action_mean.zip(detail.action_cov);
                     (detail.next, action)
                 }
             };
@@ -560,7 +575,7 @@ impl Planner<'_> {
     }
 
     /// [`objective`](Self::objective) with the model stage's points turned
-    /// by the rotations of evaluation `draw` (one per prediction step, from
+    /// (or, for a random set, drawn) by evaluation `draw` (one per prediction step, from
     /// the planner's rotation seed), as [`optimise`](Self::optimise) draws
     /// them when [`UtPropagationConfig::rotate_points`] is on (evaluations
     /// `1, 2, ...`); `None` is [`objective`](Self::objective). Moment
@@ -611,9 +626,10 @@ impl Planner<'_> {
     /// from each policy in `restarts`; leaves the best in `policy`.
     /// `observer(start, progress)` sees every optimiser iteration. With
     /// [`UtPropagationConfig::rotate_points`] every evaluation turns the
-    /// points afresh (Adam keeps the iterate of the best value it saw under
-    /// its draw), and the starts are compared by `J` with the unturned
-    /// points.
+    /// points afresh, with a random point set it draws them afresh (Adam
+    /// keeps the iterate of the best value it saw under its draw), and the
+    /// starts are compared by `J` with the unturned points (a random set's
+    /// draw 0).
     pub fn optimise(
         &self,
         tape: &mut Tape,
@@ -624,7 +640,7 @@ impl Planner<'_> {
         let starts: Vec<Vec<f64>> = std::iter::once(policy.params())
             .chain(restarts.iter().cloned())
             .collect();
-        let rotate = matches!(self.propagation, PropagationConfig::Ut(u) if u.rotate_points);
+        let rotate = matches!(self.propagation, PropagationConfig::Ut(u) if u.draws_points());
         let mut draws = 0u64;
         let mut best: Option<(f64, Vec<f64>, usize, String)> = None;
         let mut iterations = 0;
@@ -664,6 +680,16 @@ impl Planner<'_> {
             stop,
             repairs: self.repairs.get(),
         })
+    }
+}
+
+/// A drawn matrix as the model stage takes it: the draws of `N(0, I)` of a
+/// random set, or a rotation of a fixed one.
+fn point_draw(random_set: bool, m: &Mat<f64>) -> ut::PointDraw<'_> {
+    if random_set {
+        ut::PointDraw::Gaussian(m.as_ref())
+    } else {
+        ut::PointDraw::Rotation(m.as_ref())
     }
 }
 

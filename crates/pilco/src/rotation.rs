@@ -1,5 +1,6 @@
-//! Random rotations of the sigma points
-//! ([`crate::UtPropagationConfig::rotate_points`]).
+//! The random draws of the model stage's points: rotations of a fixed set
+//! ([`crate::UtPropagationConfig::rotate_points`]) and the draws of
+//! `N(0, I)` a random symmetric set is made from (`ut::PointSet::RandomSymmetric`).
 
 use ad_core::Mat;
 use rand::SeedableRng;
@@ -16,6 +17,13 @@ pub(crate) fn random_rotation(seed: u64, n: usize) -> Mat<f64> {
     let q = qr.compute_Q();
     let r = qr.R();
     Mat::from_fn(n, n, |i, j| if r[(j, j)] < 0.0 { -q[(i, j)] } else { q[(i, j)] })
+}
+
+/// `pairs x n` independent draws of `N(0, 1)` from `seed`, for a random
+/// symmetric point set (`ut` makes them antithetic and whitens them).
+pub(crate) fn standard_normal_draws(seed: u64, pairs: usize, n: usize) -> Mat<f64> {
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    Mat::from_fn(pairs, n, |_, _| envs::standard_normal(&mut rng))
 }
 
 #[cfg(test)]

@@ -15,7 +15,12 @@
 //!    Gauss-Hermite product rule instead ([`PointSet`],
 //!    [`StepConfig::model_points`]; `q^N` points, exact for polynomials of
 //!    degree `2q - 1` in each coordinate), for closed loops whose policy
-//!    changes steeply across the belief.
+//!    changes steeply across the belief, or random symmetric points the
+//!    caller draws afresh at every evaluation ([`PointSet::RandomSymmetric`],
+//!    [`PointDraw`], [`symmetric_nodes`]: a whitened antithetic sample of
+//!    `N(0, I)`, the Gaussian's mean and covariance exact at every draw),
+//!    so that a policy optimiser cannot fit the policy to where fixed
+//!    points lie.
 //! 2. **The transform** ([`unscented_transform`]): `N(mu, P)` through any
 //!    function on the tape, given as a closure over the sigma-point matrix,
 //!    returning the mean, the (symmetric) covariance and the
@@ -124,6 +129,7 @@ pub mod rollout;
 mod sigma;
 pub mod spectrum;
 mod step;
+mod symmetric;
 mod transform;
 
 pub use belief::{Belief, Propagate, PropagateFn};
@@ -132,10 +138,12 @@ pub use ops::{sym_sum, symmetrize};
 pub use rewards::{ExponentialReward, LinearReward, Reward, RewardConfig, RewardMoments, WeightedRewardConfig};
 pub use rollout::{RolloutOptions, TapeRollout, Trajectory, rollout, rollout_values};
 pub use sigma::{
-    MAX_GAUSS_HERMITE_POINTS, PointSet, ROTATION_TOLERANCE, SigmaPoints, SigmaWeights, UtParams, gauss_hermite_nodes,
+    MAX_GAUSS_HERMITE_POINTS, MAX_RANDOM_PAIRS, PointDraw, PointSet, ROTATION_TOLERANCE, SigmaPoints, SigmaWeights,
+    UtParams, gauss_hermite_nodes,
 };
 pub use step::{
     ModelFn, ModelMoments, PolicyFn, Prediction, Scheme, StepConfig, StepDetail, UtPropagator, model_moments,
     model_stage, tanh_squash, ut_step, ut_step_turned,
 };
+pub use symmetric::symmetric_nodes;
 pub use transform::{Transformed, unscented_transform};

@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 use crate::belief::gaussian_dim;
 use crate::error::{Result, UtError};
 use crate::ops;
+use crate::symmetric::symmetric_nodes;
 
 /// The three parameters of the scaled unscented transform.
 ///
@@ -126,7 +127,7 @@ impl SigmaWeights {
     }
 
     /// Number of points: `2N + 1` for the unscented set, `q^N` for the
-    /// Gauss-Hermite rule.
+    /// Gauss-Hermite rule, `2 pairs` for a random symmetric set.
     pub fn count(&self) -> usize {
         self.mean.len()
     }
@@ -148,14 +149,17 @@ impl SigmaWeights {
     }
 }
 
-/// Which deterministic points a transform draws from a Gaussian.
+/// Which points a transform draws from a Gaussian.
 ///
 /// The unscented set's `2N + 1` points match the first two moments and are
 /// cheap; through a strongly nonlinear map (a closed loop whose policy
 /// changes steeply across the belief) they can lose the spread in a
 /// direction. The Gauss-Hermite product rule integrates exactly every
 /// polynomial of degree up to `2q - 1` in each coordinate, at the price of
-/// `q^N` points.
+/// `q^N` points. Both are fixed: an optimiser that shapes a policy through
+/// them can fit it to where the points lie. The random symmetric set is
+/// drawn afresh by the caller ([`PointDraw::Gaussian`]) and carries the
+/// Gaussian's first two moments exactly at every draw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum PointSet {
@@ -171,6 +175,29 @@ pub enum PointSet {
         /// Nodes per dimension: 3 (exact to degree 5) or 5 (degree 9).
         points_per_dim: usize,
     },
+    /// `2 pairs` points `mu + L xi` from `pairs` draws of `N(0, I)` that
+    /// the caller makes at every evaluation ([`PointDraw::Gaussian`]),
+    /// made antithetic and whitened (`symmetric_nodes`: the nodes' mean
+    /// is 0 and their second moment exactly `I`); equal weights
+    /// `1 / (2 pairs)`. Exact for the mean of every polynomial of degree up
+    /// to 3 at every draw; beyond that the points' radii and directions are
+    /// random. `pairs` must be at least `N`; at `pairs = N` every draw is
+    /// the cubature rule `+- sqrt(N)` turned, so more pairs than dimensions
+    /// are what randomises the radii. The stage's [`UtParams`] are not used.
+    RandomSymmetric {
+        /// Number of draws of `N(0, I)`, each giving a pair `+-xi`.
+        pairs: usize,
+    },
+}
+
+/// What a caller draws at random for one evaluation of a stage's points.
+#[derive(Debug, Clone, Copy)]
+pub enum PointDraw<'a> {
+    /// An orthogonal `N x N` matrix `R` turning the unscented set or a
+    /// Gauss-Hermite rule: the points come from the square root `L R`.
+    Rotation(MatRef<'a, f64>),
+    /// `pairs x N` draws of `N(0, I)` for [`PointSet::RandomSymmetric`].
+    Gaussian(MatRef<'a, f64>),
 }
 
 /// Largest number of points a Gauss-Hermite rule may draw (`q^N`).
@@ -188,9 +215,28 @@ impl PointSet {
                     "{stage} stage: a Gauss-Hermite rule has 3 or 5 points per dimension, not {points_per_dim}"
                 ),
             }),
+            PointSet::RandomSymmetric {
+                pairs: 1..=MAX_RANDOM_PAIRS,
+            } => Ok(()),
+            PointSet::RandomSymmetric { pairs } => Err(UtError::InvalidConfig {
+                name: "points",
+                reason: format!(
+                    "{stage} stage: random symmetric points need 1 to {MAX_RANDOM_PAIRS} pairs (at least the \
+                     Gaussian's dimension), not {pairs}"
+                ),
+            }),
         }
     }
+
+    /// Whether the points are random, so that every evaluation needs a
+    /// [`PointDraw::Gaussian`] from the caller.
+    pub fn is_random(&self) -> bool {
+        matches!(self, PointSet::RandomSymmetric { .. })
+    }
 }
+
+/// Largest number of pairs a random symmetric set may draw.
+pub const MAX_RANDOM_PAIRS: usize = 10_000;
 
 /// Nodes and weights of the probabilists' Gauss-Hermite rule for `N(0, 1)`
 /// with `q` (3 or 5, checked by the caller) points: `sum_i w_i f(x_i) =
@@ -255,6 +301,23 @@ pub fn gauss_hermite_nodes(points_per_dim: usize, dim: usize, stage: &'static st
 
 /// How far from orthogonal a rotation may be: `max |R R^T - I| <= ROTATION_TOLERANCE`.
 pub const ROTATION_TOLERANCE: f64 = 1e-10;
+
+/// The rotation of a fixed point set's draw: none, or `R`; an error
+/// (naming `stage`) for a Gaussian draw, which only a random set takes.
+fn fixed_rotation<'a>(
+    set: &PointSet,
+    draw: Option<PointDraw<'a>>,
+    stage: &'static str,
+) -> Result<Option<MatRef<'a, f64>>> {
+    match draw {
+        None => Ok(None),
+        Some(PointDraw::Rotation(r)) => Ok(Some(r)),
+        Some(PointDraw::Gaussian(_)) => Err(UtError::InvalidConfig {
+            name: "points",
+            reason: format!("{stage} stage: a draw of N(0, I) was given for the fixed points {set:?}"),
+        }),
+    }
+}
 
 /// The Cholesky factor `L` of `cov` (the tape's jitter policy) and the
 /// square root the points are drawn from: `L`, or `L R` for a rotation
@@ -324,25 +387,46 @@ impl SigmaPoints {
     }
 
     /// The points of `set`: [`new`](Self::new) for the unscented set,
-    /// [`gauss_hermite`](Self::gauss_hermite) for a Gauss-Hermite rule.
-    /// With `rotation = Some(R)` (an orthogonal `N x N` matrix, a constant)
-    /// the points are drawn from the square root `L R` of the covariance
-    /// instead of its Cholesky factor `L`: the same mean and covariance
-    /// (and, for the Gauss-Hermite rule, the same exactness), turned.
-    /// Callers that draw a fresh `R` at every evaluation keep an optimiser
-    /// from fitting the policy to one orientation of the few points.
+    /// [`gauss_hermite`](Self::gauss_hermite) for a Gauss-Hermite rule,
+    /// `mu + xi L^T` for the nodes `xi` of a random symmetric set's draw.
+    /// With `draw = Some(PointDraw::Rotation(R))` (an orthogonal `N x N`
+    /// matrix, a constant) the unscented set or the Gauss-Hermite rule is
+    /// drawn from the square root `L R` of the covariance instead of its
+    /// Cholesky factor `L`: the same mean and covariance (and, for the
+    /// Gauss-Hermite rule, the same exactness), turned. Callers that draw a
+    /// fresh `R` at every evaluation keep an optimiser from fitting the
+    /// policy to one orientation of the few points. A random symmetric set
+    /// needs `draw = Some(PointDraw::Gaussian(Z))` (`pairs x N`) and takes
+    /// nothing else; the fixed sets take no Gaussian draw.
     pub fn of_set(
         tape: &mut Tape,
         mean: Var,
         cov: Var,
         set: &PointSet,
         params: &UtParams,
-        rotation: Option<MatRef<'_, f64>>,
+        draw: Option<PointDraw<'_>>,
         stage: &'static str,
     ) -> Result<Self> {
         match *set {
-            PointSet::Unscented => Self::unscented(tape, mean, cov, params, rotation, stage),
-            PointSet::GaussHermite { points_per_dim } => Self::rule(tape, mean, cov, points_per_dim, rotation, stage),
+            PointSet::Unscented => Self::unscented(tape, mean, cov, params, fixed_rotation(set, draw, stage)?, stage),
+            PointSet::GaussHermite { points_per_dim } => Self::rule(
+                tape,
+                mean,
+                cov,
+                points_per_dim,
+                fixed_rotation(set, draw, stage)?,
+                stage,
+            ),
+            PointSet::RandomSymmetric { pairs } => match draw {
+                Some(PointDraw::Gaussian(z)) => Self::random_symmetric(tape, mean, cov, pairs, z, stage),
+                _ => Err(UtError::InvalidConfig {
+                    name: "points",
+                    reason: format!(
+                        "{stage} stage: random symmetric points need a draw of N(0, I) at every evaluation \
+                         (they are neither fixed nor turned)"
+                    ),
+                }),
+            },
         }
     }
 
@@ -403,8 +487,46 @@ impl SigmaPoints {
         })
     }
 
+    /// The random symmetric set's points of `N(mean, cov)` from the draws
+    /// `gaussian` (`pairs x N`).
+    fn random_symmetric(
+        tape: &mut Tape,
+        mean: Var,
+        cov: Var,
+        pairs: usize,
+        gaussian: MatRef<'_, f64>,
+        stage: &'static str,
+    ) -> Result<Self> {
+        PointSet::RandomSymmetric { pairs }.validate(stage)?;
+        let n = gaussian_dim(tape, mean, cov, ("mean of the Gaussian", "covariance of the Gaussian"))?;
+        if (gaussian.nrows(), gaussian.ncols()) != (pairs, n) {
+            return Err(UtError::Shape {
+                what: "draws of the random symmetric points",
+                expected: format!("{pairs} x {n} (pairs x the {stage} stage's dimension)"),
+                got: (gaussian.nrows(), gaussian.ncols()),
+            });
+        }
+        let nodes = symmetric_nodes(gaussian, stage)?;
+        let w: Arc<[f64]> = vec![1.0 / nodes.nrows() as f64; nodes.nrows()].into();
+        let chol = tape.cholesky(cov)?;
+        let xi = tape.constant(nodes);
+        let spread = tape.matmul_nt(xi, chol)?;
+        let points = tape.add(spread, mean)?;
+        Ok(Self {
+            points,
+            mean,
+            chol,
+            weights: SigmaWeights {
+                dim: n,
+                spread: 1.0,
+                mean: w.clone(),
+                cov: w,
+            },
+        })
+    }
+
     /// Number of points (`2N + 1` for the unscented set, `q^N` for a
-    /// Gauss-Hermite rule).
+    /// Gauss-Hermite rule, `2 pairs` for a random symmetric set).
     pub fn count(&self) -> usize {
         self.weights.count()
     }
@@ -476,8 +598,80 @@ mod tests {
         let n = m.len();
         let mean = tape.constant(Mat::from_fn(1, n, |_, j| m[j]));
         let cov = tape.constant(p.clone());
-        let sp = SigmaPoints::of_set(&mut tape, mean, cov, &set, &UtParams::default(), rotation, "model")?;
+        let draw = rotation.map(PointDraw::Rotation);
+        let sp = SigmaPoints::of_set(&mut tape, mean, cov, &set, &UtParams::default(), draw, "model")?;
         Ok((tape.value(sp.points)?.to_owned(), sp.weights.cov().to_vec()))
+    }
+
+    /// The random symmetric points of `N(m, p)` from the draws `z`.
+    fn random(pairs: usize, m: &[f64], p: &Mat<f64>, z: Option<&Mat<f64>>) -> Result<(Mat<f64>, Vec<f64>)> {
+        let mut tape = Tape::new();
+        let n = m.len();
+        let mean = tape.constant(Mat::from_fn(1, n, |_, j| m[j]));
+        let cov = tape.constant(p.clone());
+        let set = PointSet::RandomSymmetric { pairs };
+        let draw = z.map(|z| PointDraw::Gaussian(z.as_ref()));
+        let sp = SigmaPoints::of_set(&mut tape, mean, cov, &set, &UtParams::default(), draw, "model")?;
+        Ok((tape.value(sp.points)?.to_owned(), sp.weights.mean().to_vec()))
+    }
+
+    #[test]
+    fn random_symmetric_points_carry_the_gaussian_s_moments_at_every_draw() {
+        let m = [0.3, -1.0, 0.5];
+        let p = Mat::from_fn(3, 3, |i, j| [[0.5, 0.2, 0.0], [0.2, 0.3, 0.1], [0.0, 0.1, 0.4]][i][j]);
+        for (pairs, shift) in [(3, 0.0), (5, 0.4), (5, 1.3)] {
+            let z = Mat::from_fn(pairs, 3, |i, j| {
+                crate::symmetric::tests::draws(pairs, 3)[(i, j)] + shift
+            });
+            let (x, w) = random(pairs, &m, &p, Some(&z)).unwrap();
+            assert_eq!(x.nrows(), 2 * pairs);
+            assert!(w.iter().all(|&w| (w - 0.5 / pairs as f64).abs() < 1e-16));
+            for a in 0..3 {
+                let mean: f64 = (0..x.nrows()).map(|i| w[i] * x[(i, a)]).sum();
+                assert!((mean - m[a]).abs() < 1e-14, "{pairs} pairs: mean[{a}] = {mean}");
+                for b in 0..3 {
+                    let cov: f64 = (0..x.nrows())
+                        .map(|i| w[i] * (x[(i, a)] - m[a]) * (x[(i, b)] - m[b]))
+                        .sum();
+                    assert!((cov - p[(a, b)]).abs() < 1e-13, "{pairs} pairs: cov[{a}][{b}] = {cov}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn random_symmetric_points_need_their_draw() {
+        let m = [0.0, 0.0];
+        let p = Mat::from_fn(2, 2, |i, j| if i == j { 1.0 } else { 0.0 });
+        let err = random(3, &m, &p, None).unwrap_err();
+        assert!(err.to_string().contains("need a draw of N(0, I)"), "{err}");
+        let z = Mat::from_fn(2, 2, |i, j| if i == j { 1.0 } else { 0.5 });
+        let err = random(3, &m, &p, Some(&z)).unwrap_err();
+        assert!(
+            err.to_string().contains("3 x 2 (pairs x the model stage's dimension)"),
+            "{err}"
+        );
+        let err = random(0, &m, &p, Some(&z)).unwrap_err();
+        assert!(err.to_string().contains("need 1 to 10000 pairs"), "{err}");
+        // A fixed set refuses a Gaussian draw, a random set a rotation.
+        let mut tape = Tape::new();
+        let mean = tape.constant(Mat::zeros(1, 2));
+        let cov = tape.constant(p.clone());
+        let err = SigmaPoints::of_set(
+            &mut tape,
+            mean,
+            cov,
+            &PointSet::Unscented,
+            &UtParams::default(),
+            Some(PointDraw::Gaussian(z.as_ref())),
+            "model",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("was given for the fixed points"), "{err}");
+        let set = PointSet::RandomSymmetric { pairs: 2 };
+        let draw = Some(PointDraw::Rotation(p.as_ref()));
+        let err = SigmaPoints::of_set(&mut tape, mean, cov, &set, &UtParams::default(), draw, "model").unwrap_err();
+        assert!(err.to_string().contains("neither fixed nor turned"), "{err}");
     }
 
     #[test]
@@ -566,6 +760,9 @@ mod tests {
         assert_eq!(p, PointSet::GaussHermite { points_per_dim: 3 });
         let p: PointSet = serde_json::from_str(r#"{"kind": "unscented"}"#).unwrap();
         assert_eq!(p, PointSet::Unscented);
+        let p: PointSet = serde_json::from_str(r#"{"kind": "random_symmetric", "pairs": 4}"#).unwrap();
+        assert_eq!(p, PointSet::RandomSymmetric { pairs: 4 });
+        assert!(p.is_random() && !PointSet::Unscented.is_random());
         assert!(serde_json::from_str::<PointSet>(r#"{"kind": "gauss_hermite", "points": 3}"#).is_err());
     }
 }

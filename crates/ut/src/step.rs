@@ -60,13 +60,12 @@
 //! (policy) and `[alpha1, beta1, kappa1]` (DKL model) of Algorithm 3, line 1.
 
 use ad_core::{Tape, Var};
-use faer::MatRef;
 use serde::{Deserialize, Serialize};
 
 use crate::belief::{Belief, Propagate};
 use crate::error::{Result, UtError};
 use crate::ops::sym_sum;
-use crate::sigma::{PointSet, SigmaPoints, UtParams};
+use crate::sigma::{PointDraw, PointSet, SigmaPoints, UtParams};
 use crate::transform::check_outputs;
 
 /// Which form of the propagation step (module docs).
@@ -204,9 +203,10 @@ where
 pub struct StepDetail {
     /// The successor belief `N(m', S')`.
     pub next: Belief,
-    /// Policy stage (two-stage schemes): `m_u` (`1 x F`).
+    /// Policy stage: `m_u` (`1 x F`); for the single stage, the weighted
+    /// mean of the actions at its points.
     pub action_mean: Option<Var>,
-    /// Policy stage: `S_u` (`F x F`).
+    /// Policy stage: `S_u` (`F x F`); for the single stage, from its points.
     pub action_cov: Option<Var>,
     /// Policy stage: `C_xu = cov(x, u)` (`D x F`).
     pub c_xu: Option<Var>,
@@ -261,17 +261,18 @@ where
 }
 
 /// [`ut_step`] with the model stage's points (the single stage's, which
-/// are the model's) turned by `rotation` ([`SigmaPoints::of_set`]: `N x N`
-/// for the stage's `N` dimensions, `E = D + F` for the two-stage model
-/// stage, `D` for the single stage); the policy stage's points are not
-/// turned.
+/// are the model's) drawn by `draw` ([`SigmaPoints::of_set`]: a rotation
+/// `N x N`, or for [`PointSet::RandomSymmetric`] the `pairs x N` draws of
+/// `N(0, I)`, for the stage's `N` dimensions, `E = D + F` for the
+/// two-stage model stage, `D` for the single stage); the policy stage's
+/// points are fixed.
 pub fn ut_step_turned<P, M>(
     tape: &mut Tape,
     belief: &Belief,
     config: &StepConfig,
     policy: &P,
     model: &M,
-    rotation: Option<MatRef<'_, f64>>,
+    draw: Option<PointDraw<'_>>,
 ) -> Result<StepDetail>
 where
     P: PolicyFn + ?Sized,
@@ -287,11 +288,15 @@ where
             belief.cov,
             &config.model_points,
             &config.model_ut,
-            rotation,
+            draw,
             "model",
         )?;
         let u = policy.actions(tape, sp.points)?;
         check_outputs(tape, u, sp.count(), "policy actions")?;
+        // The action belief from the same points (the objective's action
+        // cost): no second set of points the policy could be fitted to.
+        let m_u = sp.weighted_mean(tape, u)?;
+        let s_u = sp.covariance(tape, u, m_u)?;
         let xu = tape.hcat(&[sp.points, u])?;
         let pred = model.predict(tape, xu, want_variance)?;
         let (mu, v) = prediction_parts(tape, pred, sp.count(), d, want_variance)?;
@@ -312,8 +317,8 @@ where
                 mean: m_next,
                 cov: s_next,
             },
-            action_mean: None,
-            action_cov: None,
+            action_mean: Some(m_u),
+            action_cov: Some(s_u),
             c_xu: None,
             joint: None,
             delta_mean,
@@ -341,7 +346,7 @@ where
         mean: m_joint,
         cov: s_joint,
     };
-    let mut detail = model_stage_inner(tape, belief, &joint, config, model, rotation, thesis.then_some(top))?;
+    let mut detail = model_stage_inner(tape, belief, &joint, config, model, draw, thesis.then_some(top))?;
     detail.action_mean = Some(m_u);
     detail.action_cov = Some(s_u);
     detail.c_xu = Some(c_xu);
@@ -354,7 +359,7 @@ where
 /// exact moments of the policy: sigma points of the joint through the
 /// model, then `m' = m + m_D`, `S' = sym(S + S_D + C + C^T)` with `C` the
 /// top `D` rows of `C_xD`. `belief` is the state belief the joint extends.
-/// `rotation` turns the sigma points ([`SigmaPoints::of_set`]). The action
+/// `draw` turns or draws the sigma points ([`SigmaPoints::of_set`]). The action
 /// fields of the returned detail are `None`.
 pub fn model_stage<M>(
     tape: &mut Tape,
@@ -362,7 +367,7 @@ pub fn model_stage<M>(
     joint: &Belief,
     config: &StepConfig,
     model: &M,
-    rotation: Option<MatRef<'_, f64>>,
+    draw: Option<PointDraw<'_>>,
 ) -> Result<StepDetail>
 where
     M: ModelFn + ?Sized,
@@ -377,7 +382,7 @@ where
             got: (1, e),
         });
     }
-    model_stage_inner(tape, belief, joint, config, model, rotation, None)
+    model_stage_inner(tape, belief, joint, config, model, draw, None)
 }
 
 /// The moments of the model's output `Delta` (`dim` columns) at a Gaussian
@@ -395,7 +400,7 @@ pub struct ModelMoments {
 }
 
 /// [`ModelMoments`] of `model` at `input`: sigma points of `input` (turned
-/// by `rotation` when given, [`SigmaPoints::of_set`]), the model's means
+/// or drawn by `draw` when given, [`SigmaPoints::of_set`]), the model's means
 /// (and variances) at them, their weighted moments.
 pub fn model_moments<M>(
     tape: &mut Tape,
@@ -403,7 +408,7 @@ pub fn model_moments<M>(
     dim: usize,
     config: &StepConfig,
     model: &M,
-    rotation: Option<MatRef<'_, f64>>,
+    draw: Option<PointDraw<'_>>,
 ) -> Result<ModelMoments>
 where
     M: ModelFn + ?Sized,
@@ -415,7 +420,7 @@ where
         input.cov,
         &config.model_points,
         &config.model_ut,
-        rotation,
+        draw,
         "model",
     )?;
     let pred = model.predict(tape, sp.points, want_variance)?;
@@ -442,7 +447,7 @@ fn model_stage_inner<M>(
     joint: &Belief,
     config: &StepConfig,
     model: &M,
-    rotation: Option<MatRef<'_, f64>>,
+    draw: Option<PointDraw<'_>>,
     thesis_top: Option<Var>,
 ) -> Result<StepDetail>
 where
@@ -453,7 +458,7 @@ where
         mean: m_d,
         cov: s_d,
         cross: c_xd,
-    } = model_moments(tape, joint, d, config, model, rotation)?;
+    } = model_moments(tape, joint, d, config, model, draw)?;
     // 4. Successor state.
     let m_next = tape.add(belief.mean, m_d)?;
     let c = match thesis_top {

@@ -85,9 +85,9 @@ fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
     let mut state = AdamState::new(theta.len());
     let (mut tape, mut tape2) = (Tape::new(), Tape::new());
     let mut out = Vec::new();
-    // With rotate_points the optimisation turns its points as a run's does
-    // (the planner's default rotation seed).
-    let rotate = matches!(&config.propagation, PropagationConfig::Ut(u) if u.rotate_points);
+    // With turned or random points the optimisation draws them as a run's
+    // does (the planner's default rotation seed).
+    let rotate = matches!(&config.propagation, PropagationConfig::Ut(u) if u.draws_points());
     for it in 0..adam.max_iters {
         let draw = rotate.then_some(it as u64 + 1);
         let j = match learner
@@ -756,12 +756,21 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 .map(|ts| std::array::from_fn(|k| mean_sd(&ts.iter().map(|t| t[k]).collect::<Vec<_>>()).0))
                 .collect();
             if let [reset, iso] = means.as_slice() {
+                // The joint rule exists only for a two-stage step.
+                let joint = if reset[6].is_nan() {
+                    String::new()
+                } else {
+                    format!(
+                        " the same two-stage step with 27 Gauss-Hermite points over its Gaussian of state \
+                         and action instead of 7 {:.1} / {:.1},",
+                        reset[6], iso[6]
+                    )
+                };
                 notes.push(format!(
                     "Where DKL-PILCO's condition numbers come from (table below; before the first start \
                      reaches the goal, from the run's belief / the isotropic one): Monte Carlo through the \
                      same model and policy {:.1} / {:.1}, the system's own {:.1} / {:.1}, the unscented \
-                     prediction {:.1} / {:.1}, the same two-stage step with 27 Gauss-Hermite points over \
-                     its Gaussian of state and action instead of 7 {:.1} / {:.1}, a 3-point Gauss-Hermite \
+                     prediction {:.1} / {:.1},{joint} a 3-point Gauss-Hermite \
                      product rule over the state through the same model (9 points, the policy at every \
                      point) {:.1} / {:.1}, and a Gaussian belief whose every step is Monte Carlo \
                      through the model {:.1} / {:.1}. {}",
@@ -771,8 +780,6 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                     iso[4],
                     reset[0],
                     iso[0],
-                    reset[6],
-                    iso[6],
                     reset[1],
                     iso[1],
                     reset[2],
@@ -800,10 +807,12 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                 format!("{m:.1} +- {s:.1}")
             };
             let ut_only = |k: usize| {
-                if method == Method::Dkl {
-                    cell(k)
-                } else {
+                if method != Method::Dkl {
                     "not a UT method".to_string()
+                } else if ts.iter().all(|t| t[k].is_nan()) {
+                    "not the run's step".to_string()
+                } else {
+                    cell(k)
                 }
             };
             let mut row = vec![method.name().into(), (*belief).into(), cell(0), ut_only(6)];

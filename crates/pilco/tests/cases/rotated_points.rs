@@ -1,5 +1,6 @@
 //! The policy optimisation with the model stage's sigma points turned at
-//! every evaluation (`propagation.rotate_points`).
+//! every evaluation (`propagation.rotate_points`) or drawn afresh
+//! (`propagation.step.model_points = { kind = "random_symmetric" }`).
 
 use super::{model_after_a_random_trial, shipped};
 use ad_core::Tape;
@@ -28,7 +29,7 @@ fn small(variant: Variant) -> RunConfig {
 
 #[test]
 fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objective() {
-    let variants: [(&str, Variant); 4] = [
+    let variants: [(&str, Variant); 6] = [
         ("exact policy stage", |_| {}),
         ("model stage over the features", |u| {
             u.model_stage = ModelStageSpace::Features
@@ -39,6 +40,16 @@ fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objectiv
         ("single stage", |u| {
             u.policy_moments = PolicyMoments::Unscented;
             u.step.scheme = ut::Scheme::SingleStage;
+        }),
+        ("random symmetric model stage", |u| {
+            u.rotate_points = false;
+            u.step.model_points = ut::PointSet::RandomSymmetric { pairs: 4 };
+        }),
+        ("random symmetric single stage", |u| {
+            u.rotate_points = false;
+            u.policy_moments = PolicyMoments::Unscented;
+            u.step.scheme = ut::Scheme::SingleStage;
+            u.step.model_points = ut::PointSet::RandomSymmetric { pairs: 3 };
         }),
     ];
     for (stage, variant) in variants {
@@ -58,6 +69,7 @@ fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objectiv
                 .expect("optimise");
             let unturned = learner
                 .planner(&model)
+                .with_rotation_seed(seed)
                 .objective(&mut tape, &policy, &policies::Policy::params(&policy), None)
                 .expect("objective");
             (report, values, unturned)
@@ -70,17 +82,17 @@ fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objectiv
         // The first evaluation is at the same policy: only the rotation differs.
         assert_ne!(
             values_a[0], values_c[0],
-            "{stage}: another seed turns the points otherwise"
+            "{stage}: another seed draws the points otherwise"
         );
         assert!(
             (values_a[0] - values_c[0]).abs() < 0.1 * values_a[0].abs(),
-            "{stage}: rotations change the prediction a little, not its scale: {} vs {}",
+            "{stage}: another draw changes the prediction a little, not its scale: {} vs {}",
             values_a[0],
             values_c[0]
         );
         assert_eq!(
             a.predicted_return, unturned,
-            "{stage}: the report is the unturned objective"
+            "{stage}: the report is the objective with the fixed points (draw 0 of a random set)"
         );
     }
 }

@@ -9,8 +9,8 @@ use ad_core::{Mat, Tape, Var};
 use proptest::prelude::*;
 use rand::RngExt;
 use ut::{
-    Belief, ExponentialReward, LinearReward, PointSet, Reward, Scheme, StepConfig, UtParams, model_moments, symmetrize,
-    unscented_transform, ut_step,
+    Belief, ExponentialReward, LinearReward, PointDraw, PointSet, Reward, Scheme, StepConfig, UtParams, model_moments,
+    symmetrize, unscented_transform, ut_step,
 };
 
 use super::support::{RbfPolicy, SeGp, ad, rbf_policy, spd};
@@ -112,25 +112,29 @@ proptest! {
         prop_assert!(c.rel_error < TOL, "{c:?}");
     }
 
-    /// The model moments with the points turned by a random rotation, with
-    /// respect to the input Gaussian (unscented and 3-point Gauss-Hermite).
+    /// The model moments with the points turned by a random rotation
+    /// (unscented and 3-point Gauss-Hermite) or drawn as a random symmetric
+    /// set, with respect to the input Gaussian.
     #[test]
-    fn rotated_model_moment_gradients(seed in 0u64..10_000, e in 2usize..5, hermite in any::<bool>()) {
+    fn drawn_model_moment_gradients(seed in 0u64..10_000, e in 2usize..5, kind in 0usize..3) {
         let mut r = rng(seed);
         let gp = SeGp::random(seed, 10, e, 2, 0.3);
         let m0 = random_matrix(&mut r, 1, e) * 0.5;
         let s0 = spd(&mut r, e, 0.1);
         let rotation = random_matrix(&mut r, e, e).qr().compute_Q();
-        let config = StepConfig {
-            model_points: if hermite { PointSet::GaussHermite { points_per_dim: 3 } } else { PointSet::Unscented },
-            ..StepConfig::default()
+        let gaussian = random_matrix(&mut r, e + 2, e);
+        let (model_points, draw) = match kind {
+            0 => (PointSet::Unscented, PointDraw::Rotation(rotation.as_ref())),
+            1 => (PointSet::GaussHermite { points_per_dim: 3 }, PointDraw::Rotation(rotation.as_ref())),
+            _ => (PointSet::RandomSymmetric { pairs: e + 2 }, PointDraw::Gaussian(gaussian.as_ref())),
         };
+        let config = StepConfig { model_points, ..StepConfig::default() };
         let fun = |t: &mut Tape, v: &[Var]| {
             let gpv = gp.vars(t);
             let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
             let cov = ad(symmetrize(t, v[1]))?;
             let input = Belief { mean: v[0], cov };
-            let out = ad(model_moments(t, &input, 2, &config, &model, Some(rotation.as_ref())))?;
+            let out = ad(model_moments(t, &input, 2, &config, &model, Some(draw)))?;
             t.vcat(&[out.mean, out.cov, out.cross])
         };
         let c = check_vjp(fun, &[m0, s0], opts(seed)).unwrap();

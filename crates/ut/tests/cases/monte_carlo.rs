@@ -24,7 +24,7 @@
 
 use ad_core::testing::{random_matrix, rng};
 use ad_core::{Mat, Tape};
-use ut::{Belief, PointSet, Scheme, StepConfig, ut_step};
+use ut::{Belief, PointDraw, PointSet, Scheme, StepConfig, ut_step};
 
 use super::support::{RbfPolicy, SeGp, mvn_samples, rbf_on_tape, rbf_values, sample_moments, spd};
 
@@ -199,5 +199,64 @@ fn model_stage_on_the_policy_stage_joint_is_the_two_stage_step() {
         assert_eq!(s1, s2);
         let err = ut::model_stage(&mut tape, &b, &b, &config, &model, None).unwrap_err();
         assert!(err.to_string().contains("joint state-action belief"), "{err}");
+    }
+}
+
+/// The single-stage step on random symmetric points: each draw is a
+/// randomised rule, so one draw is noisy, but averaged over draws its
+/// moments come as close to the sampled truth as the fixed rules do (the
+/// same budgets), and the draws differ.
+#[test]
+fn random_symmetric_single_stage_matches_monte_carlo_on_average() {
+    const DRAWS: usize = 200;
+    for (k, (d, f)) in [(2usize, 1usize), (3, 1)].into_iter().enumerate() {
+        let c = case(k as u64, d, f);
+        let (mc_m, mc_s, se_m, se_s) = monte_carlo(&c, 100 + k as u64);
+        let pairs = 2 * d;
+        let config = StepConfig {
+            scheme: Scheme::SingleStage,
+            model_points: PointSet::RandomSymmetric { pairs },
+            ..StepConfig::default()
+        };
+        let mut r = rng(500 + k as u64);
+        let (mut m, mut s) = (Mat::<f64>::zeros(1, d), Mat::<f64>::zeros(d, d));
+        let mut first: Option<Mat<f64>> = None;
+        let mut differ = false;
+        for _ in 0..DRAWS {
+            let z = mvn_samples(
+                &mut r,
+                Mat::<f64>::zeros(1, d).as_ref(),
+                Mat::<f64>::identity(d, d).as_ref(),
+                pairs,
+            );
+            let mut tape = Tape::new();
+            let gpv = c.gp.vars(&mut tape);
+            let (_, pol) = rbf_on_tape(&mut tape, &c.policy, false);
+            let model = move |t: &mut Tape, x, w: bool| gpv.predict(t, x, w);
+            let b = Belief::constant(&mut tape, c.m.as_ref(), c.s.as_ref()).unwrap();
+            let draw = Some(PointDraw::Gaussian(z.as_ref()));
+            let next = ut::ut_step_turned(&mut tape, &b, &config, &pol, &model, draw)
+                .unwrap()
+                .next;
+            let (dm, ds) = next.values(&tape).unwrap();
+            match &first {
+                None => first = Some(dm.clone()),
+                Some(f0) => differ |= f0 != &dm,
+            }
+            m += dm * (1.0 / DRAWS as f64);
+            s += ds * (1.0 / DRAWS as f64);
+        }
+        assert!(differ, "case {k}: every draw gave the same mean");
+        let em = super::support::diff_norm(m.as_ref(), mc_m.as_ref());
+        let es = super::support::diff_norm(s.as_ref(), mc_s.as_ref());
+        let spread = (0..d).map(|j| mc_s[(j, j)]).sum::<f64>().sqrt();
+        let budget_m = 4.0 * se_m + 0.04 * spread;
+        let budget_s = 4.0 * se_s + 0.08 * frob(&mc_s);
+        println!(
+            "case {k} (D = {d}, F = {f}) random symmetric, {pairs} pairs, mean of {DRAWS} draws: \
+             mean {em:.2e} [{budget_m:.2e}], cov {es:.2e} [{budget_s:.2e}]"
+        );
+        assert!(em <= budget_m, "case {k}: mean error {em:e} > {budget_m:e}");
+        assert!(es <= budget_s, "case {k}: covariance error {es:e} > {budget_s:e}");
     }
 }
