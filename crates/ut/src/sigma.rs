@@ -471,6 +471,13 @@ impl SigmaPoints {
         let (nodes, w) = gauss_hermite_nodes(q, n, stage)?;
         let w: Arc<[f64]> = w.into();
         let (chol, root) = square_root(tape, cov, n, rotation, stage)?;
+        Self::from_nodes(tape, mean, chol, root, nodes, w)
+    }
+
+    /// The points `mu + xi root^T` of the standard nodes `xi` (one a row)
+    /// with their weights `w` (mean and covariance alike).
+    fn from_nodes(tape: &mut Tape, mean: Var, chol: Var, root: Var, nodes: Mat<f64>, w: Arc<[f64]>) -> Result<Self> {
+        let dim = nodes.ncols();
         let xi = tape.constant(nodes);
         let spread = tape.matmul_nt(xi, root)?;
         let points = tape.add(spread, mean)?;
@@ -479,7 +486,7 @@ impl SigmaPoints {
             mean,
             chol,
             weights: SigmaWeights {
-                dim: n,
+                dim,
                 spread: 1.0,
                 mean: w.clone(),
                 cov: w,
@@ -509,20 +516,7 @@ impl SigmaPoints {
         let nodes = symmetric_nodes(gaussian, stage)?;
         let w: Arc<[f64]> = vec![1.0 / nodes.nrows() as f64; nodes.nrows()].into();
         let chol = tape.cholesky(cov)?;
-        let xi = tape.constant(nodes);
-        let spread = tape.matmul_nt(xi, chol)?;
-        let points = tape.add(spread, mean)?;
-        Ok(Self {
-            points,
-            mean,
-            chol,
-            weights: SigmaWeights {
-                dim: n,
-                spread: 1.0,
-                mean: w.clone(),
-                cov: w,
-            },
-        })
+        Self::from_nodes(tape, mean, chol, chol, nodes, w)
     }
 
     /// Number of points (`2N + 1` for the unscented set, `q^N` for a
@@ -571,19 +565,25 @@ mod tests {
             assert_eq!(x.nrows(), q * q);
             assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-14);
             assert!(w.iter().all(|&w| w > 0.0));
-            let mean: Vec<f64> = (0..2).map(|j| (0..x.nrows()).map(|r| w[r] * x[(r, j)]).sum()).collect();
-            for j in 0..2 {
-                assert!((mean[j] - m[j]).abs() < 1e-14, "q {q} mean {mean:?}");
-            }
-            for (a, b) in [(0, 0), (0, 1), (1, 1)] {
-                let c: f64 = (0..x.nrows())
-                    .map(|r| w[r] * (x[(r, a)] - m[a]) * (x[(r, b)] - m[b]))
-                    .sum();
-                assert!((c - p[(a, b)]).abs() < 1e-14, "q {q} cov[{a}][{b}] = {c}");
-            }
+            assert_moments(&x, &w, &m, &p, 1e-14, &format!("q {q}"));
             // Fourth central moment of the first coordinate: 3 P_00^2 (exact for both rules).
             let k: f64 = (0..x.nrows()).map(|r| w[r] * (x[(r, 0)] - m[0]).powi(4)).sum();
             assert!((k - 3.0 * p[(0, 0)].powi(2)).abs() < 1e-13, "q {q} E[x^4] = {k}");
+        }
+    }
+
+    /// Asserts that the weighted points `x` (weights `w`) have mean `m` and
+    /// covariance `p` to `tol`; `what` names the case.
+    fn assert_moments(x: &Mat<f64>, w: &[f64], m: &[f64], p: &Mat<f64>, tol: f64, what: &str) {
+        for a in 0..m.len() {
+            let mean: f64 = (0..x.nrows()).map(|i| w[i] * x[(i, a)]).sum();
+            assert!((mean - m[a]).abs() < tol, "{what}: mean[{a}] = {mean}");
+            for b in 0..m.len() {
+                let cov: f64 = (0..x.nrows())
+                    .map(|i| w[i] * (x[(i, a)] - m[a]) * (x[(i, b)] - m[b]))
+                    .sum();
+                assert!((cov - p[(a, b)]).abs() < tol, "{what}: cov[{a}][{b}] = {cov}");
+            }
         }
     }
 
@@ -626,16 +626,7 @@ mod tests {
             let (x, w) = random(pairs, &m, &p, Some(&z)).unwrap();
             assert_eq!(x.nrows(), 2 * pairs);
             assert!(w.iter().all(|&w| (w - 0.5 / pairs as f64).abs() < 1e-16));
-            for a in 0..3 {
-                let mean: f64 = (0..x.nrows()).map(|i| w[i] * x[(i, a)]).sum();
-                assert!((mean - m[a]).abs() < 1e-14, "{pairs} pairs: mean[{a}] = {mean}");
-                for b in 0..3 {
-                    let cov: f64 = (0..x.nrows())
-                        .map(|i| w[i] * (x[(i, a)] - m[a]) * (x[(i, b)] - m[b]))
-                        .sum();
-                    assert!((cov - p[(a, b)]).abs() < 1e-13, "{pairs} pairs: cov[{a}][{b}] = {cov}");
-                }
-            }
+            assert_moments(&x, &w, &m, &p, 1e-13, &format!("{pairs} pairs"));
         }
     }
 
@@ -685,16 +676,7 @@ mod tests {
             let (x, w) = turned(set, &m, &p, Some(r.as_ref())).unwrap();
             let moved = (0..x.nrows()).any(|i| (0..3).any(|j| (x[(i, j)] - plain[(i, j)]).abs() > 1e-3));
             assert!(moved, "{set:?}: the rotation left the points where they were");
-            for a in 0..3 {
-                let mean: f64 = (0..x.nrows()).map(|i| w[i] * x[(i, a)]).sum();
-                assert!((mean - m[a]).abs() < 1e-14, "{set:?} mean[{a}] = {mean}");
-                for b in 0..3 {
-                    let cov: f64 = (0..x.nrows())
-                        .map(|i| w[i] * (x[(i, a)] - m[a]) * (x[(i, b)] - m[b]))
-                        .sum();
-                    assert!((cov - p[(a, b)]).abs() < 1e-14, "{set:?} cov[{a}][{b}] = {cov}");
-                }
-            }
+            assert_moments(&x, &w, &m, &p, 1e-14, &format!("{set:?}"));
         }
     }
 

@@ -97,6 +97,28 @@ fn frob(a: &Mat<f64>) -> f64 {
     super::support::diff_norm(a.as_ref(), Mat::<f64>::zeros(a.nrows(), a.ncols()).as_ref())
 }
 
+/// How far predicted moments are from the sampled truth, and the budgets
+/// of the module docs they must stay within.
+struct Errors {
+    em: f64,
+    es: f64,
+    budget_m: f64,
+    budget_s: f64,
+    /// `sqrt(tr S')` of the truth, the scale of the mean's budget.
+    spread: f64,
+}
+
+fn errors(m: &Mat<f64>, s: &Mat<f64>, mc_m: &Mat<f64>, mc_s: &Mat<f64>, se_m: f64, se_s: f64) -> Errors {
+    let spread = (0..mc_s.nrows()).map(|j| mc_s[(j, j)]).sum::<f64>().sqrt();
+    Errors {
+        em: super::support::diff_norm(m.as_ref(), mc_m.as_ref()),
+        es: super::support::diff_norm(s.as_ref(), mc_s.as_ref()),
+        budget_m: 4.0 * se_m + 0.04 * spread,
+        budget_s: 4.0 * se_s + 0.08 * frob(mc_s),
+        spread,
+    }
+}
+
 #[test]
 fn one_step_ut_moments_match_monte_carlo() {
     println!("one-step UT vs {SAMPLES}-sample Monte Carlo (errors; budgets in brackets)");
@@ -130,11 +152,13 @@ fn one_step_ut_moments_match_monte_carlo() {
             ),
         ] {
             let (m, s) = ut_moments(&c, &config);
-            let em = super::support::diff_norm(m.as_ref(), mc_m.as_ref());
-            let es = super::support::diff_norm(s.as_ref(), mc_s.as_ref());
-            let spread = (0..d).map(|j| mc_s[(j, j)]).sum::<f64>().sqrt();
-            let budget_m = 4.0 * se_m + 0.04 * spread;
-            let budget_s = 4.0 * se_s + 0.08 * frob(&mc_s);
+            let Errors {
+                em,
+                es,
+                budget_m,
+                budget_s,
+                spread,
+            } = errors(&m, &s, &mc_m, &mc_s, se_m, se_s);
             println!(
                 "case {k} (D = {d}, F = {f}) {name:<12}: mean {em:.2e} [{budget_m:.2e}], cov {es:.2e} [{budget_s:.2e}] \
                  (relative {:.3}, {:.3})",
@@ -247,11 +271,13 @@ fn random_symmetric_single_stage_matches_monte_carlo_on_average() {
             s += ds * (1.0 / DRAWS as f64);
         }
         assert!(differ, "case {k}: every draw gave the same mean");
-        let em = super::support::diff_norm(m.as_ref(), mc_m.as_ref());
-        let es = super::support::diff_norm(s.as_ref(), mc_s.as_ref());
-        let spread = (0..d).map(|j| mc_s[(j, j)]).sum::<f64>().sqrt();
-        let budget_m = 4.0 * se_m + 0.04 * spread;
-        let budget_s = 4.0 * se_s + 0.08 * frob(&mc_s);
+        let Errors {
+            em,
+            es,
+            budget_m,
+            budget_s,
+            ..
+        } = errors(&m, &s, &mc_m, &mc_s, se_m, se_s);
         println!(
             "case {k} (D = {d}, F = {f}) random symmetric, {pairs} pairs, mean of {DRAWS} draws: \
              mean {em:.2e} [{budget_m:.2e}], cov {es:.2e} [{budget_s:.2e}]"
