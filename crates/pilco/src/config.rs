@@ -482,6 +482,19 @@ pub struct PlanningConfig {
     /// with a small charge; once one trial has reached it a larger one
     /// trades the time it takes for the energy the environment charges.
     pub solved_action_cost: Option<f64>,
+    /// Variances of a zero-mean Gaussian noise on the state the policy
+    /// observes in the prediction, one per state coordinate (observation
+    /// units; default none). The predicted policy acts on `y = x + e`,
+    /// `e ~ N(0, diag(r))` independent of `x`: its action moments are those
+    /// at `N(m, S + R)` and `cov(x, u) = S (S + R)^-1 cov(y, u)` (the part
+    /// of `y` that is `x`, by Gaussian conditioning). The optimiser then
+    /// prefers policies whose action does not hinge on a precise reading of
+    /// a coordinate, which is what keeps a policy's return under
+    /// observation noise. The real trials are not disturbed. Needs the UT
+    /// propagation with `policy_moments = "exact"` and the state model
+    /// stage.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub policy_observation_noise: Vec<f64>,
 }
 
 impl PlanningConfig {
@@ -506,6 +519,7 @@ impl Default for PlanningConfig {
             rollout: ut::RolloutOptions::default(),
             action_cost: 0.0,
             solved_action_cost: None,
+            policy_observation_noise: Vec::new(),
         }
     }
 }
@@ -620,6 +634,23 @@ impl RunConfig {
                 "planning.initial_cov",
                 format!("must be {d} rows of {d} values, matching planning.initial_mean"),
             ));
+        }
+        let r = &p.policy_observation_noise;
+        if !r.is_empty() {
+            if r.len() != d || r.iter().any(|v| !(*v >= 0.0 && v.is_finite())) {
+                return Err(PilcoError::value(
+                    "planning.policy_observation_noise",
+                    format!("is {r:?}; it must be {d} finite, non-negative variances (one per state coordinate)"),
+                ));
+            }
+            let exact_state_stage = matches!(&self.propagation, PropagationConfig::Ut(u)
+                if u.policy_moments == PolicyMoments::Exact && u.model_stage == ModelStageSpace::State);
+            if !exact_state_stage {
+                return Err(PilcoError::value(
+                    "planning.policy_observation_noise",
+                    "needs [propagation] kind = \"ut\", policy_moments = \"exact\" and model_stage = \"state\"",
+                ));
+            }
         }
         let f = &self.features;
         if !f.scale.is_empty() && f.scale.len() != d {
@@ -924,6 +955,31 @@ mod tests {
             err.contains("propagation.rotate_points") && err.contains("adam"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn policy_observation_noise_is_checked() {
+        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
+        let c = RunConfig::from_toml(
+            &format!("{exact}[planning]\npolicy_observation_noise = [0.01, 0.0]\n"),
+            "x.toml",
+        )
+        .unwrap();
+        assert_eq!(c.planning.policy_observation_noise, vec![0.01, 0.0]);
+        // A config without it writes no key (run caches keyed by the TOML stay valid).
+        let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
+        assert!(!plain.contains("policy_observation_noise"), "{plain}");
+        for bad in ["[0.01]", "[-0.1, 0.0]"] {
+            let text = format!("{exact}[planning]\npolicy_observation_noise = {bad}\n");
+            let err = RunConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
+            assert!(
+                err.contains("planning.policy_observation_noise") && err.contains("2 finite"),
+                "{err}"
+            );
+        }
+        let sigma = "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[planning]\npolicy_observation_noise = [0.01, 0.0]\n";
+        let err = RunConfig::from_toml(sigma, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("policy_moments = \"exact\""), "{err}");
     }
 
     #[test]

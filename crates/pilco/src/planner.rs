@@ -217,8 +217,38 @@ impl Planner<'_> {
     }
 
     /// The joint belief over `(x, u)` (observation coordinates) from
-    /// [`Self::exact_policy_features`].
+    /// [`Self::exact_policy_features`]; with
+    /// [`PlanningConfig::policy_observation_noise`] that of the policy
+    /// reading `y = x + e`: its action moments at `N(m, S + R)` and
+    /// `cov(x, u) = S (S + R)^-1 cov(y, u)`.
     fn exact_policy_joint(&self, tape: &mut Tape, policy: &mm::MmPolicy, b: &Belief) -> ut::Result<Belief> {
+        let r = &self.planning.policy_observation_noise;
+        if r.is_empty() {
+            return self.exact_policy_joint_noiseless(tape, policy, b);
+        }
+        // The policy reads y = x + e (PlanningConfig::policy_observation_noise).
+        let d = r.len();
+        let f = policy.action_dim();
+        let noise = tape.constant(Mat::from_fn(d, d, |i, j| if i == j { r[i] } else { 0.0 }));
+        let s_y = tape.add(b.cov, noise)?;
+        let read = self.exact_policy_joint_noiseless(tape, policy, &Belief { mean: b.mean, cov: s_y })?;
+        let m_u = tape.cols(read.mean, d, f)?;
+        let c_yu = tape.block(read.cov, 0, d, d, f)?;
+        let s_u = tape.block(read.cov, d, d, f, f)?;
+        let gain = tape.spd_solve(s_y, c_yu)?;
+        let c_xu = tape.matmul(b.cov, gain)?;
+        let c_ux = tape.transpose(c_xu)?;
+        let top = tape.hcat(&[b.cov, c_xu])?;
+        let bottom = tape.hcat(&[c_ux, s_u])?;
+        Ok(Belief {
+            mean: tape.hcat(&[b.mean, m_u])?,
+            cov: tape.vcat(&[top, bottom])?,
+        })
+    }
+
+    /// [`exact_policy_joint`](Self::exact_policy_joint) for a policy that
+    /// reads the state itself.
+    fn exact_policy_joint_noiseless(&self, tape: &mut Tape, policy: &mm::MmPolicy, b: &Belief) -> ut::Result<Belief> {
         let c = self.features.state_scaling();
         let d = c.len();
         let fdim = policy.action_dim();

@@ -5,6 +5,7 @@ mod cli_eval;
 mod filter;
 mod gymnasium;
 mod moment_matching;
+mod policy_observation_noise;
 mod resume;
 mod rotated_points;
 
