@@ -498,15 +498,18 @@ impl Planner<'_> {
         // The random draw of step `t`'s model-stage points: a rotation of a
         // fixed set when turning, the draws of N(0, I) of a random set (draw
         // 0, the same at every call, outside the optimisation).
-        let random_set = u.step.model_points.is_random();
-        let points = |t: usize| -> Option<Mat<f64>> {
-            let k = if random_set { Some(draw.unwrap_or(0)) } else { draw }?;
+        let points = |t: usize| -> Option<DrawnPoints> {
+            let k = if u.step.model_points.is_random() {
+                Some(draw.unwrap_or(0))
+            } else {
+                draw
+            }?;
             let seed = derive_seed(derive_seed(self.rotation_seed, k), t as u64);
             Some(match u.step.model_points {
                 ut::PointSet::RandomSymmetric { pairs } => {
-                    crate::rotation::standard_normal_draws(seed, pairs, turned_dim)
+                    DrawnPoints::Gaussian(crate::rotation::standard_normal_draws(seed, pairs, turned_dim))
                 }
-                _ => crate::rotation::random_rotation(seed, turned_dim),
+                _ => DrawnPoints::Rotation(crate::rotation::random_rotation(seed, turned_dim)),
             })
         };
         // One step from `b` (step `t`): the successor and, when the
@@ -516,7 +519,7 @@ impl Planner<'_> {
                 Some(pol) if u.model_stage == ModelStageSpace::Features => {
                     let r = points(t);
                     let (next, action) =
-                        self.feature_space_step(tape, u, pol, b, r.as_ref().map(|m| point_draw(random_set, m)))?;
+                        self.feature_space_step(tape, u, pol, b, r.as_ref().map(DrawnPoints::as_draw))?;
                     (next, Some(action))
                 }
                 Some(pol) => {
@@ -528,7 +531,7 @@ impl Planner<'_> {
                         &joint,
                         &u.step,
                         &model_fn,
-                        r.as_ref().map(|m| point_draw(random_set, m)),
+                        r.as_ref().map(DrawnPoints::as_draw),
                     )?
                     .next;
                     let (_, e) = tape.shape(joint.mean)?;
@@ -549,7 +552,7 @@ impl Planner<'_> {
                         &u.step,
                         &policy_fn,
                         &model_fn,
-                        r.as_ref().map(|m| point_draw(random_set, m)),
+                        r.as_ref().map(DrawnPoints::as_draw),
                     )?;
                     // Every scheme forms the action belief from its own points.
                     let action = detail.action_mean.zip(detail.action_cov);
@@ -713,13 +716,21 @@ impl Planner<'_> {
     }
 }
 
-/// A drawn matrix as the model stage takes it: the draws of `N(0, I)` of a
-/// random set, or a rotation of a fixed one.
-fn point_draw(random_set: bool, m: &Mat<f64>) -> ut::PointDraw<'_> {
-    if random_set {
-        ut::PointDraw::Gaussian(m.as_ref())
-    } else {
-        ut::PointDraw::Rotation(m.as_ref())
+/// One prediction step's random draw for the model stage's points.
+enum DrawnPoints {
+    /// A rotation of a fixed point set.
+    Rotation(Mat<f64>),
+    /// The draws of `N(0, I)` of a random set.
+    Gaussian(Mat<f64>),
+}
+
+impl DrawnPoints {
+    /// The draw as the model stage takes it.
+    fn as_draw(&self) -> ut::PointDraw<'_> {
+        match self {
+            DrawnPoints::Rotation(r) => ut::PointDraw::Rotation(r.as_ref()),
+            DrawnPoints::Gaussian(z) => ut::PointDraw::Gaussian(z.as_ref()),
+        }
     }
 }
 
