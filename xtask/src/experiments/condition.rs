@@ -284,6 +284,8 @@ fn thesis_propagation(config: &RunConfig) -> Option<RunConfig> {
         PropagationConfig::Ut(u) => {
             u.step = ut::StepConfig::thesis_algorithm3();
             u.policy_moments = PolicyMoments::Unscented;
+            // Its policy reads the state itself.
+            c.planning.policy_observation_noise.clear();
             Some(c)
         }
         PropagationConfig::MomentMatching(_) => None,
