@@ -719,25 +719,27 @@ impl RunConfig {
                         "must be in [0, 1) (0: no repairs)",
                     ));
                 }
-                if u.rotate_points && !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
+                if u.step.model_points.is_random() && u.rotate_points {
                     return Err(PilcoError::value(
                         "propagation.rotate_points",
-                        "makes the objective random, which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",
+                        "turns a fixed point set; random_symmetric points are drawn afresh at every evaluation already: set rotate_points = false",
                     ));
                 }
-                if u.step.model_points.is_random() {
-                    if !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
-                        return Err(PilcoError::value(
+                if u.draws_points() && !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
+                    let (key, what) = if u.rotate_points {
+                        ("propagation.rotate_points", "makes the objective random")
+                    } else {
+                        (
                             "propagation.step.model_points",
-                            "are random (redrawn at every evaluation), which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",
-                        ));
-                    }
-                    if u.rotate_points {
-                        return Err(PilcoError::value(
-                            "propagation.rotate_points",
-                            "turns a fixed point set; random_symmetric points are drawn afresh at every evaluation already: set rotate_points = false",
-                        ));
-                    }
+                            "are random (redrawn at every evaluation)",
+                        )
+                    };
+                    return Err(PilcoError::value(
+                        key,
+                        format!(
+                            "{what}, which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\""
+                        ),
+                    ));
                 }
                 if u.policy_moments == PolicyMoments::Exact {
                     if u.step.scheme != ut::Scheme::TwoStage {
