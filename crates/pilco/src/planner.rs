@@ -220,16 +220,20 @@ impl Planner<'_> {
     /// [`Self::exact_policy_features`]; with
     /// [`PlanningConfig::policy_observation_noise`] that of the policy
     /// reading `y = x + e`: its action moments at `N(m, S + R)` and
-    /// `cov(x, u) = S (S + R)^-1 cov(y, u)`.
-    fn exact_policy_joint(&self, tape: &mut Tape, policy: &mm::MmPolicy, b: &Belief) -> ut::Result<Belief> {
-        let r = &self.planning.policy_observation_noise;
-        if r.is_empty() {
+    /// `cov(x, u) = S (S + R)^-1 cov(y, u)`, `reading_noise` the tape
+    /// constant `R` ([`Self::reading_noise`], one per rollout).
+    fn exact_policy_joint(
+        &self,
+        tape: &mut Tape,
+        policy: &mm::MmPolicy,
+        b: &Belief,
+        reading_noise: Option<Var>,
+    ) -> ut::Result<Belief> {
+        let Some(noise) = reading_noise else {
             return self.exact_policy_joint_noiseless(tape, policy, b);
-        }
-        // The policy reads y = x + e (PlanningConfig::policy_observation_noise).
-        let d = r.len();
+        };
+        let d = self.planning.policy_observation_noise.len();
         let f = policy.action_dim();
-        let noise = tape.constant(Mat::from_fn(d, d, |i, j| if i == j { r[i] } else { 0.0 }));
         let s_y = tape.add(b.cov, noise)?;
         let read = self.exact_policy_joint_noiseless(tape, policy, &Belief { mean: b.mean, cov: s_y })?;
         let m_u = tape.cols(read.mean, d, f)?;
@@ -244,6 +248,13 @@ impl Planner<'_> {
             mean: tape.hcat(&[b.mean, m_u])?,
             cov: tape.vcat(&[top, bottom])?,
         })
+    }
+
+    /// `R = diag(planning.policy_observation_noise)` on the tape, or `None`
+    /// when the policy reads the state itself.
+    fn reading_noise(&self, tape: &mut Tape) -> Option<Var> {
+        let r = &self.planning.policy_observation_noise;
+        (!r.is_empty()).then(|| tape.constant(Mat::from_fn(r.len(), r.len(), |i, j| if i == j { r[i] } else { 0.0 })))
     }
 
     /// [`exact_policy_joint`](Self::exact_policy_joint) for a policy that
@@ -486,6 +497,7 @@ impl Planner<'_> {
             PolicyMoments::Unscented => None,
         };
         let costly = self.planning.action_cost > 0.0;
+        let reading_noise = self.reading_noise(tape);
         // The dimension of the model stage's points: the Gaussian over the
         // model's inputs `[z, u]`, over `(x, u)`, or over `x` alone for the
         // single stage.
@@ -523,7 +535,7 @@ impl Planner<'_> {
                     (next, Some(action))
                 }
                 Some(pol) => {
-                    let joint = self.exact_policy_joint(tape, pol, b)?;
+                    let joint = self.exact_policy_joint(tape, pol, b, reading_noise)?;
                     let r = points(t);
                     let next = ut::model_stage(
                         tape,
