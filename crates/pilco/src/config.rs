@@ -495,6 +495,14 @@ pub struct PlanningConfig {
     /// stage.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub policy_observation_noise: Vec<f64>,
+    /// With [`Self::policy_observation_noise`], charge the action cost on
+    /// the action the policy takes on the state itself (its moments at
+    /// `N(m, S)`) instead of on the noisy reading (default false). The
+    /// reading noise then shapes the predicted trajectory only: the
+    /// spread of the action it adds, which the real trials (read without
+    /// noise) never pay for, no longer counts as energy.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub action_cost_on_state: bool,
 }
 
 impl PlanningConfig {
@@ -520,6 +528,7 @@ impl Default for PlanningConfig {
             action_cost: 0.0,
             solved_action_cost: None,
             policy_observation_noise: Vec::new(),
+            action_cost_on_state: false,
         }
     }
 }
@@ -651,6 +660,11 @@ impl RunConfig {
                     "needs [propagation] kind = \"ut\", policy_moments = \"exact\" and model_stage = \"state\"",
                 ));
             }
+        } else if p.action_cost_on_state {
+            return Err(PilcoError::value(
+                "planning.action_cost_on_state",
+                "has no effect without planning.policy_observation_noise (the policy then reads the state itself)",
+            ));
         }
         let f = &self.features;
         if !f.scale.is_empty() && f.scale.len() != d {
@@ -982,6 +996,13 @@ mod tests {
         let sigma = "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[planning]\npolicy_observation_noise = [0.01, 0.0]\n";
         let err = RunConfig::from_toml(sigma, "x.toml").unwrap_err().to_string();
         assert!(err.contains("policy_moments = \"exact\""), "{err}");
+        assert!(!plain.contains("action_cost_on_state"), "{plain}");
+        let alone = format!("{exact}[planning]\naction_cost_on_state = true\n");
+        let err = RunConfig::from_toml(&alone, "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("planning.action_cost_on_state") && err.contains("policy_observation_noise"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -546,10 +546,18 @@ impl Planner<'_> {
                         r.as_ref().map(DrawnPoints::as_draw),
                     )?
                     .next;
-                    let (_, e) = tape.shape(joint.mean)?;
                     let action = if costly {
-                        let m = tape.cols(joint.mean, d, e - d)?;
-                        let s = tape.block(joint.cov, d, d, e - d, e - d)?;
+                        // The action charged: the one taken on the reading,
+                        // or on the state itself when the reading noise is
+                        // only to shape the trajectory.
+                        let charged = if reading_noise.is_some() && self.planning.action_cost_on_state {
+                            self.exact_policy_joint_noiseless(tape, pol, b)?
+                        } else {
+                            joint
+                        };
+                        let (_, e) = tape.shape(charged.mean)?;
+                        let m = tape.cols(charged.mean, d, e - d)?;
+                        let s = tape.block(charged.cov, d, d, e - d, e - d)?;
                         Some((m, s))
                     } else {
                         None

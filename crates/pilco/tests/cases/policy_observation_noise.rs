@@ -67,3 +67,78 @@ fn the_noisy_reading_s_gradient_matches_finite_differences() {
         );
     }
 }
+
+/// [`small`] with the action cost charged on the state itself.
+fn charged_on_state(noise: &[f64]) -> RunConfig {
+    let mut c = small(noise);
+    c.planning.action_cost_on_state = true;
+    c
+}
+
+/// The objective and its gradient at the initial policy under `config`.
+fn objective_and_gradient(config: &RunConfig) -> (f64, Vec<f64>) {
+    let (learner, model) = model_after_a_random_trial(config);
+    let policy = learner.policy().clone();
+    let theta = policy.params();
+    let mut tape = Tape::new();
+    let mut grad = vec![0.0; theta.len()];
+    let j = learner
+        .planner(&model)
+        .objective(&mut tape, &policy, &theta, Some(&mut grad))
+        .expect("objective");
+    (j, grad)
+}
+
+#[test]
+fn charging_the_action_on_the_state_changes_only_the_energy() {
+    // Without reading noise the two charges are the same action.
+    let (plain, _) = objective_and_gradient(&small(&[0.0, 0.0]));
+    let (on_state_zero, _) = objective_and_gradient(&charged_on_state(&[0.0, 0.0]));
+    assert!(
+        (on_state_zero - plain).abs() <= 1e-10 * plain.abs().max(1.0),
+        "{on_state_zero} vs {plain}"
+    );
+    // With it, the charge differs, and without an action cost nothing does.
+    let noise = [0.02, 1e-5];
+    let (on_reading, _) = objective_and_gradient(&small(&noise));
+    let (on_state, _) = objective_and_gradient(&charged_on_state(&noise));
+    assert!(
+        (on_state - on_reading).abs() > 1e-8,
+        "the charge left the objective at {on_reading}"
+    );
+    let free = |mut c: RunConfig| {
+        c.planning.action_cost = 0.0;
+        objective_and_gradient(&c).0
+    };
+    let (a, b) = (free(small(&noise)), free(charged_on_state(&noise)));
+    assert!(
+        (a - b).abs() <= 1e-10 * a.abs().max(1.0),
+        "{a} vs {b} with no action cost"
+    );
+}
+
+#[test]
+fn the_state_charge_s_gradient_matches_finite_differences() {
+    let config = charged_on_state(&[0.02, 1e-5]);
+    let (learner, model) = model_after_a_random_trial(&config);
+    let policy = learner.policy().clone();
+    let theta = policy.params();
+    let planner = learner.planner(&model);
+    let (_, grad) = objective_and_gradient(&config);
+    let mut tape = Tape::new();
+    let h = 1e-6;
+    for k in [0, theta.len() / 3, theta.len() - 1] {
+        let mut up = theta.clone();
+        up[k] += h;
+        let mut down = theta.clone();
+        down[k] -= h;
+        let jp = planner.objective(&mut tape, &policy, &up, None).expect("objective");
+        let jm = planner.objective(&mut tape, &policy, &down, None).expect("objective");
+        let fd = (jp - jm) / (2.0 * h);
+        assert!(
+            (fd - grad[k]).abs() <= 1e-5 * fd.abs().max(1e-3),
+            "parameter {k}: tape {} vs finite differences {fd}",
+            grad[k]
+        );
+    }
+}
