@@ -286,6 +286,7 @@ fn thesis_propagation(config: &RunConfig) -> Option<RunConfig> {
             u.policy_moments = PolicyMoments::Unscented;
             // Its policy reads the state itself.
             c.planning.policy_observation_noise.clear();
+            c.planning.action_cost_on_state = false;
             Some(c)
         }
         PropagationConfig::MomentMatching(_) => None,
@@ -1117,5 +1118,16 @@ mod tests {
             c.planning.initial_cov[0][0],
             RunConfig::default().planning.initial_cov[0][0]
         );
+    }
+
+    #[test]
+    fn the_thesis_propagation_of_a_noisy_reading_run_is_a_valid_config() {
+        let mut c = RunConfig::default();
+        c.planning.policy_observation_noise = vec![0.01, 0.0];
+        c.planning.action_cost_on_state = true;
+        c.validate().unwrap();
+        let thesis = thesis_propagation(&c).unwrap();
+        thesis.validate().unwrap();
+        assert!(thesis.planning.policy_observation_noise.is_empty() && !thesis.planning.action_cost_on_state);
     }
 }
