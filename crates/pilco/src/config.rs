@@ -87,10 +87,14 @@ impl Default for RunConfig {
         Self {
             seed: 0,
             env: default_env(),
-            task: TaskConfig::default(),
-            // RBF centres spread two scaled units (the mountain-car config).
+            // Keep the policy that succeeded (the mountain-car config).
+            task: TaskConfig {
+                keep_successful_policy: true,
+                ..TaskConfig::default()
+            },
+            // RBF centres spread three scaled units (the mountain-car config).
             features: FeatureConfig {
-                centre_spread: 2.0,
+                centre_spread: 3.0,
                 ..FeatureConfig::default()
             },
             // The thesis's deep kernel trained on the full batch (the
@@ -115,10 +119,13 @@ impl Default for RunConfig {
             policy: default_policy(),
             reward: default_reward(),
             planning: PlanningConfig {
-                // The reset's position spread, and the same spread in
-                // scaled units on the velocity (docs/results.md, session 6;
-                // twice that variance, session 7, was measured and not kept).
-                initial_cov: vec![vec![0.2 * 0.2 / 12.0, 0.0], vec![0.0, 1.2e-5]],
+                // Twice the reset's position spread, and the same spread in
+                // scaled units on the velocity (docs/results.md, sessions 6,
+                // 11 and 12), for a policy that reads a noisy position and
+                // pays for the action it takes on the state itself.
+                initial_cov: vec![vec![2.0 * 0.2 * 0.2 / 12.0, 0.0], vec![0.0, 2.4e-5]],
+                policy_observation_noise: vec![0.01, 0.0],
+                action_cost_on_state: true,
                 restarts: 1,
                 action_cost: 0.05,
                 solved_action_cost: Some(0.4),

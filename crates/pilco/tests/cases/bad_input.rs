@@ -40,6 +40,7 @@ fn mismatched_dimensions_are_config_errors() {
     c.planning.initial_mean = vec![0.0, 0.0, 0.0];
     c.features.scale = Vec::new();
     c.planning.initial_cov = vec![vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]];
+    c.planning.policy_observation_noise = vec![0.01, 0.0, 0.0];
     c.reward = ut::RewardConfig::Exponential {
         target: vec![0.0; 3],
         weight: vec![vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]],

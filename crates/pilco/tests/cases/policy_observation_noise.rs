@@ -6,12 +6,14 @@ use ad_core::Tape;
 use pilco::RunConfig;
 use policies::Policy;
 
-/// The shipped mountain-car DKL config with a short horizon and `noise`.
+/// The shipped mountain-car DKL config with a short horizon and `noise`,
+/// the action charged on the reading.
 fn small(noise: &[f64]) -> RunConfig {
     let mut c = shipped("mountain_car_dkl.toml");
     c.planning.horizon = 8;
     c.task.random_rollout_steps = 20;
     c.planning.policy_observation_noise = noise.to_vec();
+    c.planning.action_cost_on_state = false;
     c
 }
 
@@ -41,18 +43,25 @@ fn zero_noise_is_the_noiseless_prediction_and_noise_changes_it() {
 
 #[test]
 fn the_noisy_reading_s_gradient_matches_finite_differences() {
-    let config = small(&[0.02, 1e-5]);
-    let (learner, model) = model_after_a_random_trial(&config);
+    gradient_matches_finite_differences(&small(&[0.02, 1e-5]));
+}
+
+/// The tape's gradient of the objective at the initial policy of `config`
+/// against central differences in three of its parameters.
+fn gradient_matches_finite_differences(config: &RunConfig) {
+    let (learner, model) = model_after_a_random_trial(config);
     let policy = learner.policy().clone();
     let theta = policy.params();
     let planner = learner.planner(&model);
     let mut tape = Tape::new();
     let mut grad = vec![0.0; theta.len()];
-    planner
+    let j = planner
         .objective(&mut tape, &policy, &theta, Some(&mut grad))
         .expect("objective");
     let h = 1e-6;
-    for k in [0, theta.len() / 2, theta.len() - 1] {
+    // Truncation (h^2) plus the rounding of two objectives of size |J|.
+    let rounding = 4.0 * f64::EPSILON * j.abs() / h;
+    for k in [0, theta.len() / 3, theta.len() / 2, theta.len() - 1] {
         let mut up = theta.clone();
         up[k] += h;
         let mut down = theta.clone();
@@ -61,7 +70,7 @@ fn the_noisy_reading_s_gradient_matches_finite_differences() {
         let jm = planner.objective(&mut tape, &policy, &down, None).expect("objective");
         let fd = (jp - jm) / (2.0 * h);
         assert!(
-            (fd - grad[k]).abs() <= 1e-5 * fd.abs().max(1e-3),
+            (fd - grad[k]).abs() <= 1e-5 * fd.abs().max(1e-3) + rounding,
             "parameter {k}: tape {} vs finite differences {fd}",
             grad[k]
         );
@@ -119,26 +128,5 @@ fn charging_the_action_on_the_state_changes_only_the_energy() {
 
 #[test]
 fn the_state_charge_s_gradient_matches_finite_differences() {
-    let config = charged_on_state(&[0.02, 1e-5]);
-    let (learner, model) = model_after_a_random_trial(&config);
-    let policy = learner.policy().clone();
-    let theta = policy.params();
-    let planner = learner.planner(&model);
-    let (_, grad) = objective_and_gradient(&config);
-    let mut tape = Tape::new();
-    let h = 1e-6;
-    for k in [0, theta.len() / 3, theta.len() - 1] {
-        let mut up = theta.clone();
-        up[k] += h;
-        let mut down = theta.clone();
-        down[k] -= h;
-        let jp = planner.objective(&mut tape, &policy, &up, None).expect("objective");
-        let jm = planner.objective(&mut tape, &policy, &down, None).expect("objective");
-        let fd = (jp - jm) / (2.0 * h);
-        assert!(
-            (fd - grad[k]).abs() <= 1e-5 * fd.abs().max(1e-3),
-            "parameter {k}: tape {} vs finite differences {fd}",
-            grad[k]
-        );
-    }
+    gradient_matches_finite_differences(&charged_on_state(&[0.02, 1e-5]));
 }

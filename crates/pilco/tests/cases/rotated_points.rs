@@ -24,6 +24,10 @@ fn small(variant: Variant) -> RunConfig {
     };
     u.rotate_points = true;
     variant(u);
+    // The policy reads the state itself: some variants' stages cannot
+    // model a noisy reading.
+    c.planning.policy_observation_noise.clear();
+    c.planning.action_cost_on_state = false;
     c
 }
 
