@@ -521,6 +521,17 @@ impl PlanningConfig {
             _ => self.action_cost,
         }
     }
+
+    /// These settings with the policy reading the state itself (no
+    /// [`Self::policy_observation_noise`]): the closed loop as the real
+    /// trials run it, for predictions set against them.
+    pub fn reading_the_state(&self) -> Self {
+        Self {
+            policy_observation_noise: Vec::new(),
+            action_cost_on_state: false,
+            ..self.clone()
+        }
+    }
 }
 
 impl Default for PlanningConfig {

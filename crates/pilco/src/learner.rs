@@ -387,10 +387,14 @@ impl Learner {
         Planner::new(planning, &self.config.propagation, &self.features, &self.reward, model)
     }
 
-    /// The predicted trajectory of the current policy under `model`.
+    /// The predicted trajectory of the current policy under `model`, the
+    /// policy reading the state itself as in the real trials (a noisy
+    /// reading, [`PlanningConfig::policy_observation_noise`], shapes the
+    /// optimisation only; [`PlanningConfig::reading_the_state`]).
     pub fn predict(&mut self, model: &DynamicsModel) -> Result<PredictedTrajectory> {
         let mut tape = std::mem::take(&mut self.tape);
-        let out = self.planner(model).predict(&mut tape, &self.policy);
+        let planning = self.config.planning.reading_the_state();
+        let out = self.planner_with(&planning, model).predict(&mut tape, &self.policy);
         self.tape = tape;
         out.map_err(|e| PilcoError::at(self.next_iteration, Stage::Evaluation, e))
     }

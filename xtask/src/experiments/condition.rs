@@ -119,7 +119,7 @@ type NoiseSweep = Vec<(f64, std::result::Result<Vec<f64>, String>)>;
 fn versus_noise(ctx: &Ctx, r: &RunOutcome, levels: &[f64]) -> Result<NoiseSweep> {
     // Only its features, reward and planning settings are used: the model
     // and policy come from the finished run.
-    let learner = Learner::new(r.config.clone(), None).context("building the learner")?;
+    let learner = Learner::new(closed_loop(&r.config), None).context("building the learner")?;
     let (x, y) = r.training_data()?;
     let mut out = Vec::new();
     for &level in levels {
@@ -259,9 +259,10 @@ fn belief_traces(
             .map(|p| conditions(&p.covs))
             .map_err(|e| e.to_string()))
     };
-    let predicted = predict(config)?;
-    let thesis_algorithm3 = thesis_propagation(config).map(|c| predict(&c)).transpose()?;
-    let joint_gauss_hermite = joint_gauss_hermite_propagation(config)
+    let closed = closed_loop(config);
+    let predicted = predict(&closed)?;
+    let thesis_algorithm3 = thesis_propagation(&closed).map(|c| predict(&c)).transpose()?;
+    let joint_gauss_hermite = joint_gauss_hermite_propagation(&closed)
         .map(|c| predict(&c))
         .transpose()?;
     Ok(BeliefTraces {
@@ -275,18 +276,27 @@ fn belief_traces(
     })
 }
 
+/// `config` with the policy reading the state itself, as in the real
+/// trials: the final policy's prediction set beside the system's own (a
+/// noisy reading shapes the optimisation only; the trace during the
+/// optimisation, Figure 4-14 (b), keeps the optimiser's own).
+fn closed_loop(config: &RunConfig) -> RunConfig {
+    RunConfig {
+        planning: config.planning.reading_the_state(),
+        ..config.clone()
+    }
+}
+
 /// `config` with its unscented propagation replaced by the thesis's
 /// Algorithm 3 as printed (sigma-point policy stage, uncorrected, no model
 /// variance), or `None` when `config` does not propagate by the UT.
 fn thesis_propagation(config: &RunConfig) -> Option<RunConfig> {
-    let mut c = config.clone();
+    // Its policy reads the state itself.
+    let mut c = closed_loop(config);
     match &mut c.propagation {
         PropagationConfig::Ut(u) => {
             u.step = ut::StepConfig::thesis_algorithm3();
             u.policy_moments = PolicyMoments::Unscented;
-            // Its policy reads the state itself.
-            c.planning.policy_observation_noise.clear();
-            c.planning.action_cost_on_state = false;
             Some(c)
         }
         PropagationConfig::MomentMatching(_) => None,

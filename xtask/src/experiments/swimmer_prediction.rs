@@ -71,6 +71,8 @@ fn swimmer_config(mut c: RunConfig, s: &Sizes) -> RunConfig {
     let mut w = vec![0.0; 8];
     w[3] = 1.0;
     c.reward = ut::RewardConfig::Linear { weights: w };
+    // The cloned gait reads the swimmer's state itself.
+    c.planning = c.planning.reading_the_state();
     c.planning.horizon = s.horizon;
     c.planning.initial_mean = vec![0.0; 8];
     // The reset: U[-0.1, 0.1] on every coordinate (variance 0.2^2 / 12).

@@ -130,3 +130,24 @@ fn charging_the_action_on_the_state_changes_only_the_energy() {
 fn the_state_charge_s_gradient_matches_finite_differences() {
     gradient_matches_finite_differences(&charged_on_state(&[0.02, 1e-5]));
 }
+
+#[test]
+fn the_learner_s_prediction_reads_the_state_as_the_trials_do() {
+    // The random trial does not depend on the planning settings: both
+    // learners hold the same data, policy and (seeded) model.
+    let (mut noisy, model) = model_after_a_random_trial(&charged_on_state(&[0.02, 1e-5]));
+    let (mut plain, _) = model_after_a_random_trial(&small(&[]));
+    let (a, b) = (
+        noisy.predict(&model).expect("prediction"),
+        plain.predict(&model).expect("prediction"),
+    );
+    assert_eq!(a.means, b.means);
+    assert_eq!(a.condition_numbers, b.condition_numbers);
+    // The planner's own prediction follows the noisy reading.
+    let mut tape = Tape::new();
+    let planned = noisy
+        .planner(&model)
+        .predict(&mut tape, noisy.policy())
+        .expect("prediction");
+    assert_ne!(planned.condition_numbers, a.condition_numbers);
+}
