@@ -376,7 +376,7 @@ fn thesis_algorithm3_reading(thesis_alg3: f64, system: f64) -> String {
          (3-24) to (3-26) uncorrected, no model variance), predicts the same final policies under the \
          same models with a largest condition number of {thesis_alg3:.1} before the goal, {} the \
          thesis's 20{}. Its (3-24) and (3-26) multiply the state-action and state-change covariances \
-         by S (whose variances start at 3e-3 and 1e-5 here), which all but removes both: the next \
+         by S (whose variances start at a few 1e-3 and 1e-5 here), which all but removes both: the next \
          belief is the current one plus a change independent of it. The thesis's <= 20 describes that \
          propagation; the corrected one (SPEC 4.1) keeps the correlations, and it \
          overstates the closed loop's elongation (above).",
@@ -1045,8 +1045,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          whose predicted mean position is at the goal (0.45): the real episode ends there and the \
          model has no data beyond it. The isotropic column predicts the \
          final policy again under the model trained on all of the run's trials, from the belief \
-         `s I` in the scaled coordinates (`s` the belief's position variance in scaled units, \
-         0.2^2/12/0.5^2), so that S_0 itself has condition number 1 (for DKL-PILCO that is its \
+         `s I` in the scaled coordinates (`s` the planning belief's position variance in scaled \
+         units), so that S_0 itself has condition number 1 (for DKL-PILCO that is its \
          own planning belief): GPflow PILCO's mountain-car \
          example starts from the identity in its standardised coordinates in the same way, and \
          the thesis does not give its own. Figure 4-14 (b) re-runs the first \
