@@ -17,19 +17,21 @@ fn small(noise: &[f64]) -> RunConfig {
     c
 }
 
+/// The objective at the initial policy under `config`. The random trial
+/// and its model do not depend on the planning settings: configs that
+/// differ only there share data, policy and model.
+fn objective(config: &RunConfig) -> f64 {
+    let (learner, model) = model_after_a_random_trial(config);
+    let policy = learner.policy().clone();
+    let mut tape = Tape::new();
+    learner
+        .planner(&model)
+        .objective(&mut tape, &policy, &policy.params(), None)
+        .expect("objective")
+}
+
 #[test]
 fn zero_noise_is_the_noiseless_prediction_and_noise_changes_it() {
-    // The random trial and its model do not depend on the setting: each
-    // config's learner has the same data and the same model.
-    let objective = |config: &RunConfig| {
-        let (learner, model) = model_after_a_random_trial(config);
-        let policy = learner.policy().clone();
-        let mut tape = Tape::new();
-        learner
-            .planner(&model)
-            .objective(&mut tape, &policy, &policy.params(), None)
-            .expect("objective")
-    };
     let plain = small(&[]);
     let j = objective(&plain);
     let zero = objective(&small(&[0.0, 0.0]));
@@ -84,40 +86,26 @@ fn charged_on_state(noise: &[f64]) -> RunConfig {
     c
 }
 
-/// The objective and its gradient at the initial policy under `config`.
-fn objective_and_gradient(config: &RunConfig) -> (f64, Vec<f64>) {
-    let (learner, model) = model_after_a_random_trial(config);
-    let policy = learner.policy().clone();
-    let theta = policy.params();
-    let mut tape = Tape::new();
-    let mut grad = vec![0.0; theta.len()];
-    let j = learner
-        .planner(&model)
-        .objective(&mut tape, &policy, &theta, Some(&mut grad))
-        .expect("objective");
-    (j, grad)
-}
-
 #[test]
 fn charging_the_action_on_the_state_changes_only_the_energy() {
     // Without reading noise the two charges are the same action.
-    let (plain, _) = objective_and_gradient(&small(&[0.0, 0.0]));
-    let (on_state_zero, _) = objective_and_gradient(&charged_on_state(&[0.0, 0.0]));
+    let plain = objective(&small(&[0.0, 0.0]));
+    let on_state_zero = objective(&charged_on_state(&[0.0, 0.0]));
     assert!(
         (on_state_zero - plain).abs() <= 1e-10 * plain.abs().max(1.0),
         "{on_state_zero} vs {plain}"
     );
     // With it, the charge differs, and without an action cost nothing does.
     let noise = [0.02, 1e-5];
-    let (on_reading, _) = objective_and_gradient(&small(&noise));
-    let (on_state, _) = objective_and_gradient(&charged_on_state(&noise));
+    let on_reading = objective(&small(&noise));
+    let on_state = objective(&charged_on_state(&noise));
     assert!(
         (on_state - on_reading).abs() > 1e-8,
         "the charge left the objective at {on_reading}"
     );
     let free = |mut c: RunConfig| {
         c.planning.action_cost = 0.0;
-        objective_and_gradient(&c).0
+        objective(&c)
     };
     let (a, b) = (free(small(&noise)), free(charged_on_state(&noise)));
     assert!(
