@@ -549,7 +549,8 @@ impl Planner<'_> {
                     let action = if costly {
                         // The action charged: the one taken on the reading,
                         // or on the state itself when the reading noise is
-                        // only to shape the trajectory.
+                        // only to shape the trajectory (without a reading
+                        // noise `joint` already is the state's).
                         let charged = if reading_noise.is_some() && self.planning.action_cost_on_state {
                             self.exact_policy_joint_noiseless(tape, pol, b)?
                         } else {
