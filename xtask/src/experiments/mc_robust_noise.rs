@@ -111,6 +111,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let per_seed = if ctx.quick { 2 } else { 20 };
     let sigmas = levels(ctx.quick);
     let mut csv = Vec::new();
+    // One row per seed and level: which policies a mean hides.
+    let mut per_seed_csv = Vec::new();
     let mut panels = Vec::new();
     let mut notes = Vec::new();
     let mut summary = Vec::new();
@@ -174,6 +176,19 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         models.map(|m| &m[i]),
                     )
                 })?;
+                for (&(i, s), eps) in jobs.iter().zip(&results) {
+                    let rets: Vec<f64> = eps.iter().map(|e| e.ret).collect();
+                    per_seed_csv.push(vec![
+                        name.clone(),
+                        kind.id().into(),
+                        start.label().replace(", ", ";"),
+                        format!("{s:.1}"),
+                        rs[i].seed.to_string(),
+                        format!("{:.4}", mean_sd(&rets).0),
+                        eps.iter().filter(|e| e.success).count().to_string(),
+                        eps.len().to_string(),
+                    ]);
+                }
                 let mut curve = Vec::new();
                 for &s in &sigmas {
                     let rets: Vec<f64> = jobs
@@ -224,6 +239,20 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             "episodes",
         ],
         &csv,
+    )?;
+    out.csv(
+        "noise_per_seed.csv",
+        &[
+            "method",
+            "noise",
+            "start",
+            "sigma",
+            "seed",
+            "reward_mean",
+            "at_goal",
+            "episodes",
+        ],
+        &per_seed_csv,
     )?;
     Figure {
         panels,
