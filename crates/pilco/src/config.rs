@@ -502,7 +502,16 @@ pub struct PlanningConfig {
     /// stage.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub policy_observation_noise: Vec<f64>,
-    /// With [`Self::policy_observation_noise`], charge the action cost on
+    /// The reading-noise variances once a trial has succeeded (default:
+    /// [`Self::policy_observation_noise`] throughout). The policies that
+    /// are kept come from the optimisations after the first success; a
+    /// larger reading noise there hardens them against observation noise
+    /// without slowing the search for the goal before it. Same rules as
+    /// [`Self::policy_observation_noise`].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub solved_policy_observation_noise: Option<Vec<f64>>,
+    /// With a reading noise ([`Self::policy_observation_noise`] or
+    /// [`Self::solved_policy_observation_noise`]), charge the action cost on
     /// the action the policy takes on the state itself (its moments at
     /// `N(m, S)`) instead of on the noisy reading (default false). The
     /// reading noise then shapes the predicted trajectory only: the
@@ -522,12 +531,25 @@ impl PlanningConfig {
         }
     }
 
+    /// The settings of the next optimisation, given whether any trial so
+    /// far succeeded: the solved phase's action cost and reading noise
+    /// where they are given.
+    pub fn for_phase(&self, solved: bool) -> Self {
+        let mut now = self.clone();
+        now.action_cost = self.action_cost_now(solved);
+        if solved && let Some(r) = &self.solved_policy_observation_noise {
+            now.policy_observation_noise = r.clone();
+        }
+        now
+    }
+
     /// These settings with the policy reading the state itself (no
-    /// [`Self::policy_observation_noise`]): the closed loop as the real
-    /// trials run it, for predictions set against them.
+    /// [`Self::policy_observation_noise`] in either phase): the closed loop
+    /// as the real trials run it, for predictions set against them.
     pub fn reading_the_state(&self) -> Self {
         Self {
             policy_observation_noise: Vec::new(),
+            solved_policy_observation_noise: None,
             action_cost_on_state: false,
             ..self.clone()
         }
@@ -546,6 +568,7 @@ impl Default for PlanningConfig {
             action_cost: 0.0,
             solved_action_cost: None,
             policy_observation_noise: Vec::new(),
+            solved_policy_observation_noise: None,
             action_cost_on_state: false,
         }
     }
@@ -662,23 +685,34 @@ impl RunConfig {
                 format!("must be {d} rows of {d} values, matching planning.initial_mean"),
             ));
         }
-        let r = &p.policy_observation_noise;
-        if !r.is_empty() {
+        let exact_state_stage = matches!(&self.propagation, PropagationConfig::Ut(u)
+            if u.policy_moments == PolicyMoments::Exact && u.model_stage == ModelStageSpace::State);
+        let readings = [
+            ("planning.policy_observation_noise", Some(&p.policy_observation_noise)),
+            (
+                "planning.solved_policy_observation_noise",
+                p.solved_policy_observation_noise.as_ref(),
+            ),
+        ];
+        for (key, r) in readings {
+            let Some(r) = r.filter(|r| !r.is_empty()) else {
+                continue;
+            };
             if r.len() != d || r.iter().any(|v| !(*v >= 0.0 && v.is_finite())) {
                 return Err(PilcoError::value(
-                    "planning.policy_observation_noise",
+                    key,
                     format!("is {r:?}; it must be {d} finite, non-negative variances (one per state coordinate)"),
                 ));
             }
-            let exact_state_stage = matches!(&self.propagation, PropagationConfig::Ut(u)
-                if u.policy_moments == PolicyMoments::Exact && u.model_stage == ModelStageSpace::State);
             if !exact_state_stage {
                 return Err(PilcoError::value(
-                    "planning.policy_observation_noise",
+                    key,
                     "needs [propagation] kind = \"ut\", policy_moments = \"exact\" and model_stage = \"state\"",
                 ));
             }
-        } else if p.action_cost_on_state {
+        }
+        let any_reading_noise = readings.iter().any(|(_, r)| r.is_some_and(|r| !r.is_empty()));
+        if p.action_cost_on_state && !any_reading_noise {
             return Err(PilcoError::value(
                 "planning.action_cost_on_state",
                 "has no effect without planning.policy_observation_noise (the policy then reads the state itself)",
@@ -1042,6 +1076,65 @@ mod tests {
         );
         let err = RunConfig::from_toml(&text.replace("pairs = 4", "pairs = 0"), "x.toml").unwrap_err();
         assert!(err.to_string().contains("need 1 to 10000 pairs"), "{err}");
+    }
+
+    #[test]
+    fn solved_policy_observation_noise_is_checked_like_the_first() {
+        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
+        let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
+        assert!(!plain.contains("solved_policy_observation_noise"), "{plain}");
+        for bad in ["[0.01]", "[0.01, -1.0]"] {
+            let text = format!("{exact}[planning]\nsolved_policy_observation_noise = {bad}\n");
+            let err = RunConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
+            assert!(
+                err.contains("planning.solved_policy_observation_noise") && err.contains("2 finite"),
+                "{err}"
+            );
+        }
+        let sigma = "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[planning]\nsolved_policy_observation_noise = [0.01, 0.0]\n";
+        let err = RunConfig::from_toml(sigma, "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("planning.solved_policy_observation_noise") && err.contains("policy_moments = \"exact\""),
+            "{err}"
+        );
+        // A reading noise in the solved phase alone is enough for the
+        // state's charge.
+        let text =
+            format!("{exact}[planning]\nsolved_policy_observation_noise = [0.02, 0.0]\naction_cost_on_state = true\n");
+        let c = RunConfig::from_toml(&text, "x.toml").unwrap();
+        assert_eq!(c.planning.solved_policy_observation_noise, Some(vec![0.02, 0.0]));
+        assert_eq!(RunConfig::from_toml(&c.to_toml().unwrap(), "y.toml").unwrap(), c);
+    }
+
+    #[test]
+    fn each_phase_plans_with_its_own_cost_and_reading_noise() {
+        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
+        let text = format!(
+            "{exact}[planning]\naction_cost = 0.05\nsolved_action_cost = 0.4\npolicy_observation_noise = [0.01, 0.0]\nsolved_policy_observation_noise = [0.03, 0.0]\n"
+        );
+        let p = RunConfig::from_toml(&text, "x.toml").unwrap().planning;
+        let before = p.for_phase(false);
+        assert_eq!(
+            (before.action_cost, before.policy_observation_noise.clone()),
+            (0.05, vec![0.01, 0.0])
+        );
+        let after = p.for_phase(true);
+        assert_eq!(
+            (after.action_cost, after.policy_observation_noise.clone()),
+            (0.4, vec![0.03, 0.0])
+        );
+        // Without solved-phase settings both phases plan alike.
+        let same = RunConfig::from_toml(
+            &format!("{exact}[planning]\npolicy_observation_noise = [0.01, 0.0]\n"),
+            "x.toml",
+        )
+        .unwrap()
+        .planning;
+        assert_eq!(same.for_phase(true), same.for_phase(false));
+        // The closed loop reads the state in both phases.
+        let read = p.reading_the_state();
+        assert!(read.for_phase(false).policy_observation_noise.is_empty());
+        assert!(read.for_phase(true).policy_observation_noise.is_empty());
     }
 
     #[test]

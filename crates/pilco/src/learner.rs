@@ -419,8 +419,7 @@ impl Learner {
         let mut tape = std::mem::take(&mut self.tape);
         let mut policy = self.policy.clone();
         let solved = self.metrics.iter().any(|m| m.success);
-        let mut planning = self.config.planning.clone();
-        planning.action_cost = planning.action_cost_now(solved);
+        let planning = self.config.planning.for_phase(solved);
         let result = self
             .planner_with(&planning, model)
             .with_rotation_seed(derive_seed(self.config.seed, stream::ROTATION + k as u64))

@@ -26,8 +26,7 @@ fn small(variant: Variant) -> RunConfig {
     variant(u);
     // The policy reads the state itself: some variants' stages cannot
     // model a noisy reading.
-    c.planning.policy_observation_noise.clear();
-    c.planning.action_cost_on_state = false;
+    c.planning = c.planning.reading_the_state();
     c
 }
 
