@@ -519,6 +519,19 @@ pub struct PlanningConfig {
     /// noise) never pay for, no longer counts as energy.
     #[serde(skip_serializing_if = "std::ops::Not::not")]
     pub action_cost_on_state: bool,
+    /// With a reading noise, the share `w` of the objective predicted with
+    /// the noisy reading (default 1): `J = w J_noisy + (1 - w) J_state`,
+    /// `J_state` the prediction of the policy reading the state itself.
+    /// Below 1 the optimiser still pays for an action that hinges on a
+    /// precise reading, and also for energy the undisturbed closed loop
+    /// wastes. Each evaluation then predicts twice.
+    #[serde(skip_serializing_if = "is_one")]
+    pub noisy_reading_share: f64,
+}
+
+/// Whether `x` is the default share 1 (left out of the written TOML).
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
 }
 
 impl PlanningConfig {
@@ -551,6 +564,7 @@ impl PlanningConfig {
             policy_observation_noise: Vec::new(),
             solved_policy_observation_noise: None,
             action_cost_on_state: false,
+            noisy_reading_share: 1.0,
             ..self.clone()
         }
     }
@@ -570,6 +584,7 @@ impl Default for PlanningConfig {
             policy_observation_noise: Vec::new(),
             solved_policy_observation_noise: None,
             action_cost_on_state: false,
+            noisy_reading_share: 1.0,
         }
     }
 }
@@ -712,6 +727,18 @@ impl RunConfig {
             }
         }
         let any_reading_noise = readings.iter().any(|(_, r)| r.is_some_and(|r| !r.is_empty()));
+        if !(p.noisy_reading_share >= 0.0 && p.noisy_reading_share <= 1.0) {
+            return Err(PilcoError::value(
+                "planning.noisy_reading_share",
+                format!("is {}; it must be a share in [0, 1]", p.noisy_reading_share),
+            ));
+        }
+        if p.noisy_reading_share < 1.0 && !any_reading_noise {
+            return Err(PilcoError::value(
+                "planning.noisy_reading_share",
+                "has no effect without planning.policy_observation_noise (the policy then reads the state itself)",
+            ));
+        }
         if p.action_cost_on_state && !any_reading_noise {
             return Err(PilcoError::value(
                 "planning.action_cost_on_state",
@@ -1104,6 +1131,35 @@ mod tests {
         let c = RunConfig::from_toml(&text, "x.toml").unwrap();
         assert_eq!(c.planning.solved_policy_observation_noise, Some(vec![0.02, 0.0]));
         assert_eq!(RunConfig::from_toml(&c.to_toml().unwrap(), "y.toml").unwrap(), c);
+    }
+
+    #[test]
+    fn the_noisy_reading_share_is_checked() {
+        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
+        let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
+        assert!(!plain.contains("noisy_reading_share"), "{plain}");
+        let noisy = format!("{exact}[planning]\npolicy_observation_noise = [0.01, 0.0]\n");
+        for bad in ["-0.1", "1.5", "nan"] {
+            let err = RunConfig::from_toml(&format!("{noisy}noisy_reading_share = {bad}\n"), "x.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains("planning.noisy_reading_share") && err.contains("[0, 1]"),
+                "{err}"
+            );
+        }
+        let err = RunConfig::from_toml(&format!("{exact}[planning]\nnoisy_reading_share = 0.5\n"), "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("planning.noisy_reading_share") && err.contains("no effect"),
+            "{err}"
+        );
+        let c = RunConfig::from_toml(&format!("{noisy}noisy_reading_share = 0.5\n"), "x.toml").unwrap();
+        assert_eq!(c.planning.noisy_reading_share, 0.5);
+        let mut read = c.clone();
+        read.planning = c.planning.reading_the_state();
+        read.validate().unwrap();
     }
 
     #[test]

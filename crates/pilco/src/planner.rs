@@ -389,7 +389,21 @@ impl Planner<'_> {
         draw: Option<u64>,
     ) -> ut::Result<(Var, Vec<Belief>, Vec<Var>)> {
         match self.propagation {
-            PropagationConfig::Ut(u) => self.rollout_ut(tape, u, policy, vars, draw),
+            PropagationConfig::Ut(u) => {
+                let reading_noise = self.reading_noise(tape);
+                let noisy = self.rollout_ut(tape, u, policy, vars, draw, reading_noise)?;
+                let share = self.planning.noisy_reading_share;
+                if reading_noise.is_none() || share >= 1.0 {
+                    return Ok(noisy);
+                }
+                // The rest of the objective from the policy reading the
+                // state itself, the same points and draws.
+                let (clean, ..) = self.rollout_ut(tape, u, policy, vars, draw, None)?;
+                let (total, beliefs, rewards) = noisy;
+                let a = tape.scale(total, share)?;
+                let b = tape.scale(clean, 1.0 - share)?;
+                Ok((tape.add(a, b)?, beliefs, rewards))
+            }
             PropagationConfig::MomentMatching(m) => self.rollout_mm(tape, m, policy, vars),
         }
     }
@@ -464,7 +478,9 @@ impl Planner<'_> {
         Ok((total, beliefs, rewards))
     }
 
-    /// The unscented-transform rollout in observation coordinates.
+    /// The unscented-transform rollout in observation coordinates, the
+    /// policy reading the state with `reading_noise` (the tape constant of
+    /// [`Self::reading_noise`]) or, with `None`, the state itself.
     fn rollout_ut(
         &self,
         tape: &mut Tape,
@@ -472,6 +488,7 @@ impl Planner<'_> {
         policy: &AnyPolicy,
         vars: &PolicyVars,
         draw: Option<u64>,
+        reading_noise: Option<Var>,
     ) -> ut::Result<(Var, Vec<Belief>, Vec<Var>)> {
         let features = self.features;
         let model = self.model;
@@ -497,7 +514,6 @@ impl Planner<'_> {
             PolicyMoments::Unscented => None,
         };
         let costly = self.planning.action_cost > 0.0;
-        let reading_noise = self.reading_noise(tape);
         // The dimension of the model stage's points: the Gaussian over the
         // model's inputs `[z, u]`, over `(x, u)`, or over `x` alone for the
         // single stage.

@@ -139,3 +139,23 @@ fn the_learner_s_prediction_reads_the_state_as_the_trials_do() {
         .expect("prediction");
     assert_ne!(planned.condition_numbers, a.condition_numbers);
 }
+
+#[test]
+fn the_shared_objective_mixes_the_noisy_and_the_state_s_predictions() {
+    let noisy = small(&[0.02, 1e-5]);
+    let j_noisy = objective(&noisy);
+    let j_state = objective(&small(&[]));
+    let mut half = noisy.clone();
+    half.planning.noisy_reading_share = 0.25;
+    half.validate().unwrap();
+    let j = objective(&half);
+    let expected = 0.25 * j_noisy + 0.75 * j_state;
+    assert!(
+        (j - expected).abs() <= 1e-10 * expected.abs().max(1.0),
+        "share 0.25: {j} vs {expected}"
+    );
+    gradient_matches_finite_differences(&half);
+    let mut none = noisy;
+    none.planning.noisy_reading_share = 0.0;
+    assert!((objective(&none) - j_state).abs() <= 1e-10 * j_state.abs().max(1.0));
+}
