@@ -106,6 +106,9 @@ impl NoiseKind {
     }
 }
 
+/// A seed, its episodes short of the goal and all its episodes.
+type Shortfall = (u64, usize, usize);
+
 /// Runs the experiment.
 pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let per_seed = if ctx.quick { 2 } else { 20 };
@@ -113,6 +116,9 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     let mut csv = Vec::new();
     // One row per seed and level: which policies a mean hides.
     let mut per_seed_csv = Vec::new();
+    // Per DKL-PILCO position-noise curve (the policy alone): the seeds with
+    // episodes short of the goal at some level, and how many.
+    let mut short_of_goal: Vec<(Start, Vec<Shortfall>)> = Vec::new();
     let mut panels = Vec::new();
     let mut notes = Vec::new();
     let mut summary = Vec::new();
@@ -188,6 +194,20 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
                         eps.iter().filter(|e| e.success).count().to_string(),
                         eps.len().to_string(),
                     ]);
+                }
+                if *method == Method::Dkl && kind == NoiseKind::Position && models.is_none() {
+                    let seeds = (0..rs.len())
+                        .filter_map(|i| {
+                            let eps = jobs
+                                .iter()
+                                .zip(&results)
+                                .filter(|((j, _), _)| *j == i)
+                                .flat_map(|(_, e)| e);
+                            let (short, all) = eps.fold((0, 0), |(f, n), e| (f + usize::from(!e.success), n + 1));
+                            (short > 0).then_some((rs[i].seed, short, all))
+                        })
+                        .collect();
+                    short_of_goal.push((start, seeds));
                 }
                 let mut curve = Vec::new();
                 for &s in &sigmas {
@@ -390,6 +410,22 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
             )
         })
         .collect();
+    for (start, seeds) in &short_of_goal {
+        let which = if seeds.is_empty() {
+            "none: every episode at every level reaches the goal".to_string()
+        } else {
+            seeds
+                .iter()
+                .map(|(seed, short, all)| format!("seed {seed} ({short} of its {all})"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        body.push_str(&format!(
+            "- DKL-PILCO, position-only noise from {}: the seeds whose episodes fall short of the goal at \
+             some level (`noise_per_seed.csv` per level): {which}.\n",
+            start.label()
+        ));
+    }
     body.push_str(&format!(
         "\nThe thesis gives these as figures only (no numbers): {thesis_dkl}. Ours (DKL-PILCO): {}. \
          Setup: {} seeds x {per_seed} full episodes per level; noise is uniform, applied to each \
