@@ -1061,20 +1061,28 @@ mod tests {
         )
         .unwrap();
         assert_eq!(c.planning.policy_observation_noise, vec![0.01, 0.0]);
-        // A config without it writes no key (run caches keyed by the TOML stay valid).
+        // A config without it writes no key (run caches keyed by the TOML
+        // stay valid); both phases' keys are checked alike.
         let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
-        assert!(!plain.contains("policy_observation_noise"), "{plain}");
-        for bad in ["[0.01]", "[-0.1, 0.0]"] {
-            let text = format!("{exact}[planning]\npolicy_observation_noise = {bad}\n");
-            let err = RunConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
+        for key in ["policy_observation_noise", "solved_policy_observation_noise"] {
+            assert!(!plain.contains(key), "{plain}");
+            for bad in ["[0.01]", "[-0.1, 0.0]"] {
+                let text = format!("{exact}[planning]\n{key} = {bad}\n");
+                let err = RunConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
+                assert!(
+                    err.contains(&format!("planning.{key}")) && err.contains("2 finite"),
+                    "{err}"
+                );
+            }
+            let sigma = format!(
+                "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[planning]\n{key} = [0.01, 0.0]\n"
+            );
+            let err = RunConfig::from_toml(&sigma, "x.toml").unwrap_err().to_string();
             assert!(
-                err.contains("planning.policy_observation_noise") && err.contains("2 finite"),
+                err.contains(&format!("planning.{key}")) && err.contains("policy_moments = \"exact\""),
                 "{err}"
             );
         }
-        let sigma = "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[planning]\npolicy_observation_noise = [0.01, 0.0]\n";
-        let err = RunConfig::from_toml(sigma, "x.toml").unwrap_err().to_string();
-        assert!(err.contains("policy_moments = \"exact\""), "{err}");
         assert!(!plain.contains("action_cost_on_state"), "{plain}");
         let alone = format!("{exact}[planning]\naction_cost_on_state = true\n");
         let err = RunConfig::from_toml(&alone, "x.toml").unwrap_err().to_string();
@@ -1106,24 +1114,8 @@ mod tests {
     }
 
     #[test]
-    fn solved_policy_observation_noise_is_checked_like_the_first() {
+    fn a_reading_noise_in_the_solved_phase_alone_allows_the_state_s_charge() {
         let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
-        let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
-        assert!(!plain.contains("solved_policy_observation_noise"), "{plain}");
-        for bad in ["[0.01]", "[0.01, -1.0]"] {
-            let text = format!("{exact}[planning]\nsolved_policy_observation_noise = {bad}\n");
-            let err = RunConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
-            assert!(
-                err.contains("planning.solved_policy_observation_noise") && err.contains("2 finite"),
-                "{err}"
-            );
-        }
-        let sigma = "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[planning]\nsolved_policy_observation_noise = [0.01, 0.0]\n";
-        let err = RunConfig::from_toml(sigma, "x.toml").unwrap_err().to_string();
-        assert!(
-            err.contains("planning.solved_policy_observation_noise") && err.contains("policy_moments = \"exact\""),
-            "{err}"
-        );
         // A reading noise in the solved phase alone is enough for the
         // state's charge.
         let text =
