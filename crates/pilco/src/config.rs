@@ -527,6 +527,10 @@ pub struct PlanningConfig {
     /// wastes. Each evaluation then predicts twice.
     #[serde(skip_serializing_if = "is_one")]
     pub noisy_reading_share: f64,
+    /// The share once a trial has succeeded (default:
+    /// [`Self::noisy_reading_share`] throughout).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub solved_noisy_reading_share: Option<f64>,
 }
 
 /// Whether `x` is the default share 1 (left out of the written TOML).
@@ -545,13 +549,16 @@ impl PlanningConfig {
     }
 
     /// The settings of the next optimisation, given whether any trial so
-    /// far succeeded: the solved phase's action cost and reading noise
-    /// where they are given.
+    /// far succeeded: the solved phase's action cost, reading noise and
+    /// share where they are given.
     pub fn for_phase(&self, solved: bool) -> Self {
         let mut now = self.clone();
         now.action_cost = self.action_cost_now(solved);
         if solved && let Some(r) = &self.solved_policy_observation_noise {
             now.policy_observation_noise = r.clone();
+        }
+        if solved && let Some(w) = self.solved_noisy_reading_share {
+            now.noisy_reading_share = w;
         }
         now
     }
@@ -565,6 +572,7 @@ impl PlanningConfig {
             solved_policy_observation_noise: None,
             action_cost_on_state: false,
             noisy_reading_share: 1.0,
+            solved_noisy_reading_share: None,
             ..self.clone()
         }
     }
@@ -585,6 +593,7 @@ impl Default for PlanningConfig {
             solved_policy_observation_noise: None,
             action_cost_on_state: false,
             noisy_reading_share: 1.0,
+            solved_noisy_reading_share: None,
         }
     }
 }
@@ -727,17 +736,21 @@ impl RunConfig {
             }
         }
         let any_reading_noise = readings.iter().any(|(_, r)| r.is_some_and(|r| !r.is_empty()));
-        if !(p.noisy_reading_share >= 0.0 && p.noisy_reading_share <= 1.0) {
-            return Err(PilcoError::value(
-                "planning.noisy_reading_share",
-                format!("is {}; it must be a share in [0, 1]", p.noisy_reading_share),
-            ));
-        }
-        if p.noisy_reading_share < 1.0 && !any_reading_noise {
-            return Err(PilcoError::value(
-                "planning.noisy_reading_share",
-                "has no effect without planning.policy_observation_noise (the policy then reads the state itself)",
-            ));
+        let shares = [
+            ("planning.noisy_reading_share", Some(p.noisy_reading_share)),
+            ("planning.solved_noisy_reading_share", p.solved_noisy_reading_share),
+        ];
+        for (key, w) in shares {
+            let Some(w) = w else { continue };
+            if !(0.0..=1.0).contains(&w) {
+                return Err(PilcoError::value(key, format!("is {w}; it must be a share in [0, 1]")));
+            }
+            if w < 1.0 && !any_reading_noise {
+                return Err(PilcoError::value(
+                    key,
+                    "has no effect without planning.policy_observation_noise (the policy then reads the state itself)",
+                ));
+            }
         }
         if p.action_cost_on_state && !any_reading_noise {
             return Err(PilcoError::value(
@@ -1131,22 +1144,28 @@ mod tests {
         let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
         assert!(!plain.contains("noisy_reading_share"), "{plain}");
         let noisy = format!("{exact}[planning]\npolicy_observation_noise = [0.01, 0.0]\n");
-        for bad in ["-0.1", "1.5", "nan"] {
-            let err = RunConfig::from_toml(&format!("{noisy}noisy_reading_share = {bad}\n"), "x.toml")
+        for key in ["noisy_reading_share", "solved_noisy_reading_share"] {
+            assert!(!plain.contains(key), "{plain}");
+            for bad in ["-0.1", "1.5", "nan"] {
+                let err = RunConfig::from_toml(&format!("{noisy}{key} = {bad}\n"), "x.toml")
+                    .unwrap_err()
+                    .to_string();
+                assert!(
+                    err.contains(&format!("planning.{key}")) && err.contains("[0, 1]"),
+                    "{err}"
+                );
+            }
+            let err = RunConfig::from_toml(&format!("{exact}[planning]\n{key} = 0.5\n"), "x.toml")
                 .unwrap_err()
                 .to_string();
             assert!(
-                err.contains("planning.noisy_reading_share") && err.contains("[0, 1]"),
+                err.contains(&format!("planning.{key}")) && err.contains("no effect"),
                 "{err}"
             );
         }
-        let err = RunConfig::from_toml(&format!("{exact}[planning]\nnoisy_reading_share = 0.5\n"), "x.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("planning.noisy_reading_share") && err.contains("no effect"),
-            "{err}"
-        );
+        let phased = RunConfig::from_toml(&format!("{noisy}solved_noisy_reading_share = 0.5\n"), "x.toml").unwrap();
+        assert_eq!(phased.planning.for_phase(false).noisy_reading_share, 1.0);
+        assert_eq!(phased.planning.for_phase(true).noisy_reading_share, 0.5);
         let c = RunConfig::from_toml(&format!("{noisy}noisy_reading_share = 0.5\n"), "x.toml").unwrap();
         assert_eq!(c.planning.noisy_reading_share, 0.5);
         let mut read = c.clone();
