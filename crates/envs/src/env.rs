@@ -93,6 +93,15 @@ pub trait Env {
     /// (`None` for unbounded observations).
     fn observation_bounds(&self) -> Option<Bounds<'_>>;
 
+    /// Bounds of the observation the system itself gives, before any
+    /// disturbance of it: an observation-noise wrapper widens
+    /// [`Self::observation_bounds`] by its noise, this stays the system's
+    /// box (a reading beyond it is a disturbed one). Defaults to
+    /// [`Self::observation_bounds`]; wrappers forward it.
+    fn system_observation_bounds(&self) -> Option<Bounds<'_>> {
+        self.observation_bounds()
+    }
+
     /// Control period: simulated seconds per `step` (1.0 for systems without
     /// physical time, such as mountain car, where it is one step).
     fn dt(&self) -> f64;
@@ -145,6 +154,9 @@ macro_rules! forward_env {
         }
         fn observation_bounds(&self) -> Option<Bounds<'_>> {
             (**self).observation_bounds()
+        }
+        fn system_observation_bounds(&self) -> Option<Bounds<'_>> {
+            (**self).system_observation_bounds()
         }
         fn dt(&self) -> f64 {
             (**self).dt()

@@ -477,8 +477,18 @@ impl Learner {
     }
 }
 
+/// Slack of [`run_policy_on`]'s clip, relative to a bound's size: a stored
+/// state rounded to `f32` may lie this little beyond its `f64` bound
+/// (mountain car's `float32(-1.2)`), and is no reading to correct.
+const READING_SLACK: f64 = 1e-6;
+
 /// Runs `policy` on `env` (a trial of `steps` steps from the reset of
-/// `seed`), feeding it the features of each observation.
+/// `seed`), feeding it the features of each observation. A reading beyond
+/// the system's own observation box
+/// ([`Env::system_observation_bounds`]), which only a disturbed
+/// observation gives, is clipped to the box first: the policy never acts
+/// on a reading the system cannot give. An undisturbed trial is unchanged
+/// by it.
 pub fn run_policy_on(
     env: &mut dyn Env,
     policy: &AnyPolicy,
@@ -488,7 +498,24 @@ pub fn run_policy_on(
 ) -> Result<envs::Trajectory> {
     let mut z = Vec::with_capacity(features.dim());
     let mut failure = None;
+    let slack = |v: f64| READING_SLACK * v.abs().max(1.0);
+    let bounds: Option<Vec<(f64, f64)>> = env.system_observation_bounds().map(|b| {
+        b.low
+            .iter()
+            .zip(b.high)
+            .map(|(&lo, &hi)| (lo - slack(lo), hi + slack(hi)))
+            .collect()
+    });
+    let mut reading = Vec::with_capacity(env.obs_dim());
     let mut act = |obs: &[f64], u: &mut [f64]| {
+        let obs = match &bounds {
+            Some(b) => {
+                reading.clear();
+                reading.extend(obs.iter().zip(b).map(|(&o, &(lo, hi))| o.clamp(lo, hi)));
+                &reading[..]
+            }
+            None => obs,
+        };
         features.apply(obs, &mut z);
         if let Err(e) = policy.act(&z, u) {
             failure.get_or_insert(e);

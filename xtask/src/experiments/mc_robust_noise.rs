@@ -433,7 +433,10 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          sees (both coordinates, so sigma = 1 swamps the velocity, whose range is 0.14), as the \
          thesis's (4-3) states it; the rows 'observation, position only' add it to the position \
          alone (`env.disturbances.observation_noise_weights = [1, 0]`), a reading under which the \
-         velocity the policy sees stays clean. The filtered rows run the same policies acting on the state \
+         velocity the policy sees stays clean. The policy reads every observation clipped to the \
+         system's own box ([-1.2, 0.6] x [-0.07, 0.07], `pilco::run_policy_on`): a reading the noise \
+         puts beyond it is taken as the nearest one the system can give (undisturbed readings never \
+         lie beyond it). The filtered rows run the same policies acting on the state \
          estimated by a Kalman update of the model's one-step prediction (the run's model kind \
          retrained on all of its trials; noise variance (w sigma)^2 / 3 on a coordinate of weight w; \
          `pilco::BeliefFilter`, `pilco eval --filter`): the thesis has no filter, so these rows \

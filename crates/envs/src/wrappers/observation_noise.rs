@@ -100,6 +100,10 @@ impl<E: Env> Env for ObservationNoise<E> {
         self.bounds.as_ref().map(|(low, high)| Bounds { low, high })
     }
 
+    fn system_observation_bounds(&self) -> Option<Bounds<'_>> {
+        self.inner.system_observation_bounds()
+    }
+
     fn dt(&self) -> f64 {
         self.inner.dt()
     }
@@ -165,6 +169,11 @@ mod tests {
         }
         let bounds = weighted.observation_bounds().unwrap();
         assert_eq!(bounds.high[1], MountainCar::new().observation_bounds().unwrap().high[1]);
+        // The system's own box is not widened.
+        assert_eq!(
+            weighted.system_observation_bounds(),
+            MountainCar::new().observation_bounds()
+        );
     }
 
     #[test]

@@ -51,6 +51,10 @@ impl<E: Env> Env for TimeLimit<E> {
         self.inner.observation_bounds()
     }
 
+    fn system_observation_bounds(&self) -> Option<Bounds<'_>> {
+        self.inner.system_observation_bounds()
+    }
+
     fn dt(&self) -> f64 {
         self.inner.dt()
     }

@@ -6,6 +6,7 @@ mod filter;
 mod gymnasium;
 mod moment_matching;
 mod policy_observation_noise;
+mod reading_clip;
 mod resume;
 mod rotated_points;
 
