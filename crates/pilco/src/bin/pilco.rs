@@ -57,7 +57,8 @@ enum Command {
         /// Half-width of uniform action noise.
         #[arg(long)]
         action_noise: Option<f64>,
-        /// Half-width of uniform observation noise.
+        /// Half-width of uniform observation noise (the policy reads each
+        /// noisy observation clipped to the system's own observation box).
         #[arg(long)]
         obs_noise: Option<f64>,
         /// Per-coordinate multipliers of `--obs-noise`, one per observation
