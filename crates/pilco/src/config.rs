@@ -971,6 +971,16 @@ pub(crate) fn reward_dim(r: &ut::Reward) -> Option<usize> {
 mod tests {
     use super::*;
 
+    /// Asserts that `text` is rejected with a message naming `planning.{key}`
+    /// and containing `phrase`.
+    fn assert_rejects_planning_key(text: &str, key: &str, phrase: &str) {
+        let err = RunConfig::from_toml(text, "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains(&format!("planning.{key}")) && err.contains(phrase),
+            "{err}"
+        );
+    }
+
     #[test]
     fn default_round_trips_through_toml() {
         let c = RunConfig::default();
@@ -1080,21 +1090,12 @@ mod tests {
         for key in ["policy_observation_noise", "solved_policy_observation_noise"] {
             assert!(!plain.contains(key), "{plain}");
             for bad in ["[0.01]", "[-0.1, 0.0]"] {
-                let text = format!("{exact}[planning]\n{key} = {bad}\n");
-                let err = RunConfig::from_toml(&text, "x.toml").unwrap_err().to_string();
-                assert!(
-                    err.contains(&format!("planning.{key}")) && err.contains("2 finite"),
-                    "{err}"
-                );
+                assert_rejects_planning_key(&format!("{exact}[planning]\n{key} = {bad}\n"), key, "2 finite");
             }
             let sigma = format!(
                 "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[planning]\n{key} = [0.01, 0.0]\n"
             );
-            let err = RunConfig::from_toml(&sigma, "x.toml").unwrap_err().to_string();
-            assert!(
-                err.contains(&format!("planning.{key}")) && err.contains("policy_moments = \"exact\""),
-                "{err}"
-            );
+            assert_rejects_planning_key(&sigma, key, "policy_moments = \"exact\"");
         }
         assert!(!plain.contains("action_cost_on_state"), "{plain}");
         let alone = format!("{exact}[planning]\naction_cost_on_state = true\n");
@@ -1142,26 +1143,13 @@ mod tests {
     fn the_noisy_reading_share_is_checked() {
         let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
         let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
-        assert!(!plain.contains("noisy_reading_share"), "{plain}");
         let noisy = format!("{exact}[planning]\npolicy_observation_noise = [0.01, 0.0]\n");
         for key in ["noisy_reading_share", "solved_noisy_reading_share"] {
             assert!(!plain.contains(key), "{plain}");
             for bad in ["-0.1", "1.5", "nan"] {
-                let err = RunConfig::from_toml(&format!("{noisy}{key} = {bad}\n"), "x.toml")
-                    .unwrap_err()
-                    .to_string();
-                assert!(
-                    err.contains(&format!("planning.{key}")) && err.contains("[0, 1]"),
-                    "{err}"
-                );
+                assert_rejects_planning_key(&format!("{noisy}{key} = {bad}\n"), key, "[0, 1]");
             }
-            let err = RunConfig::from_toml(&format!("{exact}[planning]\n{key} = 0.5\n"), "x.toml")
-                .unwrap_err()
-                .to_string();
-            assert!(
-                err.contains(&format!("planning.{key}")) && err.contains("no effect"),
-                "{err}"
-            );
+            assert_rejects_planning_key(&format!("{exact}[planning]\n{key} = 0.5\n"), key, "no effect");
         }
         let phased = RunConfig::from_toml(&format!("{noisy}solved_noisy_reading_share = 0.5\n"), "x.toml").unwrap();
         assert_eq!(phased.planning.for_phase(false).noisy_reading_share, 1.0);
