@@ -6,7 +6,7 @@
 //!   (the Python environment of `.ci/run` is not made here: run `bash
 //!   .ci/python-env --baselines` once first).
 //! - `cargo xtask reproduce <id> [--quick] [--seeds N] [--out DIR]`: one
-//!   experiment of the thesis (SPEC section 9, Figures 4-5 and 4-17;
+//!   experiment of the thesis (maths.md section 9, Figures 4-5 and 4-17;
 //!   module [`experiments`]) or
 //!   `all` of them, writing data, figures and a markdown section under
 //!   `target/experiments/<id>/`; `all` without `--quick` also writes
@@ -47,7 +47,7 @@ enum Task {
     Ci,
     /// Runs one experiment of the thesis (or `all`).
     Reproduce {
-        /// Experiment id (SPEC section 9) or `all`.
+        /// Experiment id (maths.md section 9) or `all`.
         id: String,
         /// Reduced sizes (every experiment in a few minutes in total).
         #[arg(long)]

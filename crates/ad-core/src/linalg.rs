@@ -1,5 +1,5 @@
 //! Dense kernels shared by the tape ops and by downstream crates: the one
-//! Cholesky jitter policy of the project (SPEC section 2), triangular solves,
+//! Cholesky jitter policy of the project (maths.md section 2), triangular solves,
 //! symmetrisation and a small LU for determinants.
 //!
 //! These work on plain faer matrices, off the tape.
@@ -10,7 +10,7 @@ use faer::{Mat, MatMut, MatRef, Par};
 
 use crate::error::{AdError, Result};
 
-/// The jitter ladder tried when a Cholesky factorisation fails (SPEC section 2).
+/// The jitter ladder tried when a Cholesky factorisation fails (maths.md section 2).
 ///
 /// The matrix is first factorised as it is; on failure `factor * mean(diag A)`
 /// is added to the diagonal for each factor of the ladder in turn. If every
@@ -22,7 +22,7 @@ pub struct JitterPolicy {
 }
 
 impl Default for JitterPolicy {
-    /// `1e-8, 1e-7, 1e-6, 1e-5, 1e-4` times `mean(diag A)`, as SPEC section 2.
+    /// `1e-8, 1e-7, 1e-6, 1e-5, 1e-4` times `mean(diag A)`, as maths.md section 2.
     fn default() -> Self {
         Self {
             relative: vec![1e-8, 1e-7, 1e-6, 1e-5, 1e-4],

@@ -1,4 +1,4 @@
-//! Deep-kernel training steps against GPyTorch's (`../shared/reference/
+//! Deep-kernel training steps against GPyTorch's (`testdata/
 //! peer_timings.md`): one full-batch step (objective, gradient, Adam
 //! update) at `n = 400` and `n = 2000`, one mini-batch epoch (batch 64) at
 //! `n = 2000`, with the peer's network `3-32-64-16-3` (batch norm, ReLU) and

@@ -71,7 +71,7 @@ pub enum Init {
     XavierNormal,
 }
 
-/// The feature network `Phi` (SPEC section 3).
+/// The feature network `Phi` (maths.md section 3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetworkConfig {

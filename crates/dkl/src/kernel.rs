@@ -1,4 +1,4 @@
-//! The deep kernel `k(p, q) = k_base(Phi(p), Phi(q))` (SPEC section 3,
+//! The deep kernel `k(p, q) = k_base(Phi(p), Phi(q))` (maths.md section 3,
 //! thesis eq. 3-5): any `gp` kernel over the features of an [`Mlp`].
 //!
 //! Two uses on the tape:

@@ -1,5 +1,5 @@
 //! Deep kernel learning: an MLP with batch norm in front of a `gp` kernel,
-//! trained jointly by the marginal likelihood (SPEC section 3; thesis
+//! trained jointly by the marginal likelihood (maths.md section 3; thesis
 //! sections 2-2-6, 3-2 and 4-5). The dynamics model of DKL-PILCO.
 //!
 //! # Tutorial

@@ -1,5 +1,5 @@
 //! The feature network `Phi`: hidden layers `Linear -> BatchNorm ->
-//! activation`, then a final `Linear` (SPEC section 3, thesis Table 3-1).
+//! activation`, then a final `Linear` (maths.md section 3, thesis Table 3-1).
 //!
 //! # Parameters
 //!

@@ -26,7 +26,7 @@ pub(crate) struct Fitted<K: Kernel> {
     pub(crate) posterior: Arc<Posterior<K>>,
 }
 
-/// A deep-kernel GP with one output (SPEC section 3): targets `y`
+/// A deep-kernel GP with one output (maths.md section 3): targets `y`
 /// (`n x 1`) at inputs `x` (`n x E`), kernel `k(Phi(p), Phi(q))`.
 ///
 /// Inputs and targets are standardised by default (see
@@ -261,7 +261,7 @@ impl<K: Kernel> DklGp<K> {
         Ok(())
     }
 
-    /// The jitter ladder of every factorisation (SPEC default).
+    /// The jitter ladder of every factorisation (maths.md default).
     pub fn jitter_policy(&self) -> &JitterPolicy {
         &self.policy
     }

@@ -1,4 +1,4 @@
-//! The cart-pole swing-up of the PILCO benchmark (SPEC 8.2,
+//! The cart-pole swing-up of the PILCO benchmark (maths.md 8.2,
 //! `scenarios/cartPole` of the original PILCO code).
 
 use serde::{Deserialize, Serialize};
@@ -138,7 +138,7 @@ impl CartPoleConfig {
 /// [`CartPoleConfig::substeps`] Runge-Kutta 4 steps.
 ///
 /// Reward (the environment's own, on the state after the step): the
-/// saturating reward of SPEC 7 on the distance `d` of the pole tip
+/// saturating reward of maths.md 7 on the distance `d` of the pole tip
 /// `(x + l sin th, -l cos th)` to the upright target `(0, l)`,
 /// `r = exp(-d^2 / (2 c^2))`, `c = 0.25`, in `(0, 1]` (see [`tip_reward`]).
 /// PILCO's cost is `1 - r`. Never terminates; truncates after 40 steps
@@ -208,7 +208,7 @@ fn derivative(c: &CartPoleConfig, z: &[f64; 4], f: f64) -> [f64; 4] {
 /// `d` to the upright target, for state `(x, dx, dth, th)`, pole length
 /// `l` and width `c`:
 /// `d^2 = (x + l sin th)^2 + (l cos th + l)^2`, which equals
-/// `(z - z*)^T C^T C (z - z*)` of SPEC 8.2.
+/// `(z - z*)^T C^T C (z - z*)` of maths.md 8.2.
 pub fn tip_reward(state: &[f64; 4], pole_length: f64, width: f64) -> f64 {
     let [x, _, _, th] = *state;
     let l = pole_length;

@@ -1,13 +1,13 @@
-//! Simulated systems for the controllers (SPEC section 8), in plain `f64`.
+//! Simulated systems for the controllers (maths.md section 8), in plain `f64`.
 //!
 //! Every system implements [`Env`], a Gymnasium-style interface: `reset`
 //! with a seed (or `reset_to` a given state), then `step` with an action
 //! until the episode terminates or is truncated. The systems:
 //!
 //! - [`MountainCar`]: Gymnasium's `MountainCarContinuous-v0`, bit for bit
-//!   (SPEC 8.1, with the `f32` rounding of the stored state).
+//!   (maths.md 8.1, with the `f32` rounding of the stored state).
 //! - [`Pendulum`]: Gymnasium's `Pendulum-v1`.
-//! - [`CartPole`]: the PILCO cart-pole swing-up (SPEC 8.2), RK4-integrated.
+//! - [`CartPole`]: the PILCO cart-pole swing-up (maths.md 8.2), RK4-integrated.
 //! - [`Swimmer`]: Gymnasium's MuJoCo `Swimmer-v5`, re-implemented from the
 //!   compiled model (tree dynamics, MuJoCo's inertia-box fluid model and
 //!   soft joint limits, MuJoCo's RK4); one step agrees with MuJoCo to ~1e-14.

@@ -1,5 +1,5 @@
 //! Mountain car with a continuous force, exactly Gymnasium's
-//! `MountainCarContinuous-v0` (SPEC 8.1).
+//! `MountainCarContinuous-v0` (maths.md 8.1).
 
 use serde::{Deserialize, Serialize};
 

@@ -13,7 +13,7 @@
 //! [fixed]
 //! noise_variance = true         # e.g. the PILCO mountain-car setting
 //!
-//! [priors]                      # present = MAP with the SPEC's Gamma priors
+//! [priors]                      # present = MAP with the maths.md's Gamma priors
 //! noise_variance = { kind = "gamma", shape = 1.2, rate = 20.0 }
 //!
 //! [standardize]

@@ -49,7 +49,7 @@ pub enum GpError {
         value: f64,
     },
     /// The kernel matrix of one output could not be factorised, even after
-    /// the whole jitter ladder of SPEC section 2.
+    /// the whole jitter ladder of maths.md section 2.
     #[error(
         "output dimension {output}: the kernel matrix (n = {size}) is not positive definite \
          even with jitter {max_jitter:e} added to its diagonal (the largest tried); \

@@ -15,7 +15,7 @@ use crate::posterior::{Posterior, TapePart, predict_part_means_on_tape, predict_
 use crate::predict::{Prediction, Predictive, TapePrediction, VarianceKind};
 use crate::train::{Objective, TrainProgress, TrainReport, TrainSetup, train};
 
-/// An exact Gaussian-process regression model with one output (SPEC
+/// An exact Gaussian-process regression model with one output (maths.md
 /// section 2).
 ///
 /// Hyperparameters are given and reported in data units; with
@@ -183,7 +183,7 @@ impl ExactGp {
         Ok(())
     }
 
-    /// The jitter ladder used for every factorisation (SPEC default).
+    /// The jitter ladder used for every factorisation (maths.md default).
     pub fn jitter_policy(&self) -> &JitterPolicy {
         &self.policy
     }

@@ -10,7 +10,7 @@ use crate::transform::PositiveTransform;
 
 /// The hyperparameters of one GP in natural (positive) units: ARD
 /// lengthscales `l` (one per input dimension), signal variance `sf2`, noise
-/// variance `sn2` (SPEC section 2).
+/// variance `sn2` (maths.md section 2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Hyperparameters {
@@ -108,7 +108,7 @@ pub struct LowerBounds {
     pub lengthscale: f64,
     /// Signal variance; default `1e-6`.
     pub signal_variance: f64,
-    /// Noise variance; default `1e-6` (SPEC section 2).
+    /// Noise variance; default `1e-6` (maths.md section 2).
     pub noise_variance: f64,
 }
 

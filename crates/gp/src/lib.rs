@@ -1,5 +1,5 @@
 //! Exact Gaussian-process regression with SE-ARD and Matérn kernels, trained
-//! by maximising the marginal likelihood (SPEC section 2): the dynamics
+//! by maximising the marginal likelihood (maths.md section 2): the dynamics
 //! model of classic PILCO and the last layer of the deep kernel.
 //!
 //! # Tutorial

@@ -1,5 +1,5 @@
 //! [`MultiOutputGp`]: one independent exact GP per output dimension on
-//! shared inputs, as PILCO models the state differences (SPEC section 1).
+//! shared inputs, as PILCO models the state differences (maths.md section 1).
 
 use std::sync::Arc;
 

@@ -7,7 +7,7 @@
 //! `Ky = K + sn2 I`, `K_ij = sf2 r(t_ij)`
 //!
 //! computed through `Ky = L L^T` (jitter ladder of the tape's
-//! [`JitterPolicy`](ad_core::JitterPolicy), SPEC section 2) with
+//! [`JitterPolicy`](ad_core::JitterPolicy), maths.md section 2) with
 //! `alpha = Ky^-1 y`.
 //!
 //! # Gradient

@@ -1,5 +1,5 @@
 //! The posterior of an exact GP: the Cholesky factor `L` of
-//! `Ky = K + sn2 I` and `beta = Ky^-1 y` (SPEC section 2), with predictions
+//! `Ky = K + sn2 I` and `beta = Ky^-1 y` (maths.md section 2), with predictions
 //! on and off the tape.
 //!
 //! For test inputs `X*` (`m x d`), `k* = k(X, X*)` (`n x m`) and
@@ -11,7 +11,7 @@
 //! - latent covariance `k(X*, X*) - V^T V`.
 //!
 //! On the tape, one node per call holds `X`, `L` and `beta` by reference
-//! (they are constants for propagation, SPEC section 3); only the test
+//! (they are constants for propagation, maths.md section 3); only the test
 //! inputs carry gradient. With `Q = L^-T V = Ky^-1 k*` and output
 //! cotangents `gm`, `gv`, the cotangent of `k*^T` is
 //! `G_ji = gm_j beta_i - 2 gv_j Q_ij`, then the kernel backward of

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "snake_case")]
 pub enum VarianceKind {
     /// The variance of the latent function `f(x*)`, `sf2 - k*^T Ky^-1 k*`
-    /// (SPEC section 2; what propagation and moment matching use).
+    /// (maths.md section 2; what propagation and moment matching use).
     #[default]
     Latent,
     /// The variance of a noisy observation `y* = f(x*) + eps`: latent plus
@@ -42,7 +42,7 @@ pub struct TapePrediction {
 /// The outputs are independent: a prediction is a mean and a variance per
 /// output and test point, no cross-output covariance. On the tape the
 /// training data and the posterior are constants and gradients flow to the
-/// test inputs only (SPEC section 3), which is what uncertainty propagation
+/// test inputs only (maths.md section 3), which is what uncertainty propagation
 /// differentiates.
 pub trait Predictive {
     /// The error of the model.

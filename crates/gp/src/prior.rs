@@ -1,4 +1,4 @@
-//! Gamma hyper-priors (SPEC section 2): optional, they turn maximum
+//! Gamma hyper-priors (maths.md section 2): optional, they turn maximum
 //! likelihood into maximum a posteriori.
 //!
 //! A prior is on the natural hyperparameter `theta` (not on the
@@ -90,7 +90,7 @@ impl Prior {
 
 /// The priors of one GP. Each lengthscale gets the lengthscale prior.
 ///
-/// Defaults are those of SPEC section 2 (the GPflow PILCO peer):
+/// Defaults are those of maths.md section 2 (the GPflow PILCO peer):
 /// lengthscale `Gamma(1.1, 0.1)`, signal variance `Gamma(1.5, 0.5)`, noise
 /// variance `Gamma(1.2, 20)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -1,5 +1,5 @@
 //! Moment-matching rollouts (the GPflow PILCO comparison of
-//! `reference/peer_timings.md`): an SE-GP model on `n = 400` points
+//! `testdata/peer_timings.md`): an SE-GP model on `n = 400` points
 //! (`D = 2`, `F = 1`, `E = 3`) and a 25-basis RBF policy with sine
 //! squashing.
 //!

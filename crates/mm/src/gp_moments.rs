@@ -1,5 +1,5 @@
 //! Moment matching of the SE-GP dynamics model at a Gaussian input
-//! (SPEC 6), on the tape.
+//! (maths.md 6), on the tape.
 //!
 //! For `x~ ~ N(mu, Sigma)` (`E`-dimensional) and the independent SE-GPs of
 //! an [`SeGpModel`](crate::SeGpModel) (outputs `a = 1..D`):

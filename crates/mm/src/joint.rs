@@ -14,7 +14,7 @@
 //! `cov(z_j, y) = cov(z_j, z_idx) S_idx^-1 cov(z_idx, y)` is exact for a
 //! jointly Gaussian `z` (`E[z_j | z_idx]` is linear in `z_idx`), so the only
 //! approximation is treating `(z, y)` as Gaussian afterwards. With
-//! `z = x`, `idx` all of it and `y` the action this is SPEC 6's
+//! `z = x`, `idx` all of it and `y` the action this is maths.md 6's
 //! `S~ = [[S_x, S_x C_xu], [(S_x C_xu)^T, S_u]]`.
 
 use std::ops::Range;

@@ -1,5 +1,5 @@
 //! Moment matching of SE-kernel Gaussian processes and RBF policies at
-//! uncertain inputs: the classic PILCO propagation (SPEC section 6), the
+//! uncertain inputs: the classic PILCO propagation (maths.md section 6), the
 //! baseline of DKL-PILCO.
 //!
 //! # Tutorial
@@ -52,7 +52,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 //!
-//! # Conventions (those of the PILCO peers, SPEC 6)
+//! # Conventions (those of the PILCO peers, maths.md 6)
 //!
 //! - Means are `1 x k` rows, covariances `k x k`, exactly symmetric.
 //! - Input-output covariances are returned premultiplied by the inverse

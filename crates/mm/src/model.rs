@@ -3,7 +3,7 @@
 //! ([`SeGpTape`]).
 //!
 //! One SE-ARD GP per output `a = 1..D` on shared training inputs `X`
-//! (`n x E`), SPEC section 2:
+//! (`n x E`), maths.md section 2:
 //!
 //! ```text
 //! k_a(p, q) = sf2_a exp(-1/2 sum_d (p_d - q_d)^2 / l_{a,d}^2)
@@ -16,7 +16,7 @@
 //!
 //! # Why `Ky^-1` is stored
 //!
-//! The variance term of moment matching, `tr(Ky_a^-1 Q_aa)` (SPEC 6), pairs
+//! The variance term of moment matching, `tr(Ky_a^-1 Q_aa)` (maths.md 6), pairs
 //! `Ky^-1` entry by entry with a new `n x n` matrix `Q_aa` at every step.
 //! Through the factor it would cost two triangular solves with `n`
 //! right-hand sides per step (`O(n^3)`), against `O(n^2)` for the entrywise
@@ -242,7 +242,7 @@ impl SeGpModel {
     }
 
     /// Noise variances `sn2_a` (not added to predicted covariances: moment
-    /// matching predicts the latent function, SPEC 6).
+    /// matching predicts the latent function, maths.md 6).
     pub fn noise_variance(&self) -> &[f64] {
         &self.noise_variance
     }

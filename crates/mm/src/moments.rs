@@ -1,6 +1,6 @@
 //! The moment-matching core shared by the GP model ([`crate::gp_moments`])
 //! and the RBF policy ([`crate::rbf_moments`]): a weighted sum of SE
-//! kernels at a Gaussian input, SPEC 6, recorded with matrix operations
+//! kernels at a Gaussian input, maths.md 6, recorded with matrix operations
 //! (a fixed handful of nodes per output and per output pair).
 //!
 //! For `x~ ~ N(mu, Sigma)` (`1 x E`, `E x E`), training inputs `X`

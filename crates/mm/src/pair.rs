@@ -30,7 +30,7 @@
 //! ```
 //!
 //! which makes `out = beta^T Q beta - tr(Ky^-1 Q)` for symmetric `K` (the
-//! variance term of SPEC 6).
+//! variance term of maths.md 6).
 //!
 //! The exponent is evaluated as `u_i + v_j + (A M)_i . b_j` with
 //! `u_i = k_ai + 1/2 a_i^T M a_i`, `v_j = k_bj + 1/2 b_j^T M b_j`, a block of

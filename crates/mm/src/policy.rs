@@ -20,7 +20,7 @@ use crate::squash::{chain_v, sin_squash};
 /// Which controller, with its tape variables.
 #[derive(Debug, Clone)]
 pub enum PolicyKind {
-    /// The RBF network (SPEC 6.1).
+    /// The RBF network (maths.md 6.1).
     Rbf(RbfTapeParts),
     /// `u~ = x W^T + b`: `weight` `F x D`, `bias` `1 x F`.
     Linear {

@@ -1,4 +1,4 @@
-//! Moment matching of the RBF policy (SPEC 6.1), before squashing.
+//! Moment matching of the RBF policy (maths.md 6.1), before squashing.
 //!
 //! The RBF policy of crate `policies` is the mean of a deterministic GP
 //! with unit signal variance through the centres `c_j` (`N_b x D`):

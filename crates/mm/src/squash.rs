@@ -1,4 +1,4 @@
-//! Sine squashing of a Gaussian (SPEC 6.2, PILCO's `gSin`), and chaining it
+//! Sine squashing of a Gaussian (maths.md 6.2, PILCO's `gSin`), and chaining it
 //! after a policy's moments.
 //!
 //! For `u~ ~ N(m, s)` (`F`-dimensional) and `u = a_max sin(u~)`:

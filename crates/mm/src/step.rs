@@ -1,9 +1,9 @@
-//! The PILCO propagation step (SPEC 6), implementing [`ut::Propagate`].
+//! The PILCO propagation step (maths.md 6), implementing [`ut::Propagate`].
 //!
 //! For `x_t ~ N(m_x, S_x)`:
 //!
 //! ```text
-//! 1. (optional, SPEC 6.3) append (sin th, cos th) of the angle dimensions: z = [x, trig]
+//! 1. (optional, maths.md 6.3) append (sin th, cos th) of the angle dimensions: z = [x, trig]
 //! 2. policy at the marginal of its inputs:  (M_u, S_u, V_u = S_in^-1 cov(z_in, u))
 //!    append u:  cov(z, u) = S_z[:, in] V_u
 //! 3. GP moment matching at the marginal x~ of the model inputs and u:
@@ -14,7 +14,7 @@
 //!
 //! Without angles, and with the policy and the model seeing the whole state
 //! (the defaults), step 2 is `S~ = [[S_x, S_x V_u], [(S_x V_u)^T, S_u]]` and
-//! step 4 is `C = s1 V_D` with `s1 = [S_x, S_x V_u]`: SPEC 6's
+//! step 4 is `C = s1 V_D` with `s1 = [S_x, S_x V_u]`: maths.md 6's
 //! `S' = S_x + S_D + s1 V + V^T s1^T`, exactly the GPflow peer's
 //! `propagate` (which does not symmetrise; here `S'` is exactly symmetric).
 //!
@@ -49,7 +49,7 @@ use crate::trig::trig_moments;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MmConfig {
-    /// State dimensions that are angles (SPEC 6.3); default none.
+    /// State dimensions that are angles (maths.md 6.3); default none.
     pub angles: Vec<usize>,
     /// Inputs of the policy (indices into `z`); default as above.
     pub policy_inputs: Option<Vec<usize>>,

@@ -1,4 +1,4 @@
-//! Angles as `(sin, cos)` pairs (SPEC 6.3, PILCO's `gTrig`), for moment
+//! Angles as `(sin, cos)` pairs (maths.md 6.3, PILCO's `gTrig`), for moment
 //! matching.
 //!
 //! For angles `th ~ N(mu, s)` (`I`-dimensional; in a step this is the
@@ -14,7 +14,7 @@
 //! C = s^-1 cov(th, [sin, cos]):  C[i, sin_i] = e_i cos mu_i,  C[i, cos_i] = -e_i sin mu_i, 0 elsewhere
 //! ```
 //!
-//! (`i = j` gives SPEC 6.3's `Var[sin th] = (1 - exp(-2 s) cos 2 mu) / 2 -
+//! (`i = j` gives maths.md 6.3's `Var[sin th] = (1 - exp(-2 s) cos 2 mu) / 2 -
 //! E[sin th]^2` and so on; the cross terms between angles follow from
 //! `sin a sin b = (cos(a - b) - cos(a + b)) / 2` and its siblings.) The
 //! outputs are interleaved as PILCO orders them: `[sin th_1, cos th_1,

@@ -211,7 +211,7 @@ pub enum SuccessConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct FeatureConfig {
     /// Observation indices that are angles: the policy and the model see
-    /// `(sin, cos)` of each instead of the angle (SPEC 6.3), appended after
+    /// `(sin, cos)` of each instead of the angle (maths.md 6.3), appended after
     /// the other observations. The model still predicts the difference of
     /// the raw observation. Default: none.
     pub angles: Vec<usize>,
@@ -242,7 +242,7 @@ impl Default for FeatureConfig {
 pub enum ModelConfig {
     /// One SE-ARD GP per state dimension (classic PILCO).
     SeGp(SeGpModelConfig),
-    /// One deep-kernel GP per state dimension (DKL-PILCO, SPEC 3).
+    /// One deep-kernel GP per state dimension (DKL-PILCO, maths.md 3).
     Dkl(DklModelConfig),
 }
 
@@ -289,10 +289,10 @@ impl Default for SeGpModelConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum PropagationConfig {
-    /// The unscented transform (SPEC 4.1); `step.scheme` picks two-stage
+    /// The unscented transform (maths.md 4.1); `step.scheme` picks two-stage
     /// (default), single-stage, or the thesis's uncorrected Algorithm 3.
     Ut(UtPropagationConfig),
-    /// PILCO's exact moment matching (SPEC 6, crate `mm`): needs the SE-GP
+    /// PILCO's exact moment matching (maths.md 6, crate `mm`): needs the SE-GP
     /// model and an RBF or linear policy with sine squashing or none.
     MomentMatching(MmPropagationConfig),
 }
@@ -408,7 +408,7 @@ impl UtPropagationConfig {
 #[serde(rename_all = "snake_case")]
 pub enum ModelStageSpace {
     /// The Gaussian over `(x, u)`; the feature map (angles to `sin, cos`)
-    /// is applied to each sigma point (SPEC 4.1). The default.
+    /// is applied to each sigma point (maths.md 4.1). The default.
     #[default]
     State,
     /// The Gaussian over the model's inputs `[z, u]` (the features as
@@ -425,11 +425,11 @@ pub enum ModelStageSpace {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PolicyMoments {
-    /// Sigma points through the policy (SPEC 4.1 step 1, the thesis's
+    /// Sigma points through the policy (maths.md 4.1 step 1, the thesis's
     /// choice). The default.
     #[default]
     Unscented,
-    /// The policy's exact moments under the Gaussian (SPEC 6.1-6.3, crate
+    /// The policy's exact moments under the Gaussian (maths.md 6.1-6.3, crate
     /// `mm`: angles as `(sin, cos)`, RBF or linear policy, sine squashing);
     /// the model stage stays the unscented transform, so any model (the
     /// deep kernel included) can follow. With sigma points the optimiser
@@ -447,7 +447,7 @@ pub enum PolicyMoments {
 #[serde(rename_all = "snake_case")]
 pub enum RewardFeatures {
     /// The exact mean and covariance of `(x_others, sin th, cos th)` under
-    /// the Gaussian (SPEC 6.3, the moments moment matching uses), then the
+    /// the Gaussian (maths.md 6.3, the moments moment matching uses), then the
     /// reward's closed form on that Gaussian. The default: with a wide
     /// angle belief the unscented transform puts single sigma points near
     /// the upright angle and reports reward the belief does not hold (the
@@ -901,7 +901,7 @@ impl RunConfig {
 
 impl RunConfig {
     /// Moment matching has closed forms only for an SE-kernel GP, an RBF or
-    /// linear policy, and sine squashing (SPEC 6): any other pairing is a
+    /// linear policy, and sine squashing (maths.md 6): any other pairing is a
     /// config error saying what to change.
     fn check_moment_matching_pairing(&self) -> Result<()> {
         const WHY: &str = "propagation.kind = \"moment_matching\"";
@@ -929,7 +929,7 @@ impl RunConfig {
     }
 
     /// The policy's exact moments exist for an RBF or linear policy with
-    /// sine squashing or none (SPEC 6.1, 6.2); `why` names the setting that
+    /// sine squashing or none (maths.md 6.1, 6.2); `why` names the setting that
     /// needs them.
     fn check_policy_has_moments(&self, why: &str) -> Result<()> {
         let squash = match &self.policy {

@@ -1,5 +1,5 @@
 //! Observations as the policy and the model see them: angles replaced by
-//! their `(sin, cos)` (SPEC 6.3), the other coordinates divided by their
+//! their `(sin, cos)` (maths.md 6.3), the other coordinates divided by their
 //! typical scale.
 
 use ad_core::{Tape, Var};

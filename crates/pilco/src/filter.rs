@@ -16,7 +16,7 @@
 //!
 //! with `R` the observation-noise covariance the user states (diagonal:
 //! uniform noise `U[-s, s]` has variance `s^2 / 3`, [`uniform_noise_variance`]).
-//! Every factorisation of `S` goes through the jitter policy of SPEC section
+//! Every factorisation of `S` goes through the jitter policy of maths.md section
 //! 2; the innovation of an angle coordinate is wrapped into `[-pi, pi]`.
 //! The update is the best linear one for any noise with that covariance;
 //! for uniform noise it is not the exact posterior.

@@ -1,6 +1,6 @@
 //! Policy evaluation and improvement in prediction: the belief over the
 //! state is propagated `T` steps through the policy and the learned model
-//! on one tape, the expected rewards summed (SPEC section 7:
+//! on one tape, the expected rewards summed (maths.md section 7:
 //! `J = sum_{t=1..T} E[r(x_t)]`, minus
 //! [`PlanningConfig::action_cost`] times `sum_{t=0..T-1} E[|u_t|^2]` when
 //! that is set), and one reverse sweep gives `dJ/dtheta`.
@@ -160,7 +160,7 @@ impl Planner<'_> {
 
     /// `E[r]` for the moment-matching path: `scaled` is the belief over
     /// `x'`, `raw` the same over `x`. On features, their exact moments
-    /// (SPEC 6.3, `mm::trig_moments`) over `x'`.
+    /// (maths.md 6.3, `mm::trig_moments`) over `x'`.
     fn expected_reward_mm(&self, tape: &mut Tape, scaled: &Belief, raw: &Belief) -> ut::Result<Var> {
         if !self.reward_on_features() {
             return self.reward.expected(tape, raw);
@@ -171,7 +171,7 @@ impl Planner<'_> {
     }
 
     /// The joint Gaussian `[x', trig]` of a belief over the scaled state
-    /// `x'` with the angles' `(sin, cos)` by their exact moments (SPEC 6.3),
+    /// `x'` with the angles' `(sin, cos)` by their exact moments (maths.md 6.3),
     /// and the indices of the features `z = [x'_others, sin, cos]` in it.
     fn feature_joint(&self, tape: &mut Tape, scaled: &Belief) -> ut::Result<(mm::Joint, Vec<usize>)> {
         let f = self.features;

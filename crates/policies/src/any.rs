@@ -15,7 +15,7 @@ use crate::squash::Squash;
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum AnyPolicy {
-    /// The RBF network (SPEC 6.1).
+    /// The RBF network (maths.md 6.1).
     Rbf(RbfPolicy),
     /// The linear policy.
     Linear(LinearPolicy),

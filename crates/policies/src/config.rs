@@ -27,7 +27,7 @@ use crate::squash::Squash;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum PolicyConfig {
-    /// The RBF network of PILCO (SPEC 6.1).
+    /// The RBF network of PILCO (maths.md 6.1).
     Rbf(RbfConfig),
     /// `u = squash(W x + b)`.
     Linear(LinearConfig),

@@ -9,13 +9,13 @@
 //! performs the same floating-point operations and so agrees with the tape
 //! to the last bit.
 //!
-//! - [`RbfPolicy`]: PILCO's RBF network, a deterministic GP mean (SPEC 6.1),
+//! - [`RbfPolicy`]: PILCO's RBF network, a deterministic GP mean (maths.md 6.1),
 //!   with the pseudo-target parameterisation of the PILCO peers and
 //!   [`RbfPolicy::tape_parts`] for moment matching.
 //! - [`LinearPolicy`]: `u = squash(W x + b)`.
 //! - [`MlpPolicy`]: a multilayer perceptron with tanh or ReLU hidden layers.
 //! - [`Squash`]: `a_max tanh(u~ / a_max)` (thesis 3-21, for the UT),
-//!   `a_max sin(u~)` (SPEC 6.2, for moment matching), or none.
+//!   `a_max sin(u~)` (maths.md 6.2, for moment matching), or none.
 //! - [`PolicyConfig`] picks and configures one from a config file and builds
 //!   an [`AnyPolicy`] with a seeded initialisation; [`AnyPolicy::save`] and
 //!   [`AnyPolicy::load`] keep a trained one.

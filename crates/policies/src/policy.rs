@@ -176,7 +176,7 @@ pub trait Policy {
     }
 
     /// The raw output `u~` (before squashing) of the `n x D` batch `x`, an
-    /// `n x F` matrix. Moment matching squashes separately (SPEC 6.2).
+    /// `n x F` matrix. Moment matching squashes separately (maths.md 6.2).
     fn forward_unsquashed(&self, tape: &mut Tape, vars: &PolicyVars, x: Var) -> Result<Var>;
 
     /// The actions `u = squash(u~)` of the `n x D` batch `x`, an `n x F`

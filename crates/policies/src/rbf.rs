@@ -1,4 +1,4 @@
-//! The RBF network policy of PILCO (SPEC 6.1): a deterministic GP mean.
+//! The RBF network policy of PILCO (maths.md 6.1): a deterministic GP mean.
 //!
 //! For control `a = 1..F`:
 //!
@@ -131,7 +131,7 @@ impl RbfOptions {
     }
 }
 
-/// The RBF policy's quantities on a tape, for moment matching (SPEC 6.1).
+/// The RBF policy's quantities on a tape, for moment matching (maths.md 6.1).
 #[derive(Debug, Clone)]
 pub struct RbfTapeParts {
     /// Centres `c` (`N_b x D`).

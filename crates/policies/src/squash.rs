@@ -3,7 +3,7 @@
 //! - [`Squash::Tanh`]: `u = a_max tanh(u~ / a_max)` (thesis 3-21), the
 //!   choice for propagation by the unscented transform. Its slope at the
 //!   origin is 1, so a small `u~` passes unchanged.
-//! - [`Squash::Sin`]: `u = a_max sin(u~)` (SPEC 6.2, PILCO's `gSin`), the
+//! - [`Squash::Sin`]: `u = a_max sin(u~)` (maths.md 6.2, PILCO's `gSin`), the
 //!   choice for moment matching, whose Gaussian moments are known in closed
 //!   form.
 //! - [`Squash::None`]: `u = u~`; the system clips out-of-range actions.
@@ -24,7 +24,7 @@ pub enum Squash {
     /// `u = a_max tanh(u~ / a_max)` (the default; for the unscented transform).
     #[default]
     Tanh,
-    /// `u = a_max sin(u~)` (for moment matching, SPEC 6.2).
+    /// `u = a_max sin(u~)` (for moment matching, maths.md 6.2).
     Sin,
     /// No squashing: `u = u~`.
     None,

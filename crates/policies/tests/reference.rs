@@ -1,10 +1,10 @@
 //! The RBF conventions against the GPflow implementation of PILCO
-//! (`shared/reference/pilco_gpflow/mm_controller.json`): built from the
+//! (`testdata/pilco_gpflow/mm_controller.json`): built from the
 //! recorded centres, pseudo-targets ("weights"), lengthscales and likelihood
 //! noise, our `beta` and lengthscales reproduce the recorded unsquashed
 //! moment-matched mean `M = sum_i beta_i q_i` at `x ~ N(m, s)`, with
 //! `q_i = |s Lambda^-1 + I|^-1/2 exp(-1/2 nu_i^T (s + Lambda)^-1 nu_i)`
-//! (SPEC 6). This pins down the meaning of every stored number.
+//! (maths.md 6). This pins down the meaning of every stored number.
 
 use std::path::PathBuf;
 
@@ -57,7 +57,7 @@ fn quad(l: &Mat<f64>, v: &[f64]) -> f64 {
 #[test]
 fn rbf_matches_gpflow_moment_matched_mean() {
     let path =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/pilco_gpflow/mm_controller.json");
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../testdata/pilco_gpflow/mm_controller.json");
     let text = std::fs::read_to_string(&path).expect("the reference file");
     let file: Value = serde_json::from_str(&text).unwrap();
     let cases = file["cases"].as_array().unwrap();

@@ -1,5 +1,5 @@
-//! The unscented transform (SPEC section 4), the one-step belief propagation
-//! of DKL-PILCO (SPEC section 4.1), expected rewards (SPEC section 7) and
+//! The unscented transform (maths.md section 4), the one-step belief propagation
+//! of DKL-PILCO (maths.md section 4.1), expected rewards (maths.md section 7) and
 //! `T`-step rollouts, all on the `ad-core` tape.
 //!
 //! # Architecture
@@ -50,7 +50,7 @@
 //! 6. **Rollouts** ([`rollout`](fn@rollout), [`rollout_values`], [`Trajectory`]): `T`
 //!    steps over any [`Propagate`], with per-step means, covariances,
 //!    expected rewards and their variances, and the condition number of each
-//!    `S_t`. The total is `J = sum_{t=1..T} E[r(x_t)]` (SPEC 7; the
+//!    `S_t`. The total is `J = sum_{t=1..T} E[r(x_t)]` (maths.md 7; the
 //!    [`rollout`](mod@rollout) module docs relate it to the GPflow and thesis
 //!    conventions). Every covariance is symmetrised every step and checked
 //!    positive semi-definite; a failure is a [`UtError`] naming the step.

@@ -4,7 +4,7 @@
 //!
 //! # The total-reward convention
 //!
-//! One convention, SPEC section 7 (and PILCO-MATLAB):
+//! One convention, maths.md section 7 (and PILCO-MATLAB):
 //!
 //! ```text
 //! J = sum_{t=1..T} E[r(x_t)]
@@ -15,7 +15,7 @@
 //! `t = 0..T` ([`Trajectory::reward_means`] has `T + 1` entries), so other
 //! conventions are one subtraction away:
 //!
-//! - GPflow PILCO (`reference/pilco_gpflow/mm_rollout.json`):
+//! - GPflow PILCO (`testdata/pilco_gpflow/mm_rollout.json`):
 //!   `sum_{t=0..T-1}` = `J + E[r(x_0)] - E[r(x_T)]`
 //!   ([`Trajectory::total_reward_gpflow`]); compare with the peer step by
 //!   step through `reward_means[t]`, which is its `step_reward_means[t]`.

@@ -1,4 +1,4 @@
-//! Scaled sigma points and their weights (SPEC section 4, Wan & van der
+//! Scaled sigma points and their weights (maths.md section 4, Wan & van der
 //! Merwe).
 //!
 //! For `z ~ N(mu, P)` in `R^N`:
@@ -164,7 +164,7 @@ impl SigmaWeights {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum PointSet {
     /// The scaled unscented transform's sigma points with the stage's
-    /// [`UtParams`] (SPEC 4). The default.
+    /// [`UtParams`] (maths.md 4). The default.
     #[default]
     Unscented,
     /// The Gauss-Hermite product rule with `points_per_dim` (3 or 5) nodes
@@ -381,7 +381,7 @@ impl SigmaPoints {
     /// Draws the points of `N(mean, cov)`: `mean` is `1 x N`, `cov` is
     /// `N x N` and symmetric (only its lower triangle is read, and its
     /// gradient is the symmetric one, valid along symmetric perturbations).
-    /// The factorisation follows the tape's jitter policy (SPEC section 2).
+    /// The factorisation follows the tape's jitter policy (maths.md section 2).
     pub fn new(tape: &mut Tape, mean: Var, cov: Var, params: &UtParams, stage: &'static str) -> Result<Self> {
         Self::unscented(tape, mean, cov, params, None, stage)
     }

@@ -1,4 +1,4 @@
-//! The one-step DKL-PILCO propagation of SPEC section 4.1: the belief over
+//! The one-step DKL-PILCO propagation of maths.md section 4.1: the belief over
 //! the state goes through the policy and the learned dynamics by unscented
 //! transforms.
 //!
@@ -26,7 +26,7 @@
 //! block of `S~` is `S C_xu`, the update is
 //! `S' = S + S_D + [S, S C_xu] C_xD + ([S, S C_xu] C_xD)^T`, and there is no
 //! model-variance term. With `C_xu` and `C_xD` computed as covariances (as
-//! the thesis's own (3-22) and (3-25) do) this double-counts `S`; SPEC 4.1
+//! the thesis's own (3-22) and (3-25) do) this double-counts `S`; maths.md 4.1
 //! explains why. It must be chosen explicitly and requires
 //! `model_variance = false`.
 //!
@@ -34,7 +34,7 @@
 //!
 //! The step knows nothing of policies or models. The policy is a
 //! [`PolicyFn`]: sigma points of states (`n x D`, one a row) to actions
-//! (`n x F`); squashing (`u = a_max tanh(u~ / a_max)`, SPEC (3-21)) is the
+//! (`n x F`); squashing (`u = a_max tanh(u~ / a_max)`, maths.md (3-21)) is the
 //! policy's job. The model is a [`ModelFn`]: inputs `[x, u]` (`n x E`) to a
 //! [`Prediction`] of the state difference, means `n x D` and variances
 //! `n x D` (the latent-function variance of each output, one independent
@@ -48,7 +48,7 @@
 //! zero: its rank is at most `2D` (at most `2D - 1` with the default
 //! `alpha = 1, kappa = 0`, whose centre weight is 0). When `F >= D`
 //! (`F > D` with `kappa > 0`) `S~` is therefore singular and its Cholesky
-//! factor comes from the jitter ladder of SPEC section 2 (about `1e-8`
+//! factor comes from the jitter ladder of maths.md section 2 (about `1e-8`
 //! relative); the step still works, but that point is where the jitter, a
 //! constant shift, makes the gradient approximate. Mountain car (`D = 2,
 //! F = 1`), cart-pole and the swimmer are not affected; for `F >= D` the
@@ -72,7 +72,7 @@ use crate::transform::check_outputs;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Scheme {
-    /// Policy stage, then model stage on the joint Gaussian (SPEC 4.1).
+    /// Policy stage, then model stage on the joint Gaussian (maths.md 4.1).
     #[default]
     TwoStage,
     /// One transform through `x + mu([x, pi(x)])`.
@@ -353,7 +353,7 @@ where
     Ok(detail)
 }
 
-/// The model stage of the corrected two-stage step (SPEC 4.1, items 3 and
+/// The model stage of the corrected two-stage step (maths.md 4.1, items 3 and
 /// 4) from a joint belief `N(m~, S~)` over `(x, u)` (`E = D + F`
 /// dimensions, `x` first) however its policy stage was computed, e.g. by
 /// exact moments of the policy: sigma points of the joint through the
@@ -387,7 +387,7 @@ where
 
 /// The moments of the model's output `Delta` (`dim` columns) at a Gaussian
 /// input `N(m~, S~)` by the unscented transform with the model-stage
-/// parameters (SPEC 4.1 item 3).
+/// parameters (maths.md 4.1 item 3).
 #[derive(Debug, Clone, Copy)]
 pub struct ModelMoments {
     /// `m_D` (`1 x dim`).
@@ -534,7 +534,7 @@ impl<P: PolicyFn, M: ModelFn> Propagate for UtPropagator<P, M> {
     }
 }
 
-/// `u = a_max tanh(u~ / a_max)` per column (SPEC (3-21)), for policy
+/// `u = a_max tanh(u~ / a_max)` per column (maths.md (3-21)), for policy
 /// closures: `a_max` is a `1 x F` row of positive limits (a constant).
 pub fn tanh_squash(tape: &mut Tape, raw: Var, a_max: Var) -> Result<Var> {
     let z = tape.div(raw, a_max)?;

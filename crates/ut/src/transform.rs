@@ -1,5 +1,5 @@
 //! The unscented transform of a Gaussian through any function on the tape
-//! (SPEC section 4).
+//! (maths.md section 4).
 //!
 //! For `z ~ N(mu, P)` and `y = g(z)`, with `y_i = g(chi_i)`:
 //!

@@ -378,7 +378,7 @@ fn thesis_algorithm3_reading(thesis_alg3: f64, system: f64) -> String {
          thesis's 20{}. Its (3-24) and (3-26) multiply the state-action and state-change covariances \
          by S (whose variances start at a few 1e-3 and 1e-5 here), which all but removes both: the next \
          belief is the current one plus a change independent of it. The thesis's <= 20 describes that \
-         propagation; the corrected one (SPEC 4.1) keeps the correlations, and it \
+         propagation; the corrected one (maths.md 4.1) keeps the correlations, and it \
          overstates the closed loop's elongation (above).",
         if thesis_alg3 <= 20.0 { "within" } else { "above" },
         if thesis_alg3 < system {

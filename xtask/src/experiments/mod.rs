@@ -1,5 +1,5 @@
 //! `cargo xtask reproduce <id>`: the experiments of the thesis's chapter 4
-//! (and Table 3-2), SPEC section 9, one module each, and one beyond SPEC's
+//! (and Table 3-2), maths.md section 9, one module each, and one beyond maths.md's
 //! list: `swimmer-policy` (Figure 4-17, DKL-PILCO learning the swimmer)
 //! and `mc-baselines` (Figure 4-5, SAC's and TD3's policies).
 //!

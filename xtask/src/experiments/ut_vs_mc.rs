@@ -7,7 +7,7 @@
 //! Frobenius norm of the covariance's (what NumPy's `norm` gives). MC
 //! estimates with `n = 10, 100, 1000` samples are repeated with independent
 //! seeds (the thesis shows one draw) so that their spread is visible; the UT
-//! uses the SPEC defaults `(alpha, beta, kappa) = (1, 0, 0)`, 5 points, and
+//! uses the maths.md defaults `(alpha, beta, kappa) = (1, 0, 0)`, 5 points, and
 //! `ut::unscented_transform` on the tape. The exact lognormal moments are
 //! given as a second reference.
 
@@ -247,7 +247,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
     body.push_str(&format!(
         "Ours against the thesis: the UT's residuals are {} (mean) and {} (covariance) against the \
          thesis's {} and {}. They are of the same order but not equal: the thesis does not give its UT \
-         parameters (we use the SPEC defaults; the (1, 2, -1) row shows the variant its text suggests) \
+         parameters (we use the maths.md defaults; the (1, 2, -1) row shows the variant its text suggests) \
          and the residual is measured against a sampled truth whose own error (the exact-moments row, {:.0}% of the UT's mean residual) \
          makes the last digits sampling noise. {} The \
          thesis's MC rows are single draws; ours are means over {reps} draws, which is why we do not \

@@ -2,7 +2,7 @@
 //!
 //! The input is taken to be symmetric and only its lower triangle is read.
 //! The factorisation follows the tape's [`JitterPolicy`](crate::JitterPolicy)
-//! (SPEC section 2); the jitter is a constant shift, so it does not change
+//! (maths.md section 2); the jitter is a constant shift, so it does not change
 //! the gradient.
 //!
 //! Backward (Murray 2016, arXiv:1602.07527), with `Phi(X)` the lower

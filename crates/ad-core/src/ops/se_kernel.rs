@@ -5,7 +5,7 @@
 //!
 //! `K_ij = sf2 exp(-1/2 t_ij)`, `t_ij = sum_k s_k (A_ik - B_jk)^2`
 //!
-//! (SPEC section 2). It replaces the chain `sqdist`, `scale`, `exp`, `mul`
+//! (maths.md section 2). It replaces the chain `sqdist`, `scale`, `exp`, `mul`
 //! (four nodes and four `n x m` passes each way) by one node.
 //!
 //! # Forward

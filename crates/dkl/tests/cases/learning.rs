@@ -1,4 +1,4 @@
-//! Learning the mountain car (SPEC 8.1, thesis Table 4-7): train on one
+//! Learning the mountain car (maths.md 8.1, thesis Table 4-7): train on one
 //! random 80-step trial, then the one-step predictive MSE over 100 fresh
 //! random episodes. The deep kernel must beat the plain SE-GP of `gp` (its
 //! default configuration, the PILCO peers' setting) on the velocity

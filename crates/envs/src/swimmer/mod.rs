@@ -1,5 +1,5 @@
 //! The swimmer: Gymnasium's MuJoCo `Swimmer-v5`, re-implemented from the
-//! compiled model (SPEC 8.2, `reference/gymnasium/swimmer_model.json`).
+//! compiled model (maths.md 8.2, `testdata/gymnasium/swimmer_model.json`).
 //!
 //! The tree follows the physics: [`model`] holds the compiled constants,
 //! the kinematics, the mass matrix and the bias forces; [`fluid`] MuJoCo's

@@ -1,5 +1,5 @@
 //! The compiled MuJoCo model of Gymnasium's `Swimmer-v5`
-//! (`reference/gymnasium/swimmer_model.json`) and its smooth dynamics:
+//! (`testdata/gymnasium/swimmer_model.json`) and its smooth dynamics:
 //! kinematics, the joint-space mass matrix, the bias (Coriolis and
 //! centrifugal) forces and the actuator forces.
 //!

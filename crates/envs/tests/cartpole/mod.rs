@@ -4,7 +4,7 @@
 use envs::{CartPole, CartPoleConfig, Env};
 
 /// The equations of motion from the Lagrangian of a cart with a uniform
-/// rod, as a 2x2 mass-matrix solve (a different route to SPEC 8.2):
+/// rod, as a 2x2 mass-matrix solve (a different route to maths.md 8.2):
 ///
 /// ```text
 /// [ M + m            m l/2 cos th ] [ddx ]   [ f - b dx + m l/2 dth^2 sin th ]

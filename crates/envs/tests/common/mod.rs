@@ -1,4 +1,4 @@
-//! Reading the reference trajectories of `shared/reference/gymnasium/`.
+//! Reading the reference trajectories of `testdata/gymnasium/`.
 
 use std::path::PathBuf;
 
@@ -16,7 +16,7 @@ pub struct Recorded {
 }
 
 fn reference_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/gymnasium")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../testdata/gymnasium")
 }
 
 /// `v[key]` as a list of rows of numbers.

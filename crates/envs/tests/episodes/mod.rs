@@ -8,7 +8,7 @@ fn f32r(x: f64) -> f64 {
     x as f32 as f64
 }
 
-/// One step of SPEC 8.1 written out, for the expected values.
+/// One step of maths.md 8.1 written out, for the expected values.
 fn spec_step(position: f64, velocity: f64, action: f64) -> (f64, f64, bool, f64) {
     let force = action.clamp(-1.0, 1.0);
     let mut v = velocity + (force * 0.0015 - 0.0025 * (3.0 * position).cos());

@@ -1,4 +1,4 @@
-//! Stationary ARD kernels: SE, Matérn 3/2 and Matérn 5/2 (SPEC section 2).
+//! Stationary ARD kernels: SE, Matérn 3/2 and Matérn 5/2 (maths.md section 2).
 //!
 //! Every kernel here has the form
 //!
@@ -95,7 +95,7 @@ pub trait Kernel: Clone + Send + Sync + std::fmt::Debug + 'static {
 /// The kernels of this crate, as a config chooses them.
 ///
 /// In files: `"se"` (squared exponential with ARD lengthscales, the kernel of
-/// SPEC section 2 and of moment matching), `"matern32"`, `"matern52"` (ARD
+/// maths.md section 2 and of moment matching), `"matern32"`, `"matern52"` (ARD
 /// Matérn kernels, alternatives for UT propagation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub enum KernelKind {

@@ -9,7 +9,7 @@ use serde::Deserialize;
 /// Path of the GPyTorch reference file.
 pub const GPYTORCH: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
-    "/../../../shared/reference/gpytorch/gp_gpytorch.json"
+    "/../../testdata/gpytorch/gp_gpytorch.json"
 );
 
 /// One case of the GPyTorch reference.

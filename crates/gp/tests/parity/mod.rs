@@ -1,4 +1,4 @@
-//! Parity with GPyTorch 1.15.2 in float64 (reference/gpytorch): log marginal
+//! Parity with GPyTorch 1.15.2 in float64 (testdata/gpytorch): log marginal
 //! likelihood, its gradient with respect to the natural hyperparameters,
 //! predictive means, latent and noisy variances and the latent covariance,
 //! for all 27 cases, to 1e-8 relative (covariance entries that cancel to

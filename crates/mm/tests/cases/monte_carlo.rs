@@ -213,7 +213,7 @@ proptest! {
         prop_assert!(z < Z_MAX, "largest z-score {z}");
     }
 
-    /// Sine squashing of a Gaussian (SPEC 6.2): exact moments, and `C`.
+    /// Sine squashing of a Gaussian (maths.md 6.2): exact moments, and `C`.
     #[test]
     fn sine_squashing_is_exact(seed in any::<u64>(), k in 1usize..4) {
         let mut r = rng(seed);

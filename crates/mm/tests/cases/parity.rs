@@ -1,4 +1,4 @@
-//! Parity with GPflow PILCO (`reference/pilco_gpflow/mm_*.json`): every
+//! Parity with GPflow PILCO (`testdata/pilco_gpflow/mm_*.json`): every
 //! case of every file, to `1e-8` relative.
 //!
 //! The asserted error of a matrix (or of a per-step sequence, such as the

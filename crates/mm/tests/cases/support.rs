@@ -8,7 +8,7 @@ use rand::{Rng, RngExt};
 use serde_json::Value;
 
 /// The directory of the GPflow PILCO reference files.
-pub const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/reference/pilco_gpflow/");
+pub const REFERENCE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../testdata/pilco_gpflow/");
 
 /// The `cases` of a reference file.
 pub fn cases(file: &str) -> Vec<Value> {

@@ -1,5 +1,5 @@
 //! The fused Gaussian expectation of an exponential of a quadratic, the one
-//! node behind every expected reward (SPEC section 7).
+//! node behind every expected reward (maths.md section 7).
 //!
 //! For `x ~ N(m, S)` and components `(W_k, t_k)` (symmetric PSD `W_k`):
 //!

@@ -1,4 +1,4 @@
-//! Rewards of a Gaussian belief (SPEC section 7), as tape functions, shared
+//! Rewards of a Gaussian belief (maths.md section 7), as tape functions, shared
 //! by both propagators and by `pilco`.
 //!
 //! - [`ExponentialReward`]: `r(x) = exp(-1/2 (x - t)^T W (x - t))`, with

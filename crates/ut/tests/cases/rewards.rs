@@ -38,7 +38,7 @@ fn mat(rows: &[Vec<f64>]) -> Mat<f64> {
 }
 
 fn reference() -> File {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/reference/pilco_gpflow/mm_reward.json");
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../testdata/pilco_gpflow/mm_reward.json");
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).expect("mm_reward.json parses")
 }

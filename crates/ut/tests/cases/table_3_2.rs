@@ -8,11 +8,11 @@
 //! take the Frobenius norm (the default matrix norm of NumPy and PyTorch,
 //! which the thesis's Python code would have used); the spectral norm is
 //! printed too and differs in the fourth digit here. The thesis does not
-//! state the UT parameters of this example. The SPEC defaults
+//! state the UT parameters of this example. The maths.md defaults
 //! `(alpha, beta, kappa) = (1, 0, 0)` give residuals of the printed order
 //! (1.2e-3 / 5.1e-2 against the exact moments), and so do the values its
 //! text suggests, `beta = 2` with `kappa = D - 3 = -1` (2.3e-3 / 5.8e-2);
-//! we use the SPEC defaults and print both. Besides the `10^6`-sample truth
+//! we use the maths.md defaults and print both. Besides the `10^6`-sample truth
 //! the exact lognormal moments are used:
 //! `E[y_i] = exp(mu_i + P_ii / 2)`,
 //! `cov(y_i, y_j) = exp(mu_i + mu_j + (P_ii + P_jj) / 2) (exp(P_ij) - 1)`.
