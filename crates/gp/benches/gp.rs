@@ -18,7 +18,7 @@
 //! `/proc/thread-self/schedstat`, so time taken by other processes on a
 //! shared machine is not counted; single-threaded code only).
 //!
-//! Run: `CARGO_TARGET_DIR=/work/target-gp cargo bench -p gp`.
+//! Run: `cargo bench -p gp`.
 
 use std::hint::black_box;
 use std::time::Duration;

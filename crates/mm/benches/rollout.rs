@@ -18,7 +18,7 @@
 //! - `mm_kernel`: the vectorised `exp` and one moment-matching call
 //!   (`D = 1, 2`), forward and forward + backward.
 //!
-//! Run: `CARGO_TARGET_DIR=/work/target-mm cargo bench -p mm --bench rollout`
+//! Run: `cargo bench -p mm --bench rollout`
 //! (add `-- mm_rollout` etc. for one group). With `MM_BENCH_CLOCK=cpu` the
 //! time measured is the benchmark thread's CPU time (`utime + stime` of
 //! `/proc/thread-self/stat`, 10 ms ticks, each sample made to last about a

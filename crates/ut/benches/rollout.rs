@@ -6,7 +6,7 @@
 //! (`D = 2 .. 100`, `T = 25`). Models and policy are closures of plain
 //! ad-core ops, built in `tests/cases/support.rs` and below.
 //!
-//! Run: `CARGO_TARGET_DIR=/work/target-ut cargo bench -p ut --bench rollout`;
+//! Run: `cargo bench -p ut --bench rollout`;
 //! results are recorded in `docs/performance.md`, section `ut`. With
 //! `UT_BENCH_CLOCK=cpu` the time measured is the benchmark thread's CPU time
 //! (`utime + stime` of `/proc/thread-self/stat`, 10 ms ticks, so every

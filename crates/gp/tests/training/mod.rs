@@ -1,4 +1,4 @@
-//! Training sanity: the noisy sine of the issue, restarts never worse, Adam,
+//! Training sanity: a noisy sine (50 points, noise sd 0.1), restarts never worse, Adam,
 //! fixed and MAP hyperparameters, parallel multi-output training, observers.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
