@@ -74,6 +74,17 @@ impl Ctx {
         }
         s
     }
+
+    /// The output root as the report names it: relative to the workspace
+    /// root when it lies inside it (the default `target/experiments`), else
+    /// the `--out` value as given, so that no report holds the absolute
+    /// path of the machine that made it.
+    pub fn shown_out_root(&self) -> PathBuf {
+        self.out_root
+            .strip_prefix(&self.root)
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|_| self.out_root.clone())
+    }
 }
 
 /// Config files replacing the shipped `configs/mountain_car_{dkl,pilco}.toml`
@@ -130,7 +141,7 @@ pub fn run_one(ctx: &Ctx, id: &str) -> Result<Section> {
              config, from `{}/_runs/`; they took {:.0} s of wall time when made, not included \
              above. `--fresh` repeats them.)\n",
             reused.len(),
-            ctx.out_root.display(),
+            ctx.shown_out_root().display(),
             reused.iter().sum::<f64>()
         ));
     }
@@ -298,6 +309,15 @@ mod tests {
             configs,
             cache: Mutex::new(HashMap::new()),
         }
+    }
+
+    #[test]
+    fn the_report_names_the_output_root_relative_to_the_workspace() {
+        let mut c = ctx(Configs::default());
+        c.out_root = c.root.join("target").join("experiments");
+        assert_eq!(c.shown_out_root(), PathBuf::from("target/experiments"));
+        c.out_root = PathBuf::from("elsewhere/exp");
+        assert_eq!(c.shown_out_root(), PathBuf::from("elsewhere/exp"));
     }
 
     #[test]
