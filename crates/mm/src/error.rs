@@ -6,9 +6,10 @@ use ut::UtError;
 /// Everything that can go wrong while a model is built or a Gaussian is
 /// moment-matched through it.
 ///
-/// Inside a rollout the step that failed is named by the wrapping
-/// [`UtError::AtStep`] (the [`Propagate`](ut::Propagate) implementation
-/// hands an `MmError` to `ut` through [`MmError::into_ut`]).
+/// Inside a rollout the step that failed is named by
+/// [`MmError::AtStep`] (or, for the rollout's own checks, by the wrapped
+/// [`UtError`]); the [`Propagate`](ut::Propagate) implementation keeps the
+/// error in this type.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum MmError {
@@ -77,12 +78,35 @@ pub enum MmError {
         /// Largest eigenvalue.
         max_eigenvalue: f64,
     },
+    /// Any error raised while computing step `step` of a rollout (errors
+    /// of the shared layer name their step inside [`MmError::Ut`]).
+    #[error("step {step}: {source}")]
+    AtStep {
+        /// The step, counted from 1.
+        step: usize,
+        /// What went wrong.
+        #[source]
+        source: Box<MmError>,
+    },
     /// A non-finite value in a covariance inside a propagation step.
     #[error("non-finite value in the {stage} covariance")]
     NonFinite {
         /// Which covariance.
         stage: &'static str,
     },
+}
+
+impl ut::AtStep for MmError {
+    fn at_step(self, step: usize) -> Self {
+        match self {
+            MmError::Ut(e) => MmError::Ut(e.at_step(step)),
+            e @ MmError::AtStep { .. } => e,
+            e => MmError::AtStep {
+                step,
+                source: Box::new(e),
+            },
+        }
+    }
 }
 
 impl MmError {
@@ -94,6 +118,15 @@ impl MmError {
             MmError::Ad(e) => UtError::Ad(e),
             MmError::Ut(e) => e,
             other => UtError::external("moment matching", other),
+        }
+    }
+
+    /// The step named by the error, if any.
+    pub fn step(&self) -> Option<usize> {
+        match self {
+            MmError::AtStep { step, .. } => Some(*step),
+            MmError::Ut(e) => e.step(),
+            _ => None,
         }
     }
 

@@ -124,7 +124,7 @@ pub use trig::trig_moments;
 use ad_core::Tape;
 use faer::MatRef;
 use policies::{AnyPolicy, Leaf, Policy};
-use ut::{Reward, RolloutOptions, Trajectory, UtError};
+use ut::{Reward, RolloutOptions, Trajectory};
 
 /// A forward-only moment-matching rollout of `T = horizon` steps from
 /// `N(m0, s0)` with the tape's size bounded whatever `T` is: `ut`'s
@@ -141,11 +141,9 @@ pub fn rollout_values(
     reward: &Reward,
     options: &RolloutOptions,
 ) -> Result<Trajectory> {
-    let build = |t: &mut Tape| -> ut::Result<MmPropagator> {
-        let vars = policy
-            .current_vars(t, Leaf::Constant)
-            .map_err(|e| UtError::external("policy", e))?;
-        MmPropagator::build(t, model, policy, &vars, config).map_err(MmError::into_ut)
+    let build = |t: &mut Tape| -> Result<MmPropagator> {
+        let vars = policy.current_vars(t, Leaf::Constant)?;
+        MmPropagator::build(t, model, policy, &vars, config)
     };
-    Ok(ut::rollout_values(tape, build, m0, s0, horizon, reward, options)?)
+    ut::rollout_values(tape, build, m0, s0, horizon, reward, options)
 }

@@ -249,7 +249,16 @@ impl MmPropagator {
 }
 
 impl Propagate for MmPropagator {
-    fn propagate(&self, tape: &mut Tape, belief: &Belief) -> ut::Result<Belief> {
-        self.step(tape, belief).map(|s| s.next).map_err(MmError::into_ut)
+    type Error = MmError;
+
+    fn step(&self, tape: &mut Tape, belief: &Belief, _t: usize) -> Result<ut::Step> {
+        let s = MmPropagator::step(self, tape, belief)?;
+        Ok(ut::Step {
+            next: s.next,
+            action: Some(Belief {
+                mean: s.action.mean,
+                cov: s.action.cov,
+            }),
+        })
     }
 }

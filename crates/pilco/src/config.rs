@@ -476,8 +476,8 @@ pub struct PlanningConfig {
     /// Extra optimisations from random initial policies; the best is kept
     /// (default 0).
     pub restarts: usize,
-    /// Settings of the predicted rollout (PSD tolerance...).
-    pub rollout: ut::RolloutOptions,
+    /// Settings of the predicted rollout.
+    pub rollout: RolloutConfig,
     /// Weight `c` of the expected squared action in the objective (default
     /// 0): `J = sum_{t=1..T} E[r(x_t)] - c sum_{t=0..T-1} E[|u_t|^2]`, with
     /// `E[|u|^2] = |m_u|^2 + tr S_u` from the policy stage. Environments
@@ -533,6 +533,23 @@ pub struct PlanningConfig {
     pub solved_noisy_reading_share: Option<f64>,
 }
 
+/// Settings of the predicted rollout (`[planning.rollout]`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RolloutConfig {
+    /// Relative tolerance of the check that every predicted state
+    /// covariance is positive semi-definite: its smallest eigenvalue must
+    /// be at least `-psd_tolerance * largest` (default `1e-9`, a few
+    /// thousand units of rounding of a sum of a handful of terms).
+    pub psd_tolerance: f64,
+}
+
+impl Default for RolloutConfig {
+    fn default() -> Self {
+        Self { psd_tolerance: 1e-9 }
+    }
+}
+
 /// Whether `x` is the default share 1 (left out of the written TOML).
 fn is_one(x: &f64) -> bool {
     *x == 1.0
@@ -586,7 +603,7 @@ impl Default for PlanningConfig {
             initial_cov: vec![vec![0.2 * 0.2 / 12.0, 0.0], vec![0.0, 1e-6]],
             optimiser: OptimiserConfig::default(),
             restarts: 0,
-            rollout: ut::RolloutOptions::default(),
+            rollout: RolloutConfig::default(),
             action_cost: 0.0,
             solved_action_cost: None,
             policy_observation_noise: Vec::new(),
@@ -791,9 +808,13 @@ impl RunConfig {
                 .validate()
                 .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
         }
-        p.rollout
-            .validate()
-            .map_err(|e| PilcoError::value("planning.rollout", e.to_string()))?;
+        let tol = p.rollout.psd_tolerance;
+        if !(tol >= 0.0 && tol.is_finite()) {
+            return Err(PilcoError::value(
+                "planning.rollout.psd_tolerance",
+                format!("must be finite and non-negative, got {tol}"),
+            ));
+        }
         match &self.model {
             ModelConfig::SeGp(m) => {
                 m.gp.validate()

@@ -52,14 +52,15 @@ mod metrics;
 mod model;
 mod planner;
 mod prediction;
+mod propagators;
 mod rotation;
 mod run_dir;
 mod success;
 
 pub use config::{
     DklModelConfig, FeatureConfig, MmPropagationConfig, ModelConfig, ModelStageSpace, OptimiserConfig, PlanningConfig,
-    PolicyMoments, PropagationConfig, RewardFeatures, RunConfig, SeGpModelConfig, SuccessConfig, TaskConfig,
-    UtPropagationConfig,
+    PolicyMoments, PropagationConfig, RewardFeatures, RolloutConfig, RunConfig, SeGpModelConfig, SuccessConfig,
+    TaskConfig, UtPropagationConfig,
 };
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;

@@ -52,22 +52,77 @@ impl Belief {
     }
 }
 
+/// What one propagation step returns: the successor belief and, when the
+/// propagator forms them, the moments of the action taken at the input
+/// belief (a rollout charges `E[|u|^2]` on them when asked,
+/// [`RolloutOptions::action_cost`](crate::RolloutOptions::action_cost)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Step {
+    /// The Gaussian approximation of `x_{t+1}`.
+    pub next: Belief,
+    /// `N(m_u, S_u)` of the action at `x_t`, or `None`.
+    pub action: Option<Belief>,
+}
+
+impl Step {
+    /// A step that reports no action.
+    pub fn state(next: Belief) -> Self {
+        Self { next, action: None }
+    }
+}
+
+/// An error that can say which rollout step it happened in.
+///
+/// Every [`Propagate`] error type implements it, so a rollout names the
+/// step whatever crate the error comes from.
+pub trait AtStep {
+    /// Tags the error with step `step` (errors that already name a step are
+    /// left as they are).
+    fn at_step(self, step: usize) -> Self;
+}
+
+impl AtStep for UtError {
+    fn at_step(self, step: usize) -> Self {
+        UtError::at_step(self, step)
+    }
+}
+
 /// One step of uncertainty propagation on a tape: the belief over `x_t` in,
 /// the Gaussian approximation of `x_{t+1}` out.
 ///
-/// Implemented by [`UtPropagator`](crate::UtPropagator) here and by the
-/// moment-matching propagator of crate `mm`, so that a rollout
-/// ([`rollout`](fn@crate::rollout)) and the `pilco` crate can switch between
-/// them by configuration. An implementation records its computation on
+/// Implemented by [`UtPropagator`](crate::UtPropagator) here, by the
+/// moment-matching propagator of crate `mm`, and by the planner's
+/// propagators of crate `pilco`, so that one rollout
+/// ([`rollout`](fn@crate::rollout), [`rollout_with`](crate::rollout_with))
+/// runs every one of them. An implementation records its computation on
 /// `tape` (so gradients flow back to the input belief and to whatever
 /// parameters it holds as tape variables), must return an exactly symmetric
-/// covariance, and reports failures as [`UtError`] (errors of its own can be
-/// wrapped with [`UtError::external`]). It should not check positive
-/// semi-definiteness itself: the rollout does that on the values and names
-/// the step.
+/// covariance, and reports failures in its own crate's error type, which
+/// converts from [`UtError`] (the rollout's own checks) and can name the
+/// step ([`AtStep`]). It should not check positive semi-definiteness of the
+/// successor itself: the rollout does that on the values, names the step
+/// and, when asked, repairs it.
 pub trait Propagate {
-    /// Propagates `belief` one step.
-    fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief>;
+    /// The error of a step.
+    type Error: From<UtError> + AtStep;
+
+    /// Propagates `belief`, the belief over `x_t`, to `x_{t+1}`; `t` counts
+    /// the steps of a rollout from 1 (`x_1` comes from step 1), for
+    /// propagators whose points are drawn afresh per step.
+    fn step(&self, tape: &mut Tape, belief: &Belief, t: usize) -> std::result::Result<Step, Self::Error>;
+
+    /// The successor belief alone (step 1).
+    fn propagate(&self, tape: &mut Tape, belief: &Belief) -> std::result::Result<Belief, Self::Error> {
+        Ok(self.step(tape, belief, 1)?.next)
+    }
+
+    /// The coordinates in which the rollout checks (and repairs) the
+    /// successor's covariance: `Some(c)` checks `S_ij c_i c_j`, for a
+    /// propagator that works in scaled units where the coordinates are of
+    /// one magnitude; `None` (the default) checks `S` as it is.
+    fn check_scaling(&self) -> Option<&[f64]> {
+        None
+    }
 }
 
 /// A closure `Fn(&mut Tape, &Belief) -> Result<Belief>` as a [`Propagate`]
@@ -79,20 +134,34 @@ impl<F> Propagate for PropagateFn<F>
 where
     F: Fn(&mut Tape, &Belief) -> Result<Belief>,
 {
-    fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief> {
-        (self.0)(tape, belief)
+    type Error = UtError;
+
+    fn step(&self, tape: &mut Tape, belief: &Belief, _t: usize) -> Result<Step> {
+        Ok(Step::state((self.0)(tape, belief)?))
     }
 }
 
 impl<P: Propagate + ?Sized> Propagate for &P {
-    fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief> {
-        (**self).propagate(tape, belief)
+    type Error = P::Error;
+
+    fn step(&self, tape: &mut Tape, belief: &Belief, t: usize) -> std::result::Result<Step, P::Error> {
+        (**self).step(tape, belief, t)
+    }
+
+    fn check_scaling(&self) -> Option<&[f64]> {
+        (**self).check_scaling()
     }
 }
 
 impl<P: Propagate + ?Sized> Propagate for Box<P> {
-    fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief> {
-        (**self).propagate(tape, belief)
+    type Error = P::Error;
+
+    fn step(&self, tape: &mut Tape, belief: &Belief, t: usize) -> std::result::Result<Step, P::Error> {
+        (**self).step(tape, belief, t)
+    }
+
+    fn check_scaling(&self) -> Option<&[f64]> {
+        (**self).check_scaling()
     }
 }
 

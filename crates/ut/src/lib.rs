@@ -132,11 +132,13 @@ mod step;
 mod symmetric;
 mod transform;
 
-pub use belief::{Belief, Propagate, PropagateFn};
+pub use belief::{AtStep, Belief, Propagate, PropagateFn, Step};
 pub use error::{Result, UtError};
 pub use ops::{sym_sum, symmetrize};
 pub use rewards::{ExponentialReward, LinearReward, Reward, RewardConfig, RewardMoments, WeightedRewardConfig};
-pub use rollout::{RolloutOptions, TapeRollout, Trajectory, rollout, rollout_values};
+pub use rollout::{
+    RewardTerms, RolloutOptions, TapeRollout, Trajectory, expected_squared_norm, rollout, rollout_values, rollout_with,
+};
 pub use sigma::{
     MAX_GAUSS_HERMITE_POINTS, MAX_RANDOM_PAIRS, PointDraw, PointSet, ROTATION_TOLERANCE, SigmaPoints, SigmaWeights,
     UtParams, gauss_hermite_nodes,

@@ -44,11 +44,11 @@ use ad_core::{Mat, Tape, Var};
 use faer::MatRef;
 use serde::{Deserialize, Serialize};
 
-use crate::belief::{Belief, Propagate};
+use crate::belief::{AtStep, Belief, Propagate};
 use crate::error::{Result, UtError};
 use crate::ops::symmetrize;
 use crate::rewards::Reward;
-use crate::spectrum::check_belief;
+use crate::spectrum::{check_belief, spectrum};
 
 /// Settings of a rollout.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -65,6 +65,17 @@ pub struct RolloutOptions {
     /// Also compute `var[r(x_t)]` (default `true`); otherwise
     /// [`Trajectory::reward_variances`] holds NaN.
     pub reward_variance: bool,
+    /// The objective charges `action_cost * E[|u_t|^2]` for every action a
+    /// step reports ([`Step::action`]): `J = sum_{t=1..T} E[r(x_t)] -
+    /// action_cost sum_{t=0..T-1} E[|u_t|^2]`. Default 0 (no charge).
+    pub action_cost: f64,
+    /// A covariance that fails the check but whose smallest eigenvalue is
+    /// at least `-repair_tolerance * largest` is repaired by the minimal
+    /// shift `S + (-min + psd_tolerance * max) I` (in the propagator's
+    /// checking coordinates, [`Propagate::check_scaling`]; the shift a
+    /// constant, no gradient through it) and counted in
+    /// [`TapeRollout::repairs`]. Default `None`: every failure is an error.
+    pub repair_tolerance: Option<f64>,
 }
 
 impl Default for RolloutOptions {
@@ -73,6 +84,8 @@ impl Default for RolloutOptions {
             psd_tolerance: 1e-9,
             clear_every: 8,
             reward_variance: true,
+            action_cost: 0.0,
+            repair_tolerance: None,
         }
     }
 }
@@ -90,6 +103,20 @@ impl RolloutOptions {
             return Err(UtError::InvalidConfig {
                 name: "clear_every",
                 reason: "must be at least 1".into(),
+            });
+        }
+        if !(self.action_cost >= 0.0 && self.action_cost.is_finite()) {
+            return Err(UtError::InvalidConfig {
+                name: "action_cost",
+                reason: format!("must be finite and non-negative, got {}", self.action_cost),
+            });
+        }
+        if let Some(r) = self.repair_tolerance
+            && !(r >= 0.0 && r.is_finite())
+        {
+            return Err(UtError::InvalidConfig {
+                name: "repair_tolerance",
+                reason: format!("must be finite and non-negative, got {r}"),
             });
         }
         Ok(())
@@ -145,23 +172,85 @@ impl Trajectory {
         self.reward_means.iter().sum()
     }
 
-    /// Records the belief of step `t` (checked) and its reward.
-    fn record(&mut self, tape: &mut Tape, t: usize, b: &Belief, reward: &Reward, opts: &RolloutOptions) -> Result<Var> {
+    /// Checks the belief of step `t` (in `scaling`'s coordinates, with the
+    /// minimal repair when `options` allow it, counted in `repairs`),
+    /// records its values and returns it, repaired or as it was.
+    fn check_and_record(
+        &mut self,
+        tape: &mut Tape,
+        t: usize,
+        b: Belief,
+        scaling: Option<&[f64]>,
+        options: &RolloutOptions,
+        repairs: &mut usize,
+    ) -> Result<Belief> {
+        let b = checked(tape, t, b, scaling, options, repairs)?;
         let (m, s) = (tape.value(b.mean)?, tape.value(b.cov)?);
-        let spec = check_belief(t, m, s, opts.psd_tolerance)?;
+        let condition = spectrum(s).map_or(f64::NAN, |sp| sp.condition_number);
         self.means.push(m.to_owned());
         self.covs.push(s.to_owned());
-        self.condition_numbers.push(spec.condition_number);
-        let (mean, var) = if opts.reward_variance {
-            let rm = reward.moments(tape, b)?;
-            (rm.mean, Some(rm.variance))
-        } else {
-            (reward.expected(tape, b)?, None)
-        };
+        self.condition_numbers.push(condition);
+        Ok(b)
+    }
+
+    /// Records the reward of the last recorded belief.
+    fn record_reward(&mut self, tape: &Tape, mean: Var, variance: Option<Var>) -> Result<()> {
         self.reward_means.push(tape.scalar_value(mean)?);
         self.reward_variances
-            .push(var.map(|v| tape.scalar_value(v)).transpose()?.unwrap_or(f64::NAN));
-        Ok(mean)
+            .push(variance.map(|v| tape.scalar_value(v)).transpose()?.unwrap_or(f64::NAN));
+        Ok(())
+    }
+}
+
+/// `b` checked at step `t` (module docs): finite, and its covariance
+/// (scaled by `scaling` when given) positive semi-definite to
+/// [`RolloutOptions::psd_tolerance`]; within
+/// [`RolloutOptions::repair_tolerance`] it comes back shifted by the
+/// minimal repair and `repairs` counts it.
+fn checked(
+    tape: &mut Tape,
+    t: usize,
+    b: Belief,
+    scaling: Option<&[f64]>,
+    options: &RolloutOptions,
+    repairs: &mut usize,
+) -> Result<Belief> {
+    let tol = options.psd_tolerance;
+    let (m, s) = (tape.value(b.mean)?, tape.value(b.cov)?);
+    let result = match scaling {
+        None => check_belief(t, m, s, tol),
+        Some(c) => {
+            let scaled = Mat::from_fn(s.nrows(), s.ncols(), |i, j| s[(i, j)] * c[i] * c[j]);
+            check_belief(t, m, scaled.as_ref(), tol)
+        }
+    };
+    match (result, options.repair_tolerance) {
+        (Ok(_), _) => Ok(b),
+        (
+            Err(UtError::NotPsd {
+                min_eigenvalue: min,
+                max_eigenvalue: max,
+                ..
+            }),
+            Some(r),
+        ) if min >= -r * max.abs() => {
+            let shift = -min + tol * max;
+            let d = s.nrows();
+            let diag = Mat::from_fn(d, d, |i, j| {
+                if i != j {
+                    0.0
+                } else {
+                    scaling.map_or(shift, |c| shift / (c[i] * c[i]))
+                }
+            });
+            let diag = tape.constant(diag);
+            *repairs += 1;
+            Ok(Belief {
+                mean: b.mean,
+                cov: tape.add(b.cov, diag)?,
+            })
+        }
+        (Err(e), _) => Err(e),
     }
 }
 
@@ -170,18 +259,28 @@ impl Trajectory {
 pub struct TapeRollout {
     /// The values.
     pub trajectory: Trajectory,
-    /// The beliefs `x_0..x_T` on the tape (`x_0` symmetrised).
+    /// The beliefs `x_0..x_T` on the tape (`x_0` symmetrised; repaired ones
+    /// as repaired).
     pub beliefs: Vec<Belief>,
     /// `E[r(x_t)]` on the tape, `t = 0..T`.
     pub rewards: Vec<Var>,
-    /// `J = sum_{t=1..T} E[r(x_t)]`, `1 x 1` (0 when `T = 0`).
+    /// `J = sum_{t=1..T} E[r(x_t)]`, less the action charge of
+    /// [`RolloutOptions::action_cost`] when set; `1 x 1` (0 when `T = 0`).
     pub total: Var,
+    /// Covariances that needed the minimal repair of
+    /// [`RolloutOptions::repair_tolerance`].
+    pub repairs: usize,
 }
+
+/// The reward a rollout takes of each belief: `E[r(x)]` and, when wanted,
+/// `var[r(x)]`, on the tape.
+pub type RewardTerms = (Var, Option<Var>);
 
 /// Rolls `init` forward `horizon` steps through `propagator`, keeping the
 /// whole computation on `tape`; `tape.backward(result.total)` then gives the
 /// gradient of `J` with respect to every parameter the propagator (or the
-/// initial belief) holds.
+/// initial belief) holds. The reward of every belief is `reward`'s (its
+/// variance when [`RolloutOptions::reward_variance`] is on).
 pub fn rollout<P: Propagate + ?Sized>(
     tape: &mut Tape,
     propagator: &P,
@@ -189,42 +288,93 @@ pub fn rollout<P: Propagate + ?Sized>(
     horizon: usize,
     reward: &Reward,
     options: &RolloutOptions,
-) -> Result<TapeRollout> {
+) -> std::result::Result<TapeRollout, P::Error> {
+    let moments = |tape: &mut Tape, b: &Belief| -> std::result::Result<RewardTerms, P::Error> {
+        Ok(reward_moments(tape, reward, b, options)?)
+    };
+    rollout_with(tape, propagator, init, horizon, moments, options)
+}
+
+/// [`rollout`] with the reward of each belief given by a closure: the one
+/// rollout loop of the workspace (the planner of crate `pilco` runs every
+/// propagator through it). Each step: propagate, check (and, when allowed,
+/// repair) the successor, take its reward; the actions the steps report
+/// are charged by [`RolloutOptions::action_cost`].
+pub fn rollout_with<P, R>(
+    tape: &mut Tape,
+    propagator: &P,
+    init: &Belief,
+    horizon: usize,
+    reward: R,
+    options: &RolloutOptions,
+) -> std::result::Result<TapeRollout, P::Error>
+where
+    P: Propagate + ?Sized,
+    R: Fn(&mut Tape, &Belief) -> std::result::Result<RewardTerms, P::Error>,
+{
     options.validate()?;
     init.dim(tape)?;
+    let scaling = propagator.check_scaling();
     let mut traj = Trajectory::with_capacity(horizon + 1);
     let mut beliefs = Vec::with_capacity(horizon + 1);
     let mut rewards = Vec::with_capacity(horizon + 1);
-    let mut b = Belief {
+    let mut energies = Vec::new();
+    let mut repairs = 0;
+    let b0 = Belief {
         mean: init.mean,
         cov: symmetrize(tape, init.cov)?,
     };
-    rewards.push(traj.record(tape, 0, &b, reward, options)?);
+    let mut b = traj.check_and_record(tape, 0, b0, scaling, options, &mut repairs)?;
+    let (r, v) = reward(tape, &b)?;
+    traj.record_reward(tape, r, v)?;
+    rewards.push(r);
     beliefs.push(b);
     for t in 1..=horizon {
-        b = step_at(tape, propagator, &b, t)?;
-        let r = traj.record(tape, t, &b, reward, options).map_err(|e| e.at_step(t))?;
+        let step = propagator.step(tape, &b, t).map_err(|e| e.at_step(t))?;
+        step.next.dim(tape).map_err(|e| P::Error::from(e).at_step(t))?;
+        if options.action_cost > 0.0
+            && let Some(a) = step.action
+        {
+            energies.push(expected_squared_norm(tape, &a)?);
+        }
+        b = traj.check_and_record(tape, t, step.next, scaling, options, &mut repairs)?;
+        let (r, v) = reward(tape, &b).map_err(|e| e.at_step(t))?;
+        traj.record_reward(tape, r, v)?;
         rewards.push(r);
         beliefs.push(b);
     }
-    let total = if horizon == 0 {
-        tape.scalar(0.0)
-    } else {
-        let row = tape.hcat(&rewards[1..])?;
-        tape.sum(row)?
-    };
+    let total = objective_total(tape, &rewards[1..], &energies, options.action_cost)?;
     Ok(TapeRollout {
         trajectory: traj,
         beliefs,
         rewards,
         total,
+        repairs,
     })
 }
 
-fn step_at<P: Propagate + ?Sized>(tape: &mut Tape, p: &P, b: &Belief, t: usize) -> Result<Belief> {
-    let next = p.propagate(tape, b).map_err(|e| e.at_step(t))?;
-    next.dim(tape).map_err(|e| e.at_step(t))?;
-    Ok(next)
+/// `sum rewards - action_cost sum energies` (`0` without rewards).
+fn objective_total(tape: &mut Tape, rewards: &[Var], energies: &[Var], action_cost: f64) -> Result<Var> {
+    let mut total = if rewards.is_empty() {
+        tape.scalar(0.0)
+    } else {
+        let row = tape.hcat(rewards)?;
+        tape.sum(row)?
+    };
+    if !energies.is_empty() {
+        let row = tape.hcat(energies)?;
+        let energy = tape.sum(row)?;
+        let charged = tape.scale(energy, -action_cost)?;
+        total = tape.add(total, charged)?;
+    }
+    Ok(total)
+}
+
+/// `E[|u|^2] = |m|^2 + tr S` for `u ~ N(m, S)`.
+pub fn expected_squared_norm(tape: &mut Tape, action: &Belief) -> Result<Var> {
+    let m2 = tape.dot(action.mean, action.mean)?;
+    let tr = tape.trace(action.cov)?;
+    Ok(tape.add(m2, tr)?)
 }
 
 /// Rolls `N(m0, s0)` forward `horizon` steps without gradients and with the
@@ -240,24 +390,30 @@ pub fn rollout_values<F, P>(
     horizon: usize,
     reward: &Reward,
     options: &RolloutOptions,
-) -> Result<Trajectory>
+) -> std::result::Result<Trajectory, P::Error>
 where
-    F: FnMut(&mut Tape) -> Result<P>,
+    F: FnMut(&mut Tape) -> std::result::Result<P, P::Error>,
     P: Propagate,
 {
     options.validate()?;
     let mut traj = Trajectory::with_capacity(horizon + 1);
+    let mut repairs = 0;
     let mut s_sym = s0.to_owned();
     if s_sym.nrows() == s_sym.ncols() {
         ad_core::linalg::symmetrize_in_place(s_sym.as_mut());
     }
     tape.clear();
     let mut prop = build(tape)?;
-    let mut b = Belief::constant(tape, m0, s_sym.as_ref())?;
-    traj.record(tape, 0, &b, reward, options)?;
+    let b0 = Belief::constant(tape, m0, s_sym.as_ref())?;
+    let mut b = traj.check_and_record(tape, 0, b0, prop.check_scaling(), options, &mut repairs)?;
+    let (r, v) = reward_moments(tape, reward, &b, options)?;
+    traj.record_reward(tape, r, v)?;
     for t in 1..=horizon {
-        b = step_at(tape, &prop, &b, t)?;
-        traj.record(tape, t, &b, reward, options).map_err(|e| e.at_step(t))?;
+        let step = prop.step(tape, &b, t).map_err(|e| e.at_step(t))?;
+        step.next.dim(tape).map_err(|e| P::Error::from(e).at_step(t))?;
+        b = traj.check_and_record(tape, t, step.next, prop.check_scaling(), options, &mut repairs)?;
+        let (r, v) = reward_moments(tape, reward, &b, options).map_err(|e| e.at_step(t))?;
+        traj.record_reward(tape, r, v)?;
         if t % options.clear_every == 0 && t < horizon {
             tape.clear();
             prop = build(tape).map_err(|e| e.at_step(t + 1))?;
@@ -265,4 +421,15 @@ where
         }
     }
     Ok(traj)
+}
+
+/// `reward`'s moments at `b`, the variance when
+/// [`RolloutOptions::reward_variance`] is on.
+fn reward_moments(tape: &mut Tape, reward: &Reward, b: &Belief, options: &RolloutOptions) -> Result<RewardTerms> {
+    Ok(if options.reward_variance {
+        let rm = reward.moments(tape, b)?;
+        (rm.mean, Some(rm.variance))
+    } else {
+        (reward.expected(tape, b)?, None)
+    })
 }

@@ -62,7 +62,7 @@
 use ad_core::{Tape, Var};
 use serde::{Deserialize, Serialize};
 
-use crate::belief::{Belief, Propagate};
+use crate::belief::{Belief, Propagate, Step};
 use crate::error::{Result, UtError};
 use crate::ops::sym_sum;
 use crate::sigma::{PointDraw, PointSet, SigmaPoints, UtParams};
@@ -219,6 +219,21 @@ pub struct StepDetail {
     pub delta_cov: Option<Var>,
     /// `C_xD = cov(x~, Delta)` (`E x D`, two-stage schemes).
     pub c_xdelta: Option<Var>,
+}
+
+impl StepDetail {
+    /// The successor and the action's moments (when the scheme formed
+    /// them) as a [`Step`].
+    pub fn into_step(self) -> Step {
+        let action = self
+            .action_mean
+            .zip(self.action_cov)
+            .map(|(mean, cov)| Belief { mean, cov });
+        Step {
+            next: self.next,
+            action,
+        }
+    }
 }
 
 fn prediction_parts(
@@ -529,8 +544,10 @@ impl<P: PolicyFn, M: ModelFn> UtPropagator<P, M> {
 }
 
 impl<P: PolicyFn, M: ModelFn> Propagate for UtPropagator<P, M> {
-    fn propagate(&self, tape: &mut Tape, belief: &Belief) -> Result<Belief> {
-        Ok(self.step_detail(tape, belief)?.next)
+    type Error = UtError;
+
+    fn step(&self, tape: &mut Tape, belief: &Belief, _t: usize) -> Result<Step> {
+        Ok(self.step_detail(tape, belief)?.into_step())
     }
 }
 

@@ -114,9 +114,10 @@ fn a_covariance_that_is_not_psd_is_an_error_naming_stage_and_step() {
         }
         other => panic!("expected NotPsd, got {other:?}"),
     }
-    // Through the Propagate trait: the MmError is the source of a UtError,
-    // which a rollout tags with the step.
-    let err = step.propagate(&mut tape, &b).unwrap_err().at_step(4);
+    // Through the Propagate trait the error stays an MmError, which a
+    // rollout tags with the step.
+    let err = ut::AtStep::at_step(Propagate::propagate(&step, &mut tape, &b).unwrap_err(), 4);
+    assert!(matches!(&err, MmError::AtStep { step: 4, source } if matches!(**source, MmError::NotPsd { .. })));
     assert_eq!(err.step(), Some(4));
     let msg = err.to_string();
     assert!(
@@ -126,7 +127,7 @@ fn a_covariance_that_is_not_psd_is_an_error_naming_stage_and_step() {
     // A rollout from it stops at the initial state, named step 0.
     let reward = Reward::Exponential(ExponentialReward::with_widths(&[0.0, 0.0], &[1.0, 1.0]).unwrap());
     let err = ut::rollout(&mut tape, &step, &b, 3, &reward, &RolloutOptions::default()).unwrap_err();
-    assert!(matches!(err, UtError::NotPsd { step: 0, .. }), "{err}");
+    assert!(matches!(err, MmError::Ut(UtError::NotPsd { step: 0, .. })), "{err}");
 }
 
 #[test]

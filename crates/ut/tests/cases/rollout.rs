@@ -207,12 +207,120 @@ struct Breaks {
 }
 
 impl Propagate for Breaks {
-    fn propagate(&self, tape: &mut Tape, b: &Belief) -> ut::Result<Belief> {
+    type Error = UtError;
+
+    fn step(&self, tape: &mut Tape, b: &Belief, _t: usize) -> ut::Result<ut::Step> {
         self.calls.set(self.calls.get() + 1);
         let c = if self.calls.get() == 3 { -5.0 } else { 1.0 };
         let cov = tape.scale(b.cov, c)?;
-        Ok(Belief { mean: b.mean, cov })
+        Ok(ut::Step::state(Belief { mean: b.mean, cov }))
     }
+}
+
+/// A propagator whose successor covariance is `S + diag(e, 0)`: slightly
+/// indefinite after one step when `e < 0`, checked in the coordinates
+/// `scaling` when given.
+struct Nudges {
+    e: f64,
+    scaling: Option<Vec<f64>>,
+}
+
+impl Propagate for Nudges {
+    type Error = UtError;
+
+    fn step(&self, tape: &mut Tape, b: &Belief, _t: usize) -> ut::Result<ut::Step> {
+        let d = tape.constant(faer::mat![[self.e, 0.0], [0.0, 0.0]]);
+        let cov = tape.add(b.cov, d)?;
+        Ok(ut::Step::state(Belief { mean: b.mean, cov }))
+    }
+
+    fn check_scaling(&self) -> Option<&[f64]> {
+        self.scaling.as_deref()
+    }
+}
+
+#[test]
+fn a_near_psd_belief_is_repaired_by_the_minimal_shift_and_counted() {
+    let p = problem();
+    let mut tape = Tape::new();
+    // S_0 = diag(1e-2, 1e-2); one step makes the first variance -1e-6:
+    // relative -1e-4, within a repair tolerance of 1e-2.
+    let s0 = faer::mat![[1e-2, 0.0], [0.0, 1e-2]];
+    let b0 = Belief::constant(&mut tape, p.m0.as_ref(), s0.as_ref()).unwrap();
+    let prop = Nudges {
+        e: -1e-2 - 1e-6,
+        scaling: None,
+    };
+    let strict = RolloutOptions::default();
+    let err = rollout(&mut tape, &prop, &b0, 1, &p.reward, &strict).unwrap_err();
+    assert!(matches!(err, UtError::NotPsd { step: 1, .. }), "{err}");
+
+    let lenient = RolloutOptions {
+        repair_tolerance: Some(1e-2),
+        ..RolloutOptions::default()
+    };
+    let out = rollout(&mut tape, &prop, &b0, 1, &p.reward, &lenient).unwrap();
+    assert_eq!(out.repairs, 1);
+    let s1 = &out.trajectory.covs[1];
+    // The shift is -min + tol * max = 1e-6 + 1e-9 * 1e-2 on the diagonal.
+    let shift = 1e-6 + 1e-9 * 1e-2;
+    assert!((s1[(0, 0)] - (-1e-6 + shift)).abs() < 1e-18, "{s1:?}");
+    assert!((s1[(1, 1)] - (1e-2 + shift)).abs() < 1e-15, "{s1:?}");
+    assert!(ut::spectrum::check_belief(1, out.trajectory.means[1].as_ref(), s1.as_ref(), 1e-9).is_ok());
+
+    // Beyond the repair tolerance it is still an error.
+    let far = Nudges {
+        e: -1e-2 - 1e-3,
+        scaling: None,
+    };
+    let err = rollout(&mut tape, &far, &b0, 1, &p.reward, &lenient).unwrap_err();
+    assert!(matches!(err, UtError::NotPsd { step: 1, .. }), "{err}");
+
+    // In scaled coordinates the shift is divided by c_i^2 on the way back.
+    let scaled = Nudges {
+        e: -1e-2 - 1e-6,
+        scaling: Some(vec![2.0, 1.0]),
+    };
+    let out = rollout(&mut tape, &scaled, &b0, 1, &p.reward, &lenient).unwrap();
+    assert_eq!(out.repairs, 1);
+    let s1 = &out.trajectory.covs[1];
+    let c = [2.0, 1.0];
+    let scaled_s: Vec<f64> = (0..2).map(|i| s1[(i, i)] * c[i] * c[i]).collect();
+    assert!(scaled_s[0] > 0.0 && scaled_s[0] < 1e-9, "{scaled_s:?}");
+}
+
+#[test]
+fn the_action_charge_enters_the_total() {
+    let p = problem();
+    let mut tape = Tape::new();
+    let gpv = p.gp.vars(&mut tape);
+    let (_, pol) = rbf_on_tape(&mut tape, &p.policy, false);
+    let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
+    let step = UtPropagator::new(StepConfig::default(), pol, model);
+    let b0 = Belief::constant(&mut tape, p.m0.as_ref(), p.s0.as_ref()).unwrap();
+    let free = rollout(&mut tape, &step, &b0, 4, &p.reward, &RolloutOptions::default()).unwrap();
+    let charged_opts = RolloutOptions {
+        action_cost: 0.5,
+        ..RolloutOptions::default()
+    };
+    let charged = rollout(&mut tape, &step, &b0, 4, &p.reward, &charged_opts).unwrap();
+    // The charge: 0.5 sum_{t=0..3} (|m_u|^2 + tr S_u), from each step's own action moments.
+    let mut energy = 0.0;
+    for b in &free.beliefs[..4] {
+        let s = ut::Propagate::step(&step, &mut tape, b, 1).unwrap();
+        let a = s.action.expect("the two-stage step reports its action");
+        let e = ut::expected_squared_norm(&mut tape, &a).unwrap();
+        energy += tape.scalar_value(e).unwrap();
+    }
+    let (jf, jc) = (
+        tape.scalar_value(free.total).unwrap(),
+        tape.scalar_value(charged.total).unwrap(),
+    );
+    assert!(
+        (jf - 0.5 * energy - jc).abs() < 1e-12 * (1.0 + jf.abs()),
+        "{jf} {jc} {energy}"
+    );
+    assert!(energy > 0.0);
 }
 
 #[test]
