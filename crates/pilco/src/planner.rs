@@ -5,20 +5,19 @@
 //! [`PlanningConfig::action_cost`] times `sum_{t=0..T-1} E[|u_t|^2]` when
 //! that is set), and one reverse sweep gives `dJ/dtheta`.
 //!
-//! Two propagators, chosen by [`PropagationConfig`]:
-//! - the unscented transform (crate `ut`) works in observation coordinates,
-//!   with the feature map on the tape inside the policy and model closures;
-//!   its policy stage is sigma points through the policy or, with
-//!   [`PolicyMoments::Exact`], the policy's exact moments (crate `mm`, in
-//!   the scaled state below) followed by the UT model stage
-//!   ([`ut::model_stage`]);
-//! - moment matching (crate `mm`) works in the *scaled* state
-//!   `x' = c * x` ([`Features::state_scaling`]), where the features are
-//!   exactly `mm`'s `[x'_others, sin, cos]`: the SE-GP is re-expressed for
-//!   targets `c * Delta` (`sf2`, `sn2` and the prior mean scaled by `c^2`,
-//!   `c^2`, `c`: the same posterior in the new units), the policy is used
-//!   as it is, and every belief is mapped back to `x` (`m / c`,
-//!   `S / (c c^T)`) for the reward and the reported trajectory.
+//! The planner builds the one propagator its [`PropagationConfig`] names
+//! (the unscented transform, the policy's exact moments followed by the UT
+//! model stage in the state or in the model's input space, or moment
+//! matching; module `propagators`) and runs the horizon through the one
+//! rollout loop [`ut::rollout_with`], which checks every predicted belief,
+//! applies the counted minimal repair where the propagator allows it and
+//! charges the actions. Moment matching works in the *scaled* state `x' = c
+//! x` ([`Features::state_scaling`]), where the features are exactly `mm`'s
+//! `[x'_others, sin, cos]`: the SE-GP is re-expressed for targets `c *
+//! Delta` (`sf2`, `sn2` and the prior mean scaled by `c^2`, `c^2`, `c`: the
+//! same posterior in the new units), the policy is used as it is, and every
+//! belief is mapped back to `x` (`m / c`, `S / (c c^T)`) for the reward and
+//! the reported trajectory.
 
 use ad_core::optim::{Adam, Control, Lbfgs, Progress};
 use ad_core::{AdError, Mat, Tape, Var};

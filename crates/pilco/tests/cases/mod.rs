@@ -2,6 +2,7 @@
 
 mod bad_input;
 mod cli_eval;
+mod configuration_doc;
 mod filter;
 mod gymnasium;
 mod moment_matching;
