@@ -1,11 +1,9 @@
 //! Forward and forward+backward of the GP negative log marginal likelihood
 //! (SE-ARD kernel, 3 inputs) on the tape, beside a plain faer Cholesky of the
-//! same size, along two paths:
-//!
-//! - "composed": generic ops only (`square`, `div`, `sqdist`, `scale`, `exp`,
-//!   `mul`, `add_diag`, `cholesky`, `chol_solve`, `dot`, `logdet_chol`);
-//! - "fused": the fused SE-ARD kernel node, `add_diag` and the fused
-//!   negative-log-marginal-likelihood node (three nodes).
+//! same size, through generic ops only (`square`, `div`, `sqdist`, `scale`,
+//! `exp`, `mul`, `add_diag`, `cholesky`, `chol_solve`, `dot`, `logdet_chol`):
+//! the cost of the tape against the factorisation it wraps. The fused
+//! likelihood of the `gp` crate has its own benchmark (`cargo bench -p gp`).
 //!
 //! `cargo bench -p ad-core --bench marginal_likelihood`; with
 //! `AD_BENCH_CLOCK=cpu` the benchmark thread's CPU time is measured instead
@@ -13,7 +11,7 @@
 
 use std::hint::black_box;
 
-use ad_core::testing::{random_matrix, rng};
+use ad_core::testing::{composed_nlml, random_matrix, rng};
 use ad_core::{Mat, Tape, Var};
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use faer::Par;
@@ -51,37 +49,11 @@ fn ky_composed(t: &mut Tape, d: &Data) -> Var {
     t.add_diag(k, sn2).unwrap()
 }
 
-/// Builds `Ky` on the tape with the fused SE-ARD kernel node.
-fn ky_fused(t: &mut Tape, d: &Data) -> Var {
-    let x = t.constant_ref(d.x.as_ref());
-    let ls = t.param_slice(1, 3, &d.theta[..3]).unwrap();
-    let sf2 = t.param_scalar(d.theta[3]);
-    let sn2 = t.param_scalar(d.theta[4]);
-    let k = t.se_ard_kernel(x, x, ls, sf2).unwrap();
-    t.add_diag(k, sn2).unwrap()
-}
-
 fn composed(t: &mut Tape, d: &Data, backward: bool) -> f64 {
     t.clear();
     let kyv = ky_composed(t, d);
     let y = t.constant_ref(d.y.as_ref());
-    let l = t.cholesky(kyv).unwrap();
-    let alpha = t.chol_solve(l, y).unwrap();
-    let quad = t.dot(y, alpha).unwrap();
-    let ld = t.logdet_chol(l).unwrap();
-    let s = t.add(quad, ld).unwrap();
-    let s = t.scale(s, 0.5).unwrap();
-    if backward {
-        t.backward(s).unwrap();
-    }
-    t.scalar_value(s).unwrap()
-}
-
-fn fused(t: &mut Tape, d: &Data, backward: bool) -> f64 {
-    t.clear();
-    let kyv = ky_fused(t, d);
-    let y = t.constant_ref(d.y.as_ref());
-    let s = t.neg_log_marginal_likelihood(kyv, y).unwrap();
+    let s = composed_nlml(t, kyv, y).unwrap();
     if backward {
         t.backward(s).unwrap();
     }
@@ -124,9 +96,6 @@ fn bench(c: &mut Criterion) {
         let mut t = Tape::new();
         let kyv = ky_composed(&mut t, &d);
         let kym = t.value(kyv).unwrap().to_owned();
-        // Both paths compute the same likelihood.
-        let (vc, vf) = (composed(&mut t, &d, false), fused(&mut t, &d, false));
-        assert!((vc + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln() - vf).abs() < 1e-8 * vf.abs());
         let mut mem = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
             n,
             Par::Seq,
@@ -155,12 +124,6 @@ fn bench(c: &mut Criterion) {
         });
         group.bench_with_input(BenchmarkId::new("composed_forward_backward", n), &n, |b, _| {
             timed(b, || composed(&mut t, &d, true))
-        });
-        group.bench_with_input(BenchmarkId::new("fused_forward", n), &n, |b, _| {
-            timed(b, || fused(&mut t, &d, false))
-        });
-        group.bench_with_input(BenchmarkId::new("fused_forward_backward", n), &n, |b, _| {
-            timed(b, || fused(&mut t, &d, true))
         });
     }
     group.finish();

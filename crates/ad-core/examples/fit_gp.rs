@@ -31,7 +31,7 @@ fn objective(tape: &mut Tape, x: &Mat<f64>, y: &Mat<f64>, theta: &[f64], grad: &
     let eye = tape.constant(Mat::identity(n, n));
     let noise = tape.mul(eye, sn2)?;
     let ky = tape.add(k, noise)?;
-    let nlml = tape.neg_log_marginal_likelihood(ky, yv)?;
+    let nlml = ad_core::testing::composed_nlml(tape, ky, yv)?;
     tape.backward(nlml)?;
     for (g, v) in grad.iter_mut().zip([log_l, log_sf2, log_sn2]) {
         *g = tape.grad(v).map_or(0.0, |m| m[(0, 0)]);

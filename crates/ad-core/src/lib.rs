@@ -37,8 +37,12 @@
 //! let k = tape.exp(half)?;
 //! let noise = tape.scalar(0.01);
 //! let ky = tape.add_diag(k, noise)?;
-//! let nlml = tape.neg_log_marginal_likelihood(ky, yv)?;
-//! tape.backward(nlml)?;
+//! let l = tape.cholesky(ky)?;
+//! let alpha = tape.chol_solve(l, yv)?;
+//! let quad = tape.dot(yv, alpha)?;
+//! let logdet = tape.logdet_chol(l)?;
+//! let twice_nlml = tape.add(quad, logdet)?; // 2 nlml, up to a constant
+//! tape.backward(twice_nlml)?;
 //! let g = tape.grad(inv_l2).expect("a parameter gets a gradient");
 //! assert!(g[(0, 0)].is_finite());
 //! # Ok::<(), ad_core::AdError>(())
@@ -50,11 +54,10 @@
 //!   exhaustive `match` over the operations).
 //! - `ops/`: one file per family of operations, each with its forward
 //!   kernel and vector-Jacobian product: elementwise with broadcasting,
-//!   elementwise functions, matrix products, reductions, reshaping, the fused
-//!   ARD squared distance, the fused SE-ARD kernel matrix
-//!   ([`Tape::se_ard_kernel`]), Cholesky, triangular and SPD solves,
-//!   log-determinants and determinants, and the fused negative log marginal
-//!   likelihood ([`Tape::neg_log_marginal_likelihood`]).
+//!   elementwise functions, matrix products, reductions, slicing and
+//!   concatenation, the fused ARD squared distance, Cholesky, triangular and
+//!   SPD solves, and log-determinants. Domain nodes (kernels, likelihoods,
+//!   rewards) are [`CustomOp`]s of the crates that own them.
 //! - [`linalg`]: the project's single Cholesky jitter policy and shared dense
 //!   kernels, usable off the tape.
 //! - [`optim`]: Adam and L-BFGS over flat parameter vectors.

@@ -327,76 +327,6 @@ pub fn cholesky_inverse_into(out: &mut Mat<f64>, l: MatRef<'_, f64>, scratch: &m
     mirror_lower_to_upper(out);
 }
 
-/// Block size of [`inverse_lower_from_factor`]'s products.
-const INVERSE_BLOCK: usize = 128;
-
-/// Writes the lower triangle of `(L L^T)^-1` into `out` (the strict upper
-/// triangle is left as it was) from a lower-triangular factor `L` (only its
-/// lower triangle is read), using `z` (`n x n`) as workspace for `L^-1`.
-///
-/// `Z = L^-1` by faer's triangular inverse; then `W = Z^T Z` by block rows
-/// of [`INVERSE_BLOCK`]: `W_{I,:I} = Z_{I:,I}^T Z_{I:,:I}` is one general
-/// product (faer's gemm, its fastest kernel) and the diagonal block
-/// `W_{I,I}` one triangular-output product. The same `n^3 / 3` flops as
-/// faer's triangular product, in fewer, larger calls (measured 5 to 15 %
-/// faster at `n = 1000` and `2000` on one thread).
-pub(crate) fn inverse_lower_from_factor(out: &mut Mat<f64>, l: MatRef<'_, f64>, z: &mut Mat<f64>, par: Par) {
-    use faer::linalg::matmul::triangular::{BlockStructure, matmul as tri_matmul};
-    let n = l.nrows();
-    faer::linalg::triangular_inverse::invert_lower_triangular(z.as_mut(), l, par);
-    // faer writes the lower triangle only; the products below read the
-    // strict upper triangles of the diagonal blocks `Z_{I,I}` (as zeros).
-    for i0 in (0..n).step_by(INVERSE_BLOCK) {
-        let ib = INVERSE_BLOCK.min(n - i0);
-        zero_upper(z.as_mut().submatrix_mut(i0, i0, ib, ib));
-    }
-    let z = z.as_ref();
-    let mut i0 = 0;
-    while i0 < n {
-        let ib = INVERSE_BLOCK.min(n - i0);
-        let zi = z.submatrix(i0, i0, n - i0, ib);
-        let (top, below) = zi.split_at_row(ib);
-        let mut wii = out.as_mut().submatrix_mut(i0, i0, ib, ib);
-        tri_matmul(
-            wii.as_mut(),
-            BlockStructure::TriangularLower,
-            faer::Accum::Replace,
-            top.transpose(),
-            BlockStructure::TriangularUpper,
-            top,
-            BlockStructure::TriangularLower,
-            1.0,
-            par,
-        );
-        if below.nrows() > 0 {
-            tri_matmul(
-                wii,
-                BlockStructure::TriangularLower,
-                faer::Accum::Add,
-                below.transpose(),
-                BlockStructure::Rectangular,
-                below,
-                BlockStructure::Rectangular,
-                1.0,
-                par,
-            );
-        }
-        if i0 > 0 {
-            // Z_{I:, :I} has no structure to exploit: rows I.. of the first
-            // I columns of a lower-triangular matrix are full.
-            faer::linalg::matmul::matmul(
-                out.as_mut().submatrix_mut(i0, 0, ib, i0),
-                faer::Accum::Replace,
-                zi.transpose(),
-                z.submatrix(i0, 0, n - i0, i0),
-                1.0,
-                par,
-            );
-        }
-        i0 += ib;
-    }
-}
-
 /// LU factorisation with partial pivoting of a small square matrix, for
 /// determinants and their gradients.
 #[derive(Debug, Clone)]
@@ -544,28 +474,6 @@ mod tests {
         for j in 0..n {
             for i in j..n {
                 assert_eq!(inv[0][(i, j)], inv[1][(i, j)]);
-            }
-        }
-    }
-
-    #[test]
-    fn blocked_inverse_matches_faers() {
-        for n in [1, 7, 128, 129, 300] {
-            let b = Mat::from_fn(n, n, |i, j| ((i * 5 + j * 11) % 13) as f64 / 13.0 - 0.5);
-            let a = &b * b.transpose() * (1.0 / n as f64) + Mat::<f64>::identity(n, n);
-            let mut s = Scratch::default();
-            let mut l = Mat::from_fn(n, n, |_, _| f64::NAN);
-            cholesky_lower_into(&mut l, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t").unwrap();
-            let mut want = Mat::zeros(n, n);
-            let req = llt::inverse::inverse_scratch::<f64>(n, Par::Seq);
-            llt::inverse::inverse(want.as_mut(), l.as_ref(), Par::Seq, s.stack(req));
-            let mut got = Mat::from_fn(n, n, |_, _| f64::NAN);
-            let mut z = Mat::from_fn(n, n, |_, _| f64::NAN);
-            inverse_lower_from_factor(&mut got, l.as_ref(), &mut z, Par::Seq);
-            for j in 0..n {
-                for i in j..n {
-                    assert!((got[(i, j)] - want[(i, j)]).abs() < 1e-13, "n = {n} ({i}, {j})");
-                }
             }
         }
     }

@@ -72,9 +72,6 @@ pub(crate) enum Op {
     SumCols {
         a: usize,
     },
-    Mean {
-        a: usize,
-    },
     Dot {
         a: usize,
         b: usize,
@@ -102,19 +99,10 @@ pub(crate) enum Op {
     DiagMat {
         a: usize,
     },
-    Reshape {
-        a: usize,
-    },
     SqDist {
         a: usize,
         b: usize,
         s: Option<usize>,
-    },
-    SeArd {
-        a: usize,
-        b: usize,
-        l: usize,
-        sf2: usize,
     },
     Cholesky {
         a: usize,
@@ -136,17 +124,6 @@ pub(crate) enum Op {
         a: usize,
         b: usize,
         factor: usize,
-        jitter: f64,
-    },
-    Det {
-        a: usize,
-    },
-    Nlml {
-        ky: usize,
-        y: usize,
-        factor: usize,
-        /// `L^-1 Y` (saved).
-        half: usize,
         jitter: f64,
     },
     Custom {
@@ -409,12 +386,12 @@ impl Tape {
         Ok(())
     }
 
-    /// The absolute jitter added by the Cholesky (or SPD solve, or fused
-    /// marginal likelihood) that produced `v`, if `v` is such a node.
+    /// The absolute jitter added by the Cholesky (or SPD solve) that
+    /// produced `v`, if `v` is such a node.
     pub fn jitter_used(&self, v: Var) -> Option<f64> {
         let i = self.idx(v).ok()?;
         match self.nodes[i].op {
-            Op::Cholesky { jitter, .. } | Op::SpdSolve { jitter, .. } | Op::Nlml { jitter, .. } => Some(jitter),
+            Op::Cholesky { jitter, .. } | Op::SpdSolve { jitter, .. } => Some(jitter),
             _ => None,
         }
     }
@@ -535,7 +512,6 @@ impl Tape {
             Op::Sum { a } => ops::reduce::vjp_sum(&mut ctx, a, g),
             Op::SumRows { a } => ops::reduce::vjp_sum_rows(&mut ctx, a, g),
             Op::SumCols { a } => ops::reduce::vjp_sum_cols(&mut ctx, a, g),
-            Op::Mean { a } => ops::reduce::vjp_mean(&mut ctx, a, g),
             Op::Dot { a, b } => ops::reduce::vjp_dot(&mut ctx, a, b, g),
             Op::Trace { a } => ops::reduce::vjp_trace(&mut ctx, a, g),
             Op::Block { a, r0, c0 } => ops::shape::vjp_block(&mut ctx, a, r0, c0, g),
@@ -543,18 +519,12 @@ impl Tape {
             Op::Diag { a } => ops::shape::vjp_diag(&mut ctx, a, g),
             Op::DiagMat { a } => ops::shape::vjp_diag_mat(&mut ctx, a, g),
             Op::AddDiag { a, d } => ops::diagonal::vjp(&mut ctx, a, d, g),
-            Op::Reshape { a } => ops::shape::vjp_reshape(&mut ctx, a, g),
             Op::SqDist { a, b, s } => ops::sqdist::vjp(&mut ctx, a, b, s, g),
-            Op::SeArd { a, b, l, sf2 } => ops::se_kernel::vjp(&mut ctx, a, b, l, sf2, i, g),
             Op::Cholesky { a, .. } => ops::cholesky::vjp(&mut ctx, a, i, g),
             Op::TriSolve { l, b, spec } => ops::triangular::vjp(&mut ctx, l, b, spec, i, g),
             Op::CholSolve { l, b } => ops::solve::vjp_chol_solve(&mut ctx, l, b, i, g),
             Op::LogDetChol { l } => ops::logdet::vjp(&mut ctx, l, g),
             Op::SpdSolve { a, b, factor, .. } => ops::solve::vjp_spd_solve(&mut ctx, a, b, factor, i, g),
-            Op::Det { a } => ops::det::vjp(&mut ctx, a, i, g)?,
-            Op::Nlml {
-                ky, y, factor, half, ..
-            } => ops::nlml::vjp(&mut ctx, ky, y, factor, half, g),
             Op::Custom { start, len, op } => {
                 let custom = &self.customs[op];
                 crate::custom::vjp(&mut ctx, custom.as_ref(), start, len, i, g)?

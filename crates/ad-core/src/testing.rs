@@ -151,3 +151,22 @@ where
         rel_error: (ad - fd).abs() / denom,
     })
 }
+
+/// The Gaussian negative log marginal likelihood composed of the tape's
+/// generic ops, the reference the fused likelihoods of other crates are
+/// tested against: for `Ky` (`n x n`, only its lower triangle read) and one
+/// target column `y` (`n x 1`),
+///
+/// `1/2 y^T Ky^-1 y + 1/2 log|Ky| + n/2 log(2 pi)`
+///
+/// through `Ky = L L^T` (the tape's jitter policy), `alpha = Ky^-1 y`.
+pub fn composed_nlml(tape: &mut Tape, ky: Var, y: Var) -> Result<Var> {
+    let n = tape.shape(ky)?.0;
+    let l = tape.cholesky(ky)?;
+    let alpha = tape.chol_solve(l, y)?;
+    let quad = tape.dot(y, alpha)?;
+    let logdet = tape.logdet_chol(l)?;
+    let s = tape.add(quad, logdet)?;
+    let half = tape.scale(s, 0.5)?;
+    tape.shift(half, 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln())
+}

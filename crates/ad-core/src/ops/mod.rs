@@ -2,15 +2,12 @@
 //! vector-Jacobian product (`vjp*`), and the `Tape` methods that record it.
 
 pub(crate) mod cholesky;
-pub(crate) mod det;
 pub(crate) mod diagonal;
 pub(crate) mod elementwise;
 pub(crate) mod logdet;
 pub(crate) mod matmul;
-pub(crate) mod nlml;
 pub(crate) mod reduce;
 pub(crate) mod scalar;
-pub(crate) mod se_kernel;
 pub(crate) mod shape;
 pub(crate) mod solve;
 pub(crate) mod sqdist;

@@ -1,4 +1,4 @@
-//! Reductions: `sum`, `sum_rows`, `sum_cols`, `mean`, `dot`, `trace`.
+//! Reductions: `sum`, `sum_rows`, `sum_cols`, `dot`, `trace`.
 
 use faer::Mat;
 
@@ -16,14 +16,6 @@ fn add_all(ga: &mut Mat<f64>, f: impl Fn(usize, usize) -> f64) {
 pub(crate) fn vjp_sum(ctx: &mut Ctx<'_>, a: usize, g: &Mat<f64>) {
     if ctx.wants(a) {
         let s = g[(0, 0)];
-        add_all(ctx.acc(a), |_, _| s);
-    }
-}
-
-pub(crate) fn vjp_mean(ctx: &mut Ctx<'_>, a: usize, g: &Mat<f64>) {
-    if ctx.wants(a) {
-        let (r, c) = (ctx.values[a].nrows(), ctx.values[a].ncols());
-        let s = g[(0, 0)] / (r * c) as f64;
         add_all(ctx.acc(a), |_, _| s);
     }
 }
@@ -75,20 +67,6 @@ impl Tape {
         let ia = self.idx(a)?;
         let s = crate::dense::sum(&self.values[ia]);
         Ok(self.scalar_node(Op::Sum { a: ia }, s, &[ia]))
-    }
-
-    /// Mean of all entries, `1 x 1` (NaN for an empty matrix).
-    pub fn mean(&mut self, a: Var) -> Result<Var> {
-        let ia = self.idx(a)?;
-        let x = &self.values[ia];
-        let n = (x.nrows() * x.ncols()) as f64;
-        let mut s = 0.0;
-        for j in 0..x.ncols() {
-            for i in 0..x.nrows() {
-                s += x[(i, j)];
-            }
-        }
-        Ok(self.scalar_node(Op::Mean { a: ia }, s / n, &[ia]))
     }
 
     /// Sum over the rows: an `r x c` matrix becomes the `1 x c` row of its

@@ -1,5 +1,5 @@
 //! Moving entries around: transpose, block slicing, concatenation, diagonal
-//! extraction and construction, reshape. Their gradients move the entries
+//! extraction and construction. Their gradients move the entries
 //! back.
 
 use faer::Mat;
@@ -68,19 +68,6 @@ pub(crate) fn vjp_diag_mat(ctx: &mut Ctx<'_>, a: usize, g: &Mat<f64>) {
                 ga[(i, 0)] += g[(i, i)];
             } else {
                 ga[(0, i)] += g[(i, i)];
-            }
-        }
-    }
-}
-
-pub(crate) fn vjp_reshape(ctx: &mut Ctx<'_>, a: usize, g: &Mat<f64>) {
-    if ctx.wants(a) {
-        let ga = ctx.acc(a);
-        let (c, gc) = (ga.ncols(), g.ncols());
-        for i in 0..ga.nrows() {
-            for j in 0..c {
-                let k = i * c + j;
-                ga[(i, j)] += g[(k / gc, k % gc)];
             }
         }
     }
@@ -228,28 +215,5 @@ impl Tape {
             };
         }
         Ok(self.push(Op::DiagMat { a: ia }, out, &[ia]))
-    }
-
-    /// The same entries in a `rows x cols` matrix, read and written in
-    /// row-major order (as NumPy's default `reshape`).
-    pub fn reshape(&mut self, a: Var, rows: usize, cols: usize) -> Result<Var> {
-        let ia = self.idx(a)?;
-        let (r, c) = self.shape_of(ia);
-        if r * c != rows * cols {
-            return Err(AdError::ShapeMismatch {
-                op: "reshape",
-                left: (r, c),
-                right: (rows, cols),
-            });
-        }
-        let mut out = self.pool.take(rows, cols);
-        let x = &self.values[ia];
-        for i in 0..r {
-            for j in 0..c {
-                let k = i * c + j;
-                out[(k / cols, k % cols)] = x[(i, j)];
-            }
-        }
-        Ok(self.push(Op::Reshape { a: ia }, out, &[ia]))
     }
 }

@@ -1,11 +1,10 @@
 //! The gradient of the GP log marginal likelihood
 //! `-1/2 y^T Ky^-1 y - 1/2 log|Ky|` with respect to the SE-ARD
 //! lengthscales, the signal variance and the noise variance, through the
-//! tape (generic ops, the fused likelihood, and the fused kernel with the
-//! fused likelihood), against the closed form of thesis
+//! tape's generic ops, against the closed form of thesis
 //! eq. (2-52): `d/dtheta = 1/2 tr((alpha alpha^T - Ky^-1) dKy/dtheta)`.
 
-use ad_core::testing::{random_matrix, rng};
+use ad_core::testing::{composed_nlml, random_matrix, rng};
 use ad_core::{Mat, Result, Tape, Var};
 use faer::linalg::solvers::DenseSolveCore;
 use rand::RngExt;
@@ -46,19 +45,8 @@ fn ky(t: &mut Tape, x: Var, l: Var, sf2: Var, sn2: Var, n: usize) -> Result<Var>
     t.add(k, noise)
 }
 
-/// How the tape computes the log marginal likelihood.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Path {
-    /// Generic ops throughout.
-    Composed,
-    /// Generic kernel ops, fused negative log marginal likelihood.
-    FusedNlml,
-    /// Fused SE-ARD kernel, `add_diag`, fused negative log marginal likelihood.
-    FusedKernel,
-}
-
 /// Returns `(lml, d/dl, d/dsf2, d/dsn2)` from the tape.
-fn tape_gradient(p: &Problem, path: Path) -> (f64, Vec<f64>, f64, f64) {
+fn tape_gradient(p: &Problem) -> (f64, Vec<f64>, f64, f64) {
     let n = p.x.nrows();
     let d = p.x.ncols();
     let mut t = Tape::new();
@@ -67,26 +55,10 @@ fn tape_gradient(p: &Problem, path: Path) -> (f64, Vec<f64>, f64, f64) {
     let l = t.param_slice(1, d, &p.lengthscales).unwrap();
     let sf2 = t.param_scalar(p.sf2);
     let sn2 = t.param_scalar(p.sn2);
-    let kyv = if path == Path::FusedKernel {
-        let k = t.se_ard_kernel(x, x, l, sf2).unwrap();
-        t.add_diag(k, sn2).unwrap()
-    } else {
-        ky(&mut t, x, l, sf2, sn2, n).unwrap()
-    };
-    let lml = if path != Path::Composed {
-        let nlml = t.neg_log_marginal_likelihood(kyv, y).unwrap();
-        let c = t
-            .shift(nlml, -0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln())
-            .unwrap();
-        t.neg(c).unwrap()
-    } else {
-        let chol = t.cholesky(kyv).unwrap();
-        let alpha = t.chol_solve(chol, y).unwrap();
-        let quad = t.dot(y, alpha).unwrap();
-        let ld = t.logdet_chol(chol).unwrap();
-        let s = t.add(quad, ld).unwrap();
-        t.scale(s, -0.5).unwrap()
-    };
+    let kyv = ky(&mut t, x, l, sf2, sn2, n).unwrap();
+    let nlml = composed_nlml(&mut t, kyv, y).unwrap();
+    let c = t.shift(nlml, -0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln()).unwrap();
+    let lml = t.neg(c).unwrap();
     t.backward(lml).unwrap();
     let mut gl = vec![0.0; d];
     t.grad_into(l, &mut gl).unwrap();
@@ -143,14 +115,12 @@ fn lml_gradient_matches_thesis_eq_2_52() {
     for (seed, n, d) in [(1, 15, 3), (2, 40, 1), (3, 25, 5), (4, 60, 3)] {
         let p = problem(seed, n, d);
         let (lml, gl, gsf2, gsn2) = closed_form(&p);
-        for fused in [Path::Composed, Path::FusedNlml, Path::FusedKernel] {
-            let (tl, tgl, tsf2, tsn2) = tape_gradient(&p, fused);
-            assert!(rel(tl, lml) < 1e-10, "lml {tl} vs {lml}");
-            for k in 0..d {
-                assert!(rel(tgl[k], gl[k]) < 1e-8, "{fused:?} dl[{k}] {} vs {}", tgl[k], gl[k]);
-            }
-            assert!(rel(tsf2, gsf2) < 1e-8, "{fused:?} dsf2 {tsf2} vs {gsf2}");
-            assert!(rel(tsn2, gsn2) < 1e-8, "{fused:?} dsn2 {tsn2} vs {gsn2}");
+        let (tl, tgl, tsf2, tsn2) = tape_gradient(&p);
+        assert!(rel(tl, lml) < 1e-10, "lml {tl} vs {lml}");
+        for k in 0..d {
+            assert!(rel(tgl[k], gl[k]) < 1e-8, "dl[{k}] {} vs {}", tgl[k], gl[k]);
         }
+        assert!(rel(tsf2, gsf2) < 1e-8, "dsf2 {tsf2} vs {gsf2}");
+        assert!(rel(tsn2, gsn2) < 1e-8, "dsn2 {tsn2} vs {gsn2}");
     }
 }

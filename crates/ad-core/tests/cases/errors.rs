@@ -55,12 +55,6 @@ fn non_finite_input_to_linear_algebra_is_an_error() {
     let mut t = Tape::new();
     let a = t.constant(faer::mat![[1.0, 0.0], [f64::INFINITY, 1.0]]);
     assert!(matches!(t.cholesky(a), Err(AdError::NonFinite { .. })));
-    let ok = t.constant(Mat::identity(2, 2));
-    let y = t.constant(faer::mat![[f64::NAN], [0.0]]);
-    assert!(matches!(
-        t.neg_log_marginal_likelihood(ok, y),
-        Err(AdError::NonFinite { .. })
-    ));
 }
 
 #[test]

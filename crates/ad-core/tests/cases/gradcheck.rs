@@ -112,7 +112,6 @@ proptest! {
     fn reductions(r in 1usize..6, c in 1usize..6, seed in any::<u64>()) {
         let inputs = mats(seed, &[(r, c), (r, c)]);
         assert_grad(|t, v| t.sum(v[0]), &inputs[..1], seed);
-        assert_grad(|t, v| t.mean(v[0]), &inputs[..1], seed);
         assert_grad(|t, v| t.sum_rows(v[0]), &inputs[..1], seed);
         assert_grad(|t, v| t.sum_cols(v[0]), &inputs[..1], seed);
         assert_grad(|t, v| t.dot(v[0], v[1]), &inputs, seed);
@@ -131,8 +130,6 @@ proptest! {
         assert_grad(|t, v| t.hcat(&[v[0], v[1], v[0]]), &inputs[..2], seed);
         assert_grad(|t, v| t.vcat(&[v[0], v[1]]), &[inputs[0].clone(), inputs[2].clone()], seed);
         assert_grad(|t, v| t.diag(v[0]), &inputs[..1], seed);
-        assert_grad(|t, v| t.reshape(v[0], c, r), &inputs[..1], seed);
-        assert_grad(|t, v| t.reshape(v[0], 1, r * c), &inputs[..1], seed);
         let col = mats(seed, &[(r, 1)]);
         assert_grad(|t, v| t.diag_mat(v[0]), &col, seed);
         let sq = mats(seed, &[(r, r), (r, 1), (1, 1)]);
@@ -173,8 +170,6 @@ fn values_match_hand_computation() {
     assert_eq!(t.value(s).unwrap().to_owned(), faer::mat![[11.0, 22.0], [13.0, 24.0]]);
     let s = t.mul(a, col).unwrap();
     assert_eq!(t.value(s).unwrap().to_owned(), faer::mat![[1.0, 2.0], [6.0, 8.0]]);
-    let r = t.reshape(a, 1, 4).unwrap();
-    assert_eq!(t.value(r).unwrap().to_owned(), faer::mat![[1.0, 2.0, 3.0, 4.0]]);
     let sr = t.sum_rows(a).unwrap();
     assert_eq!(t.value(sr).unwrap().to_owned(), faer::mat![[4.0, 6.0]]);
     let sc = t.sum_cols(a).unwrap();

@@ -1,5 +1,4 @@
-//! Cholesky, triangular solves, SPD solves, log-determinants and
-//! determinants on random SPD matrices of sizes 1 to 20.
+//! Cholesky, triangular solves, SPD solves and log-determinants on random SPD matrices of sizes 1 to 20.
 //!
 //! The input of the symmetric ops is built as `A = (X + X^T)/2 + c I` inside
 //! the checked function, so the finite difference moves along symmetric
@@ -90,65 +89,10 @@ proptest! {
     }
 
     #[test]
-    fn log_determinant_and_determinant(n in 1usize..=20, seed in any::<u64>()) {
+    fn log_determinant(n in 1usize..=20, seed in any::<u64>()) {
         let mut r = rng(seed);
         let x = random_matrix(&mut r, n, n);
         assert_grad(|t, v| { let l = lower_from(t, v[0], n)?; t.logdet_chol(l) }, std::slice::from_ref(&x), seed);
-        let small = n.min(6);
-        let base = random_spd(&mut r, small, 1.0);
-        let y = random_matrix(&mut r, small, small);
-        // A general (non-symmetric) matrix for det.
-        assert_grad(|t, v| { let b = t.constant(base.clone()); let a = t.add(v[0], b)?; t.det(a) }, &[y], seed);
-    }
-
-    #[test]
-    fn fused_negative_log_marginal_likelihood(n in 1usize..=20, k in 1usize..3, seed in any::<u64>()) {
-        let mut r = rng(seed);
-        let base = random_spd(&mut r, n, 0.5);
-        let x = random_matrix(&mut r, n, n);
-        let y = random_matrix(&mut r, n, k);
-        assert_grad(|t, v| { let a = sym_near(t, v[0], &base)?; t.neg_log_marginal_likelihood(a, v[1]) }, &[x, y], seed);
     }
 }
 
-#[test]
-fn fused_and_composed_nlml_agree() {
-    // 150 spans two blocks of the blocked inverse and several mirror panels.
-    for (n, seed) in [(12, 7), (150, 8)] {
-        let mut r = rng(seed);
-        let ky = random_spd(&mut r, n, 0.3);
-        let y = random_matrix(&mut r, n, 1);
-        let mut t = Tape::new();
-        let kv = t.param(ky.clone());
-        let yv = t.constant(y.clone());
-        let fused = t.neg_log_marginal_likelihood(kv, yv).unwrap();
-        t.backward(fused).unwrap();
-        let gf = t.grad(kv).unwrap().to_owned();
-        let vf = t.scalar_value(fused).unwrap();
-
-        let mut t2 = Tape::new();
-        let kv2 = t2.param(ky);
-        let yv2 = t2.constant(y);
-        let l = t2.cholesky(kv2).unwrap();
-        let alpha = t2.chol_solve(l, yv2).unwrap();
-        let quad = t2.dot(yv2, alpha).unwrap();
-        let ld = t2.logdet_chol(l).unwrap();
-        let s = t2.add(quad, ld).unwrap();
-        let s = t2.scale(s, 0.5).unwrap();
-        let s = t2.shift(s, 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln()).unwrap();
-        t2.backward(s).unwrap();
-        let gc = t2.grad(kv2).unwrap().to_owned();
-        assert!((t2.scalar_value(s).unwrap() - vf).abs() < 1e-12 * vf.abs().max(1.0));
-        // The composed path reads only the lower triangle; compare symmetrised.
-        for i in 0..n {
-            for j in 0..n {
-                let sym = 0.5 * (gc[(i, j)] + gc[(j, i)]);
-                assert!(
-                    (sym - gf[(i, j)]).abs() < 1e-10,
-                    "n = {n} {i},{j}: {sym} vs {}",
-                    gf[(i, j)]
-                );
-            }
-        }
-    }
-}

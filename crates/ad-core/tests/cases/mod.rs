@@ -6,4 +6,3 @@ mod gradcheck;
 mod linalg_grads;
 mod optimisers;
 mod reuse;
-mod se_kernel;

@@ -2,13 +2,13 @@
 //! first `clear`, a pass of the same computation performs no heap allocation (counted by the
 //! `allocation-counter` crate's global allocator).
 
-use ad_core::testing::{random_matrix, rng};
+use ad_core::testing::{composed_nlml, random_matrix, rng};
 use ad_core::{Mat, Tape};
 
-/// One objective-and-gradient pass of an SE-GP marginal likelihood.
+/// One objective-and-gradient pass of an SE-GP marginal likelihood, generic
+/// ops only (the fused likelihoods of `gp` have their own such tests).
 fn pass(t: &mut Tape, x: &Mat<f64>, y: &Mat<f64>, params: &[f64], grad: &mut [f64]) -> f64 {
     t.clear();
-    let n = x.nrows();
     let xv = t.constant_ref(x.as_ref());
     let yv = t.constant_ref(y.as_ref());
     let ls = t.param_slice(1, 3, &params[..3]).unwrap();
@@ -25,8 +25,7 @@ fn pass(t: &mut Tape, x: &Mat<f64>, y: &Mat<f64>, params: &[f64], grad: &mut [f6
     let noise = t.sub(noise, dg).unwrap();
     let noise = t.diag_mat(noise).unwrap();
     let ky = t.add(k, noise).unwrap();
-    let nlml = t.neg_log_marginal_likelihood(ky, yv).unwrap();
-    let _ = n;
+    let nlml = composed_nlml(t, ky, yv).unwrap();
     t.backward(nlml).unwrap();
     t.grad_into(ls, &mut grad[..3]).unwrap();
     t.grad_into(sf2, &mut grad[3..]).unwrap();
@@ -59,44 +58,3 @@ fn steady_state_pass_allocates_nothing() {
     );
 }
 
-/// The fused path: SE-ARD kernel node, `add_diag`, fused likelihood.
-fn fused_pass(t: &mut Tape, x: &Mat<f64>, y: &Mat<f64>, params: &[f64], grad: &mut [f64]) -> f64 {
-    t.clear();
-    let xv = t.constant_ref(x.as_ref());
-    let yv = t.constant_ref(y.as_ref());
-    let ls = t.param_slice(1, 3, &params[..3]).unwrap();
-    let sf2 = t.param_scalar(params[3]);
-    let sn2 = t.param_scalar(params[4]);
-    let k = t.se_ard_kernel(xv, xv, ls, sf2).unwrap();
-    let ky = t.add_diag(k, sn2).unwrap();
-    let nlml = t.neg_log_marginal_likelihood(ky, yv).unwrap();
-    t.backward(nlml).unwrap();
-    t.grad_into(ls, &mut grad[..3]).unwrap();
-    t.grad_into(sf2, &mut grad[3..4]).unwrap();
-    t.grad_into(sn2, &mut grad[4..]).unwrap();
-    t.scalar_value(nlml).unwrap()
-}
-
-#[test]
-fn steady_state_fused_kernel_pass_allocates_nothing() {
-    let mut r = rng(4);
-    let x = random_matrix(&mut r, 40, 3);
-    let y = random_matrix(&mut r, 40, 1);
-    let params = [0.8, 1.1, 0.9, 1.3, 0.05];
-    let mut grad = [0.0; 5];
-    let mut t = Tape::new();
-    let v1 = fused_pass(&mut t, &x, &y, &params, &mut grad);
-    let g1 = grad;
-    fused_pass(&mut t, &x, &y, &params, &mut grad);
-    let mut v2 = 0.0;
-    let info = allocation_counter::measure(|| {
-        v2 = fused_pass(&mut t, &x, &y, &params, &mut grad);
-    });
-    assert_eq!(v1, v2);
-    assert_eq!(g1, grad);
-    assert_eq!(
-        info.count_total, 0,
-        "the third pass allocated {} times",
-        info.count_total
-    );
-}

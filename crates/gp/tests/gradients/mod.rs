@@ -165,7 +165,7 @@ fn fused_and_composable_likelihoods_agree() {
             .unwrap();
         let noise = t2.constant(Mat::<f64>::identity(12, 12) * 0.05);
         let ky = t2.add(k, noise).unwrap();
-        let v2 = t2.neg_log_marginal_likelihood(ky, yw).unwrap();
+        let v2 = ad_core::testing::composed_nlml(&mut t2, ky, yw).unwrap();
         t2.backward(v2).unwrap();
 
         let close = |a: f64, b: f64| (a - b).abs() <= 1e-10 * b.abs().max(1.0);

@@ -92,8 +92,8 @@ fn all_cases_match_gpytorch() {
     assert!(w.cov_scaled < TOL, "covariance (scaled): {}", w.cov_scaled);
 }
 
-/// The same numbers through the composable path: the kernel node and
-/// ad-core's own fused likelihood, then the on-tape predictions.
+/// The same numbers through the composable path: the kernel node and the
+/// likelihood composed of ad-core's generic ops, then the on-tape predictions.
 #[test]
 fn composable_tape_path_matches_gpytorch() {
     let mut worst: f64 = 0.0;
@@ -122,7 +122,7 @@ fn composable_tape_path_matches_gpytorch() {
         let eye = tape.constant(faer::Mat::identity(case.n, case.n));
         let noise = tape.mul(eye, vars.noise_variance).unwrap();
         let ky = tape.add(k, noise).unwrap();
-        let nlml = tape.neg_log_marginal_likelihood(ky, y).unwrap();
+        let nlml = ad_core::testing::composed_nlml(&mut tape, ky, y).unwrap();
         worst = worst.max(rel(-tape.scalar_value(nlml).unwrap(), case.log_marginal_likelihood));
         tape.backward(nlml).unwrap();
         let gl = tape.grad(vars.lengthscales).unwrap();
