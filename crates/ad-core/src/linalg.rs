@@ -1,6 +1,6 @@
 //! Dense kernels shared by the tape ops and by downstream crates: the one
-//! Cholesky jitter policy of the project (maths.md section 2), triangular solves,
-//! symmetrisation and a small LU for determinants.
+//! Cholesky jitter policy of the project (maths.md section 2), triangular solves
+//! and symmetrisation.
 //!
 //! These work on plain faer matrices, off the tape.
 
@@ -327,90 +327,6 @@ pub fn cholesky_inverse_into(out: &mut Mat<f64>, l: MatRef<'_, f64>, scratch: &m
     mirror_lower_to_upper(out);
 }
 
-/// LU factorisation with partial pivoting of a small square matrix, for
-/// determinants and their gradients.
-#[derive(Debug, Clone)]
-pub struct SmallLu {
-    lu: Mat<f64>,
-    perm: Vec<usize>,
-    sign: f64,
-}
-
-impl SmallLu {
-    /// Factorises `a`. A zero pivot is allowed (the determinant is then 0).
-    pub fn new(a: MatRef<'_, f64>) -> Self {
-        let n = a.nrows();
-        let mut lu = a.to_owned();
-        let mut perm: Vec<usize> = (0..n).collect();
-        let mut sign = 1.0;
-        for k in 0..n {
-            let mut p = k;
-            for i in (k + 1)..n {
-                if lu[(i, k)].abs() > lu[(p, k)].abs() {
-                    p = i;
-                }
-            }
-            if p != k {
-                for j in 0..n {
-                    let t = lu[(k, j)];
-                    lu[(k, j)] = lu[(p, j)];
-                    lu[(p, j)] = t;
-                }
-                perm.swap(k, p);
-                sign = -sign;
-            }
-            let piv = lu[(k, k)];
-            if piv == 0.0 {
-                continue;
-            }
-            for i in (k + 1)..n {
-                let f = lu[(i, k)] / piv;
-                lu[(i, k)] = f;
-                for j in (k + 1)..n {
-                    let v = lu[(k, j)];
-                    lu[(i, j)] -= f * v;
-                }
-            }
-        }
-        Self { lu, perm, sign }
-    }
-
-    /// The determinant.
-    pub fn det(&self) -> f64 {
-        (0..self.lu.nrows()).fold(self.sign, |d, i| d * self.lu[(i, i)])
-    }
-
-    /// Solves `A^T X = B` in place (`B` is overwritten by `X`).
-    pub fn solve_transpose_in_place(&self, b: &mut Mat<f64>) -> Result<()> {
-        let n = self.lu.nrows();
-        if (0..n).any(|i| self.lu[(i, i)] == 0.0) {
-            return Err(AdError::Singular { op: "det" });
-        }
-        // A = P^T L U, so A^T = U^T L^T P: solve U^T w = b, L^T v = w, x = P^T v.
-        for c in 0..b.ncols() {
-            for i in 0..n {
-                let mut s = b[(i, c)];
-                for k in 0..i {
-                    s -= self.lu[(k, i)] * b[(k, c)];
-                }
-                b[(i, c)] = s / self.lu[(i, i)];
-            }
-            for i in (0..n).rev() {
-                let mut s = b[(i, c)];
-                for k in (i + 1)..n {
-                    s -= self.lu[(k, i)] * b[(k, c)];
-                }
-                b[(i, c)] = s;
-            }
-            let v: Vec<f64> = (0..n).map(|i| b[(i, c)]).collect();
-            for i in 0..n {
-                b[(self.perm[i], c)] = v[i];
-            }
-        }
-        Ok(())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -498,22 +414,5 @@ mod tests {
         let mut s = Scratch::default();
         let err = cholesky_into(&mut l, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t");
         assert!(matches!(err, Err(AdError::NonFinite { .. })));
-    }
-
-    #[test]
-    fn small_lu_determinant_and_transpose_solve() {
-        let a = faer::mat![[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]];
-        let lu = SmallLu::new(a.as_ref());
-        // det = 0*(1) - 2*(1 - 0) + 1*(0 - 3) = -5
-        assert!((lu.det() + 5.0).abs() < 1e-12);
-        let mut b = Mat::<f64>::identity(3, 3);
-        lu.solve_transpose_in_place(&mut b).unwrap();
-        let prod = a.transpose() * &b;
-        for i in 0..3 {
-            for j in 0..3 {
-                let e = if i == j { 1.0 } else { 0.0 };
-                assert!((prod[(i, j)] - e).abs() < 1e-12);
-            }
-        }
     }
 }

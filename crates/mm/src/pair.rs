@@ -1085,7 +1085,7 @@ mod tests {
         );
         let lu = r.partial_piv_lu();
         let m = faer::linalg::solvers::Solve::solve(&lu, cov.as_ref());
-        let det = ad_core::linalg::SmallLu::new(r.as_ref()).det();
+        let det = r.determinant();
         let mut s = 0.0;
         for i in 0..a.nrows() {
             for j in 0..b.nrows() {

@@ -17,7 +17,7 @@
 //! `h = a^T (m + S v) + c` (the tilted mean is `m + S v`).
 //!
 //! Value and gradient are computed together in the forward pass (one LU of
-//! `B`, `O(k^3)` on the `k` dimensions the components touch) and the node
+//! `B` with partial pivoting, `O(k^3)` on the `k` dimensions the components touch) and the node
 //! stores the gradient; the backward pass only scales it:
 //!
 //! ```text
@@ -30,9 +30,10 @@
 //! Only the symmetric part of `S` is read, so the gradient with respect to
 //! `S` is symmetric and exact along any perturbation.
 
-use ad_core::linalg::SmallLu;
 use ad_core::{AdError, CustomOp, Mat, Tape, Var};
-use faer::{MatMut, MatRef};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::linalg::lu::partial_pivoting::{factor, solve};
+use faer::{MatMut, MatRef, Par};
 
 use crate::error::Result;
 
@@ -97,6 +98,20 @@ pub(crate) fn gauss_exp(
     Ok(tape.custom(&[mean, cov], out, Box::new(GaussExpOp { grad_m, grad_s }))?)
 }
 
+/// Workspace of the LU of `B` (`k x k`, partial pivoting, faer) and of its
+/// transpose solves with up to `k` right-hand sides: the two permutation
+/// arrays, then faer's own.
+fn lu_scratch(k: usize) -> StackReq {
+    StackReq::all_of(&[
+        StackReq::new::<usize>(k),
+        StackReq::new::<usize>(k),
+        StackReq::any_of(&[
+            factor::lu_in_place_scratch::<usize, f64>(k, k, Par::Seq, Default::default()),
+            solve::solve_transpose_in_place_scratch::<usize, f64>(k, k.max(2), Par::Seq),
+        ]),
+    ])
+}
+
 /// The dimensions any component or the linear factor touches.
 fn active_dims(d: usize, comps: &[Component<'_>], linear: Option<(&[f64], f64)>) -> Vec<usize> {
     (0..d)
@@ -147,12 +162,17 @@ fn evaluate(
         }
     }
     let row_dot = |x: &[f64], i: usize, y: &[f64]| -> f64 { (0..k).map(|l| x[i * k + l] * y[l]).sum() };
-    let bmat = Mat::from_fn(k, k, |i, j| {
+    let mut lu = Mat::from_fn(k, k, |i, j| {
         let sa: f64 = (0..k).map(|l| s[i * k + l] * a[l * k + j]).sum();
         if i == j { 1.0 + sa } else { sa }
     });
-    let lu = SmallLu::new(bmat.as_ref());
-    let det = lu.det();
+    let mut mem = MemBuffer::new(lu_scratch(k));
+    let stack = MemStack::new(&mut mem);
+    let (mut perm_fwd, stack) = stack.make_with(k, |_| 0usize);
+    let (mut perm_inv, stack) = stack.make_with(k, |_| 0usize);
+    let (info, perm) = factor::lu_in_place(lu.as_mut(), &mut perm_fwd, &mut perm_inv, Par::Seq, stack, Default::default());
+    let sign = if info.transposition_count % 2 == 0 { 1.0 } else { -1.0 };
+    let det = (0..k).fold(sign, |d, i| d * lu[(i, i)]);
     if !(det > 0.0 && det.is_finite()) {
         return Err(AdError::NonFinite {
             op: "expected_exponential_reward",
@@ -170,7 +190,7 @@ fn evaluate(
             linear.map_or(0.0, |(av, _)| av[idx[i]])
         }
     });
-    lu.solve_transpose_in_place(&mut rhs)?;
+    solve::solve_transpose_in_place(lu.as_ref(), lu.as_ref(), perm, rhs.as_mut(), Par::Seq, stack);
     let v: Vec<f64> = (0..k).map(|i| rhs[(i, 0)]).collect();
     let sv: Vec<f64> = (0..k).map(|i| row_dot(&s, i, &v)).collect();
     let g_sv: f64 = (0..k).map(|i| g[i] * sv[i]).sum();
@@ -198,7 +218,7 @@ fn evaluate(
     if needs_grad {
         // B^-T A, whose transpose is A B^-1.
         let mut bta = Mat::from_fn(k, k, |i, j| a[i * k + j]);
-        lu.solve_transpose_in_place(&mut bta)?;
+        solve::solve_transpose_in_place(lu.as_ref(), lu.as_ref(), perm, bta.as_mut(), Par::Seq, stack);
         for i in 0..k {
             let mut gm = h * v[i];
             if let Some(w) = &w {
