@@ -36,7 +36,7 @@
 //! `u_i = k_ai + 1/2 a_i^T M a_i`, `v_j = k_bj + 1/2 b_j^T M b_j`, a block of
 //! 64 columns of `Q` at a time (cache resident): for `E <= 8` the cross term
 //! is `E` vectorised passes over each column, for larger `E` one dense
-//! product per block, then the vectorised [`crate::exp`] kernel. The
+//! product per block, then the vectorised exponential of [`ad_core::vexp`]. The
 //! general pair contracts each block with `beta_a` by a dense product; the
 //! diagonal pair forms the weights `beta_i beta_j - K_ij` entry by entry (so
 //! the two cancel before anything is summed) and adds the per-column sums
@@ -81,12 +81,12 @@
 use std::sync::Arc;
 
 use ad_core::linalg::{JitterPolicy, Scratch as LinalgScratch, cholesky_into, cholesky_solve_in_place};
+use ad_core::vexp::exp_with;
 use ad_core::{CustomOp, Mat, Tape, Var};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
 use crate::error::{MmError, Result};
-use crate::exp::exp;
 use crate::simd::{Kernel, LANES, dispatch, dot, madd, reduce};
 
 /// Columns of `Q` computed at a time: an `n x BLOCK` block of exponentials
@@ -266,7 +266,7 @@ impl Kernel for FillColumns<'_> {
                 }
             }
             for x in col.iter_mut() {
-                *x = exp::<FMA>(*x);
+                *x = exp_with::<FMA>(*x);
             }
         }
     }
@@ -286,7 +286,7 @@ impl Kernel for ExpColumns<'_> {
     fn run<const FMA: bool>(self) {
         for c in 0..self.cols {
             for x in self.buf.col_as_slice_mut(c)[..self.rows].iter_mut() {
-                *x = exp::<FMA>(*x);
+                *x = exp_with::<FMA>(*x);
             }
         }
     }

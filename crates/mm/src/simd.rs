@@ -41,11 +41,8 @@ pub(crate) fn dispatch<K: Kernel>(kernel: K) -> K::Output {
     pulp::Arch::new().dispatch(Dispatch(kernel))
 }
 
-/// `a * b + c`, fused when `FMA`.
-#[inline(always)]
-pub(crate) fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
-    if FMA { a.mul_add(b, c) } else { a * b + c }
-}
+/// `a * b + c`, fused when `FMA` (the shared one of `ad-core`).
+pub(crate) use ad_core::vexp::madd;
 
 /// Partial sums of [`dot`]: four vectors of four lanes, so consecutive
 /// multiply-adds do not wait on each other.

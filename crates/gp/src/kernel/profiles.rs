@@ -11,7 +11,8 @@
 //! with respect to the distance `sqrt(t)` vanish there), which is why the
 //! kernels are differentiated through `t` and never through a square root.
 //!
-//! The exponential is the vectorisable one of [`ad_core::vexp`].
+//! The exponential is the workspace's vectorisable one, [`ad_core::vexp::exp`]
+//! (its accuracy and range are documented there).
 
 use ad_core::vexp::exp;
 
