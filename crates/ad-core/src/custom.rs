@@ -1,103 +1,313 @@
-//! The escape hatch for fused operations defined outside this crate.
-//!
-//! A downstream crate computes a value itself and records it with
-//! [`Tape::custom`], passing a [`CustomOp`] that knows its vector-Jacobian
-//! product. This is how a crate can fuse, say, an expected reward into one
-//! node without `ad-core` knowing about rewards.
+//! Fused operations defined outside this crate: [`CustomOp`],
+//! [`Tape::custom`] and the contexts of the two passes (the crate docs,
+//! "Custom operations", describe the design).
 
-use faer::{Mat, MatMut, MatRef};
+use faer::{Mat, MatMut, MatRef, Par};
 
 use crate::error::{AdError, Result};
-use crate::tape::{Ctx, Op, Tape, Var};
+use crate::linalg::{JitterPolicy, Scratch};
+use crate::pool::Pool;
+use crate::tape::{Node, Op, Tape, Var};
 
-/// The backward half of a user-defined operation.
-pub trait CustomOp: Send + Sync {
+/// The backward half of a user-defined operation (module docs).
+pub trait CustomOp: Send + Sync + 'static {
     /// A short name for error messages.
     fn name(&self) -> &'static str;
 
     /// Accumulates `grad_output^T d output / d input_k` into
-    /// `grad_inputs[k]` for every `k` whose slot is `Some` (the others take
-    /// no gradient). The slots start at zero; add, do not overwrite.
-    fn backward(
-        &self,
-        inputs: &[MatRef<'_, f64>],
-        output: MatRef<'_, f64>,
-        grad_output: MatRef<'_, f64>,
-        grad_inputs: &mut [Option<MatMut<'_, f64>>],
-    ) -> Result<()>;
+    /// [`ctx.grad(k)`](CustomBackward::grad) for every input `k` that takes
+    /// a gradient. The accumulators may hold other contributions already
+    /// (and an input given twice has one accumulator): add, do not
+    /// overwrite. `saved` holds the matrices the forward pass saved, in
+    /// order. The backward pass may run more than once for one forward
+    /// pass (several [`Tape::backward`] calls); if it changes `saved`, it
+    /// must leave them ready for another sweep.
+    fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> Result<()>;
 }
 
-pub(crate) fn vjp(
-    ctx: &mut Ctx<'_>,
-    op: &dyn CustomOp,
-    start: usize,
-    len: usize,
-    out: usize,
-    g: &Mat<f64>,
-) -> Result<()> {
-    let values = ctx.values;
-    let parents = &ctx.extra[start..start + len];
-    let inputs: Vec<MatRef<'_, f64>> = parents.iter().map(|&p| values[p].as_ref()).collect();
-    // Separate zeroed buffers per input, so a variable used twice gets both
-    // contributions.
-    let mut bufs: Vec<Option<Mat<f64>>> = parents
-        .iter()
-        .map(|&p| {
-            ctx.wants(p)
-                .then(|| ctx.pool.take_zeroed(values[p].nrows(), values[p].ncols()))
-        })
-        .collect();
-    {
-        let mut slots: Vec<Option<MatMut<'_, f64>>> = bufs.iter_mut().map(|b| b.as_mut().map(|m| m.as_mut())).collect();
-        op.backward(&inputs, values[out].as_ref(), g.as_ref(), &mut slots)?;
+/// What the forward pass of a custom node sees: its inputs, the tape's
+/// buffer pool, and the node's saved matrices.
+pub struct CustomForward<'t> {
+    parents: &'t [usize],
+    nodes: &'t [Node],
+    values: &'t [Mat<f64>],
+    pool: &'t mut Pool,
+    saved: &'t mut Vec<Mat<f64>>,
+    saved_start: usize,
+    scratch: &'t mut Scratch,
+    jitter: &'t JitterPolicy,
+    par: Par,
+}
+
+impl<'t> CustomForward<'t> {
+    /// Number of inputs.
+    pub fn inputs(&self) -> usize {
+        self.parents.len()
     }
-    for (k, &p) in parents.iter().enumerate() {
-        if let Some(b) = bufs[k].take() {
-            let acc = ctx.acc(p);
-            for j in 0..b.ncols() {
-                for i in 0..b.nrows() {
-                    acc[(i, j)] += b[(i, j)];
-                }
-            }
-            ctx.give(b);
+
+    /// The value of input `k`.
+    ///
+    /// # Panics
+    ///
+    /// If `k` is not below [`inputs`](Self::inputs) (a bug of the op).
+    pub fn input(&self, k: usize) -> MatRef<'t, f64> {
+        let values: &'t [Mat<f64>] = self.values;
+        values[self.parents[k]].as_ref()
+    }
+
+    /// Whether input `k` takes a gradient.
+    ///
+    /// # Panics
+    ///
+    /// If `k` is not below [`inputs`](Self::inputs).
+    pub fn requires_grad(&self, k: usize) -> bool {
+        self.nodes[self.parents[k]].needs_grad
+    }
+
+    /// Whether any input takes a gradient (otherwise the backward pass
+    /// never runs, and nothing needs saving).
+    pub fn any_requires_grad(&self) -> bool {
+        self.parents.iter().any(|&p| self.nodes[p].needs_grad)
+    }
+
+    /// A `rows x cols` matrix from the pool, contents unspecified: for the
+    /// output, for intermediates to [`save`](Self::save), or for
+    /// temporaries to [`give`](Self::give) back.
+    pub fn take(&mut self, rows: usize, cols: usize) -> Mat<f64> {
+        self.pool.take(rows, cols)
+    }
+
+    /// [`take`](Self::take), filled with zeros.
+    pub fn take_zeroed(&mut self, rows: usize, cols: usize) -> Mat<f64> {
+        self.pool.take_zeroed(rows, cols)
+    }
+
+    /// Returns a temporary to the pool.
+    pub fn give(&mut self, m: Mat<f64>) {
+        self.pool.give(m);
+    }
+
+    /// Keeps `m` on the node for the backward pass; returns its index in
+    /// the backward pass's `saved` slice. Take it from the context so a
+    /// reused tape recycles it (a matrix made elsewhere is kept too, and
+    /// freed at [`Tape::clear`] if the pool already has enough of its shape).
+    pub fn save(&mut self, m: Mat<f64>) -> usize {
+        self.saved.push(m);
+        self.saved.len() - 1 - self.saved_start
+    }
+
+    /// Saves `values` as a `1 x len` row (scalars the backward pass needs);
+    /// returns its index as [`save`](Self::save) does.
+    pub fn save_scalars(&mut self, values: &[f64]) -> usize {
+        let mut m = self.pool.take(1, values.len());
+        for (j, &v) in values.iter().enumerate() {
+            m[(0, j)] = v;
         }
+        self.save(m)
     }
-    Ok(())
+
+    /// The tape's scratch memory for faer's low-level kernels.
+    pub fn scratch(&mut self) -> &mut Scratch {
+        self.scratch
+    }
+
+    /// The tape's Cholesky jitter policy.
+    pub fn jitter_policy(&self) -> &'t JitterPolicy {
+        self.jitter
+    }
+
+    /// The tape's faer parallelism.
+    pub fn par(&self) -> Par {
+        self.par
+    }
+}
+
+/// What the backward pass of a custom node sees: its inputs and output, the
+/// output's cotangent, one gradient accumulator per input, and the pool.
+pub struct CustomBackward<'t> {
+    parents: &'t [usize],
+    nodes: &'t [Node],
+    values: &'t [Mat<f64>],
+    output: usize,
+    grad_output: MatRef<'t, f64>,
+    grads: &'t mut [Option<Mat<f64>>],
+    pool: &'t mut Pool,
+    scratch: &'t mut Scratch,
+    par: Par,
+}
+
+impl<'t> CustomBackward<'t> {
+    /// Number of inputs.
+    pub fn inputs(&self) -> usize {
+        self.parents.len()
+    }
+
+    /// The value of input `k`.
+    ///
+    /// # Panics
+    ///
+    /// If `k` is not below [`inputs`](Self::inputs) (a bug of the op).
+    pub fn input(&self, k: usize) -> MatRef<'t, f64> {
+        let values: &'t [Mat<f64>] = self.values;
+        values[self.parents[k]].as_ref()
+    }
+
+    /// The node's value.
+    pub fn output(&self) -> MatRef<'t, f64> {
+        let values: &'t [Mat<f64>] = self.values;
+        values[self.output].as_ref()
+    }
+
+    /// The cotangent of the output (its shape).
+    pub fn grad_output(&self) -> MatRef<'t, f64> {
+        self.grad_output
+    }
+
+    /// Whether input `k` takes a gradient.
+    ///
+    /// # Panics
+    ///
+    /// If `k` is not below [`inputs`](Self::inputs).
+    pub fn wants(&self, k: usize) -> bool {
+        self.nodes[self.parents[k]].needs_grad
+    }
+
+    /// The gradient accumulator of input `k` (its shape, taken zeroed from
+    /// the pool on first touch), or `None` when the input takes no
+    /// gradient. Add into it.
+    ///
+    /// # Panics
+    ///
+    /// If `k` is not below [`inputs`](Self::inputs).
+    pub fn grad(&mut self, k: usize) -> Option<MatMut<'_, f64>> {
+        let p = self.parents[k];
+        if !self.nodes[p].needs_grad {
+            return None;
+        }
+        let (r, c) = (self.values[p].nrows(), self.values[p].ncols());
+        let pool = &mut *self.pool;
+        Some(self.grads[p].get_or_insert_with(|| pool.take_zeroed(r, c)).as_mut())
+    }
+
+    /// A temporary `rows x cols` matrix from the pool, contents
+    /// unspecified; [`give`](Self::give) it back when done.
+    pub fn temp(&mut self, rows: usize, cols: usize) -> Mat<f64> {
+        self.pool.take(rows, cols)
+    }
+
+    /// [`temp`](Self::temp), filled with zeros.
+    pub fn temp_zeroed(&mut self, rows: usize, cols: usize) -> Mat<f64> {
+        self.pool.take_zeroed(rows, cols)
+    }
+
+    /// Returns a temporary to the pool.
+    pub fn give(&mut self, m: Mat<f64>) {
+        self.pool.give(m);
+    }
+
+    /// The tape's scratch memory for faer's low-level kernels.
+    pub fn scratch(&mut self) -> &mut Scratch {
+        self.scratch
+    }
+
+    /// The tape's faer parallelism.
+    pub fn par(&self) -> Par {
+        self.par
+    }
 }
 
 impl Tape {
-    /// Records a node computed outside the tape: `value` is the output of
-    /// `op` applied to `inputs`, and `op.backward` gives its gradient.
-    pub fn custom(&mut self, inputs: &[Var], value: Mat<f64>, op: Box<dyn CustomOp>) -> Result<Var> {
+    /// Records a node computed outside the tape (crate docs, "Custom
+    /// operations"): `forward` computes the value of `op` at `inputs` from a
+    /// [`CustomForward`] and returns it (a matrix taken from the context,
+    /// so that a reused tape recycles it); `op.backward` later sends the
+    /// gradient back.
+    ///
+    /// Errors: a stale input variable, an error of `forward` (anything
+    /// built from an [`AdError`]), or a non-finite output. On error the tape
+    /// is as it was and every buffer taken goes back to the pool.
+    pub fn custom<O, E, F>(&mut self, op: O, inputs: impl IntoIterator<Item = Var>, forward: F) -> std::result::Result<Var, E>
+    where
+        O: CustomOp,
+        E: From<AdError>,
+        F: FnOnce(&mut CustomForward<'_>) -> std::result::Result<Mat<f64>, E>,
+    {
         let start = self.extra.len();
-        for &v in inputs {
+        for v in inputs {
             match self.idx(v) {
                 Ok(i) => self.extra.push(i),
                 Err(e) => {
                     self.extra.truncate(start);
-                    return Err(e);
+                    return Err(e.into());
                 }
             }
         }
-        if !crate::linalg::all_finite(value.as_ref()) {
-            self.extra.truncate(start);
-            return Err(AdError::NonFinite {
-                op: op.name(),
-                what: "the output of a custom op",
-            });
-        }
+        let saved_start = self.saved.len();
+        let result = {
+            let mut ctx = CustomForward {
+                parents: &self.extra[start..],
+                nodes: &self.nodes,
+                values: &self.values,
+                pool: &mut self.pool,
+                saved: &mut self.saved,
+                saved_start,
+                scratch: &mut self.scratch,
+                jitter: &self.jitter,
+                par: self.par,
+            };
+            forward(&mut ctx)
+        };
+        let value = match result {
+            Ok(v) if crate::linalg::all_finite(v.as_ref()) => v,
+            other => {
+                let err = match other {
+                    Err(e) => e,
+                    Ok(v) => {
+                        self.pool.give(v);
+                        AdError::NonFinite {
+                            op: op.name(),
+                            what: "the output of a custom op",
+                        }
+                        .into()
+                    }
+                };
+                for m in self.saved.drain(saved_start..) {
+                    self.pool.give(m);
+                }
+                self.extra.truncate(start);
+                return Err(err);
+            }
+        };
         let needs = self.extra[start..].iter().any(|&p| self.nodes[p].needs_grad);
-        let value = self.pool.adopt(value);
-        self.customs.push(op);
-        let op = self.customs.len() - 1;
-        Ok(self.push_raw(
-            Op::Custom {
-                start,
-                len: inputs.len(),
-                op,
-            },
-            value,
-            needs,
-        ))
+        self.customs.push(Box::new(op));
+        let custom = Op::Custom {
+            start,
+            len: self.extra.len() - start,
+            op: self.customs.len() - 1,
+            saved: saved_start,
+            saved_len: self.saved.len() - saved_start,
+        };
+        Ok(self.push_raw(custom, value, needs))
+    }
+
+    /// The backward pass of custom node `i` (its op is `Op::Custom`).
+    pub(crate) fn custom_vjp(
+        &mut self,
+        i: usize,
+        g: &Mat<f64>,
+        (start, len, op, saved, saved_len): (usize, usize, usize, usize, usize),
+    ) -> Result<()> {
+        let mut ctx = CustomBackward {
+            parents: &self.extra[start..start + len],
+            nodes: &self.nodes,
+            values: &self.values,
+            output: i,
+            grad_output: g.as_ref(),
+            grads: &mut self.grads,
+            pool: &mut self.pool,
+            scratch: &mut self.scratch,
+            par: self.par,
+        };
+        self.customs[op].backward(&mut ctx, &mut self.saved[saved..saved + saved_len])
     }
 }

@@ -48,6 +48,83 @@
 //! # Ok::<(), ad_core::AdError>(())
 //! ```
 //!
+//! # Custom operations
+//!
+//! A downstream crate records one node whose value and vector-Jacobian
+//! product it computes itself (a kernel matrix, a likelihood, an expected
+//! reward), without `ad-core` knowing about kernels or rewards. The node is
+//! recorded by [`Tape::custom`] in three parts:
+//!
+//! - the **op**, a value implementing [`CustomOp`]: what the node is and how
+//!   its gradient is computed. It is boxed on the tape: a zero-sized op
+//!   (configuration that fits in its type, such as a kernel's profile)
+//!   costs no allocation, an op with fields one small allocation per node;
+//!   per-node data belongs in saved matrices.
+//! - the **forward pass**, a closure given a [`CustomForward`]: it reads the
+//!   inputs, takes its output and any intermediate matrices from the tape's
+//!   shape-keyed pool ([`CustomForward::take`]), and *saves* the
+//!   intermediates the backward pass needs ([`CustomForward::save`]). Saved
+//!   matrices belong to the node.
+//! - the **backward pass**, [`CustomOp::backward`], given a
+//!   [`CustomBackward`] (inputs, output, the output's cotangent, one
+//!   gradient accumulator per input, temporaries from the pool) and the
+//!   node's saved matrices, in the order they were saved.
+//!
+//! [`Tape::clear`] returns the output, the saved matrices, the gradients and
+//! the temporaries to the pool, so a loop that rebuilds the same computation
+//! takes all of them out again on its next pass: with a zero-sized op and a
+//! forward pass that takes its buffers from the context, a cleared tape
+//! records and differentiates a custom node without allocating.
+//!
+//! ## Example: `y = c x`, with `c` saved on the node
+//!
+//! ```
+//! use ad_core::{CustomBackward, CustomForward, CustomOp, Mat, Tape};
+//!
+//! struct Scale;
+//!
+//! impl CustomOp for Scale {
+//!     fn name(&self) -> &'static str {
+//!         "scale"
+//!     }
+//!
+//!     fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
+//!         let c = saved[0][(0, 0)];
+//!         let g = ctx.grad_output();
+//!         if let Some(mut gx) = ctx.grad(0) {
+//!             for j in 0..g.ncols() {
+//!                 for i in 0..g.nrows() {
+//!                     gx[(i, j)] += c * g[(i, j)];
+//!                 }
+//!             }
+//!         }
+//!         Ok(())
+//!     }
+//! }
+//!
+//! fn scale(tape: &mut Tape, x: ad_core::Var, c: f64) -> ad_core::Result<ad_core::Var> {
+//!     tape.custom(Scale, [x], |f: &mut CustomForward<'_>| {
+//!         let xv = f.input(0);
+//!         let mut y = f.take(xv.nrows(), xv.ncols());
+//!         for j in 0..xv.ncols() {
+//!             for i in 0..xv.nrows() {
+//!                 y[(i, j)] = c * xv[(i, j)];
+//!             }
+//!         }
+//!         f.save_scalars(&[c]);
+//!         Ok(y)
+//!     })
+//! }
+//!
+//! let mut tape = Tape::new();
+//! let x = tape.param(faer::mat![[1.0, 2.0]]);
+//! let y = scale(&mut tape, x, 3.0)?;
+//! let s = tape.sum(y)?;
+//! tape.backward(s)?;
+//! assert_eq!(tape.grad(x).unwrap()[(0, 1)], 3.0);
+//! # Ok::<(), ad_core::AdError>(())
+//! ```
+//!
 //! # Layout
 //!
 //! - [`tape`](Tape): the arena, leaves, and the reverse sweep (one
@@ -61,7 +138,8 @@
 //! - [`linalg`]: the project's single Cholesky jitter policy and shared dense
 //!   kernels, usable off the tape.
 //! - [`optim`]: Adam and L-BFGS over flat parameter vectors.
-//! - [`CustomOp`]: the escape hatch for fused operations defined downstream.
+//! - [`CustomOp`]: fused operations defined downstream, with their saved
+//!   matrices and buffers from the tape's pool ([`Tape::custom`]).
 //! - [`matrix_io`]: serde form of a matrix for files.
 //! - `testing` (feature `testing`): the gradient-check helper all crates use.
 //!
@@ -88,7 +166,7 @@ mod tape;
 pub mod testing;
 pub mod vexp;
 
-pub use custom::CustomOp;
+pub use custom::{CustomBackward, CustomForward, CustomOp};
 pub use error::{AdError, Result, Shape};
 pub use linalg::JitterPolicy;
 pub use ops::{Side, TriSolveSpec, Triangle};

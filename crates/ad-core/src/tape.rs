@@ -126,10 +126,14 @@ pub(crate) enum Op {
         factor: usize,
         jitter: f64,
     },
+    /// A [`CustomOp`]: parents `extra[start..start + len]`, the op
+    /// `customs[op]`, its saved matrices `saved[saved..saved + saved_len]`.
     Custom {
         start: usize,
         len: usize,
         op: usize,
+        saved: usize,
+        saved_len: usize,
     },
 }
 
@@ -254,13 +258,11 @@ impl Tape {
 
     /// A leaf that takes a gradient.
     pub fn param(&mut self, value: Mat<f64>) -> Var {
-        let value = self.pool.adopt(value);
         self.push_leaf(value, true)
     }
 
     /// A leaf that takes no gradient (data, fixed matrices).
     pub fn constant(&mut self, value: Mat<f64>) -> Var {
-        let value = self.pool.adopt(value);
         self.push_leaf(value, false)
     }
 
@@ -525,10 +527,13 @@ impl Tape {
             Op::CholSolve { l, b } => ops::solve::vjp_chol_solve(&mut ctx, l, b, i, g),
             Op::LogDetChol { l } => ops::logdet::vjp(&mut ctx, l, g),
             Op::SpdSolve { a, b, factor, .. } => ops::solve::vjp_spd_solve(&mut ctx, a, b, factor, i, g),
-            Op::Custom { start, len, op } => {
-                let custom = &self.customs[op];
-                crate::custom::vjp(&mut ctx, custom.as_ref(), start, len, i, g)?
-            }
+            Op::Custom {
+                start,
+                len,
+                op,
+                saved,
+                saved_len,
+            } => self.custom_vjp(i, g, (start, len, op, saved, saved_len))?,
         }
         Ok(())
     }

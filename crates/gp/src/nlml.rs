@@ -30,22 +30,23 @@
 //! [`MarginalLikelihood::with_two_threads`] splits the backward's inverse
 //! over two threads of the rayon pool from `n = 512` (two independent halves
 //! of equal work, see `inverse.rs`); off by default.
-//! The node keeps three `n x n` buffers (`K`, the factor that becomes `W`,
-//! and `L^-1`) in a workspace owned by the [`MarginalLikelihood`] value:
-//! reusing that value across the iterations of an optimiser keeps the
-//! buffers (no allocation, no page faults at large `n`).
+//! The node saves two `n x n` matrices on the tape (`K`, and the factor
+//! that its first backward pass turns into `W` in place) and takes a third
+//! as a temporary (the rebuild buffer of the jitter ladder forward, `L^-1`
+//! backward), all from the tape's pool: an optimiser that clears and reuses
+//! one tape allocates nothing after its first pass (no page faults at large
+//! `n`; `tests/allocations/` counts).
 
-use std::sync::{Arc, Mutex, MutexGuard};
-
-use ad_core::linalg::{Scratch, cholesky_solve_in_place};
-use ad_core::{AdError, CustomOp, JitterPolicy, Tape, Var};
-use faer::{Mat, MatMut, MatRef, Par};
+use ad_core::linalg::cholesky_solve_in_place;
+use ad_core::{AdError, CustomBackward, CustomForward, CustomOp, Tape, Var};
+use faer::{Mat, MatRef, Par};
 
 use crate::chol::cholesky_lower_in_place;
 use crate::error::{GpError, Result};
-use crate::kernel::dense::{apply_profile, columns, inverse_squares, row_into, scaled_sqdist_col};
+use crate::kernel::dense::{apply_profile, inverse_squares_into, row_into, scaled_sqdist_col};
 use crate::kernel::op::read_kernel_vars;
 use crate::kernel::{Kernel, KernelVars, with_profile};
+use crate::util::col;
 
 /// The hyperparameters of one GP as nodes of a tape (natural, positive
 /// values; see [`crate::transform`] for how an optimiser reaches them).
@@ -69,46 +70,12 @@ impl GpVars {
     }
 }
 
-struct Workspace {
-    /// Which forward pass filled the buffers.
-    generation: u64,
-    /// Lower triangle of `K` (without noise).
-    k: Mat<f64>,
-    /// Lower triangle of `L`, replaced by that of `W = Ky^-1` in the backward.
-    factor: Mat<f64>,
-    /// `L^-1` during the backward; a rebuild buffer when jitter is needed.
-    z: Mat<f64>,
-    /// `Ky^-1 y`.
-    alpha: Mat<f64>,
-    /// Whether `factor` holds `W` already.
-    inverted: bool,
-    jitter: f64,
-    scratch: Scratch,
-}
-
-impl Default for Workspace {
-    fn default() -> Self {
-        Self {
-            generation: 0,
-            k: Mat::zeros(0, 0),
-            factor: Mat::zeros(0, 0),
-            z: Mat::zeros(0, 0),
-            alpha: Mat::zeros(0, 0),
-            inverted: false,
-            jitter: 0.0,
-            scratch: Scratch::default(),
-        }
-    }
-}
-
 /// A reusable fused negative-log-marginal-likelihood operation.
 ///
 /// Each call of [`neg_log_marginal_likelihood`](Self::neg_log_marginal_likelihood)
-/// records one node; the value keeps the `n x n` buffers between calls.
-/// Use one value per likelihood that is alive on a tape at the same time
-/// (e.g. one per output dimension): a node whose buffers were taken over by
-/// a later call recomputes its factorisation in the backward pass, which is
-/// correct but slower.
+/// records one node whose buffers are saved on the tape (module docs): the
+/// value is only configuration, and one value may record any number of
+/// nodes on one tape.
 ///
 /// ```
 /// use ad_core::Tape;
@@ -128,38 +95,13 @@ impl Default for Workspace {
 /// assert!(tape.grad(vars.noise_variance).is_some());
 /// # Ok::<(), gp::GpError>(())
 /// ```
-#[derive(Clone, Default)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct MarginalLikelihood {
-    workspace: Arc<Mutex<Workspace>>,
     two_threads: bool,
 }
 
-impl std::fmt::Debug for MarginalLikelihood {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let ws = lock(&self.workspace);
-        f.debug_struct("MarginalLikelihood")
-            .field("n", &ws.k.nrows())
-            .field("generation", &ws.generation)
-            .finish()
-    }
-}
-
-fn lock(ws: &Mutex<Workspace>) -> MutexGuard<'_, Workspace> {
-    // A panic while holding the lock leaves buffers that are rebuilt anyway.
-    ws.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// Everything the forward pass reads, in plain values.
-struct Inputs<'a> {
-    x: MatRef<'a, f64>,
-    y: MatRef<'a, f64>,
-    ls: Vec<f64>,
-    sf2: f64,
-    sn2: f64,
-}
-
 impl MarginalLikelihood {
-    /// A fresh operation with empty buffers.
+    /// The default configuration (one thread in the backward pass).
     pub fn new() -> Self {
         Self::default()
     }
@@ -174,12 +116,6 @@ impl MarginalLikelihood {
     pub fn with_two_threads(mut self, allow: bool) -> Self {
         self.two_threads = allow;
         self
-    }
-
-    /// The absolute jitter added to the diagonal by the last forward pass
-    /// (0 when the plain factorisation succeeded).
-    pub fn last_jitter(&self) -> f64 {
-        lock(&self.workspace).jitter
     }
 
     /// Records `-log p(y | X, l, sf2, sn2)` (`1 x 1`, including the
@@ -208,7 +144,7 @@ impl MarginalLikelihood {
                 got: if sy.1 == 1 { sy.0 } else { sy.0 * sy.1 },
             });
         }
-        let (ls, sf2) = read_kernel_vars(tape, d, hypers.kernel())?;
+        let sf2 = read_kernel_vars(tape, d, hypers.kernel())?;
         let sn2 = read_noise(tape, hypers.noise_variance)?;
         if !(sf2 > 0.0) {
             return Err(GpError::InvalidHyperparameter {
@@ -217,41 +153,16 @@ impl MarginalLikelihood {
                 reason: "must be positive in the marginal likelihood".into(),
             });
         }
-        let policy = tape.jitter_policy().clone();
-        let (value, generation) = {
-            let inputs = Inputs {
-                x: tape.value(x)?,
-                y: tape.value(y)?,
-                ls,
-                sf2,
-                sn2,
-            };
-            crate::util::check_finite("training inputs", inputs.x)?;
-            crate::util::check_finite("training targets", inputs.y)?;
-            let mut ws = lock(&self.workspace);
-            let generation = ws.generation.wrapping_add(1);
-            let value = forward(&mut ws, kernel, &inputs, &policy)?;
-            ws.generation = generation;
-            (value, generation)
-        };
-        let op = FusedNlml {
-            kernel: kernel.clone(),
-            workspace: Arc::clone(&self.workspace),
-            generation,
-            policy,
-            two_threads: self.two_threads,
-        };
-        let out = Mat::from_fn(1, 1, |_, _| value);
-        Ok(tape.custom(
-            &[x, y, hypers.lengthscales, hypers.signal_variance, hypers.noise_variance],
-            out,
-            Box::new(op),
-        )?)
+        let inputs = [x, y, hypers.lengthscales, hypers.signal_variance, hypers.noise_variance];
+        let two_threads = self.two_threads;
+        with_profile!(*kernel, |k| tape.custom(FusedNlml { kernel: k.clone() }, inputs, |f| {
+            forward(f, k, sf2, sn2, two_threads)
+        }))
     }
 }
 
-/// [`MarginalLikelihood::neg_log_marginal_likelihood`] with fresh buffers:
-/// convenient for one-off evaluations and small `n`.
+/// [`MarginalLikelihood::neg_log_marginal_likelihood`] with the default
+/// configuration.
 pub fn neg_log_marginal_likelihood<K: Kernel>(
     tape: &mut Tape,
     kernel: &K,
@@ -282,48 +193,69 @@ fn read_noise(tape: &Tape, v: Var) -> Result<f64> {
     Ok(sn2)
 }
 
-fn resize(m: &mut Mat<f64>, r: usize, c: usize) {
-    if m.nrows() != r || m.ncols() != c {
-        *m = Mat::zeros(r, c);
-    }
-}
+/// Indices of the node's saved matrices: `K` (lower triangle).
+const K: usize = 0;
+/// The factor `L`, replaced by `W = Ky^-1` (lower triangles) in the first
+/// backward pass.
+const FACTOR: usize = 1;
+/// `alpha = Ky^-1 y`, `n x 1`.
+const ALPHA: usize = 2;
+/// `1 / l_k^2`, `d x 1`.
+const INV: usize = 3;
+/// `[inverted, two_threads]`: whether `FACTOR` holds `W` already, and
+/// whether the inversion may use two threads.
+const STATE: usize = 4;
 
 /// Fills `K` and `Ky` (lower triangles), factorises, solves for `alpha`,
-/// returns the value.
-fn forward<K: Kernel>(
-    ws: &mut Workspace,
-    kernel: &K,
-    inp: &Inputs<'_>,
-    policy: &JitterPolicy,
-) -> std::result::Result<f64, AdError> {
-    let n = inp.x.nrows();
-    resize(&mut ws.k, n, n);
-    resize(&mut ws.factor, n, n);
-    resize(&mut ws.alpha, n, 1);
-    let inv = inverse_squares(&inp.ls);
-    with_profile!(*kernel, |k| fill_gram(
-        k,
-        &mut ws.k,
-        &mut ws.factor,
-        inp.x,
-        &inv,
-        inp.sf2,
-        inp.sn2
-    ));
-    ws.jitter = factorize(ws, inp.sn2, policy)?;
-    ws.inverted = false;
-    ws.alpha.copy_from(inp.y);
-    cholesky_solve_in_place(ws.factor.as_ref(), ws.alpha.as_mut(), Par::Seq);
+/// saves them (indices above) and returns the `1 x 1` value.
+fn forward<K: Kernel>(f: &mut CustomForward<'_>, kernel: &K, sf2: f64, sn2: f64, two_threads: bool) -> Result<Mat<f64>> {
+    let (x, y, l) = (f.input(0), f.input(1), f.input(2));
+    crate::util::check_finite("training inputs", x)?;
+    crate::util::check_finite("training targets", y)?;
+    let (n, d) = (x.nrows(), x.ncols());
+    let mut inv = f.take(d, 1);
+    inverse_squares_into(inv.col_as_slice_mut(0), l);
+    let mut kmat = f.take(n, n);
+    let mut factor = f.take(n, n);
+    let mut xj = f.take(d, 1);
+    fill_gram(kernel, &mut kmat, &mut factor, x, inv.col_as_slice(0), sf2, sn2, xj.col_as_slice_mut(0));
+    f.give(xj);
+    // Rung 0 in place; the ladder rebuilds `Ky` from `K` into `spare`.
+    let mut spare = f.take(n, n);
+    let rebuild = |dst: &mut Mat<f64>| {
+        for j in 0..n {
+            let src = &kmat.col_as_slice(j)[j..];
+            let out = &mut dst.col_as_slice_mut(j)[j..];
+            out.copy_from_slice(src);
+            out[0] += sn2;
+        }
+    };
+    let policy = f.jitter_policy();
+    let factored = cholesky_lower_in_place(&mut factor, &mut spare, rebuild, policy, f.scratch(), "gp marginal likelihood");
+    f.give(spare);
+    factored?;
+    let mut alpha = f.take(n, 1);
+    alpha.copy_from(y);
+    cholesky_solve_in_place(factor.as_ref(), alpha.as_mut(), Par::Seq);
     let mut quad = 0.0;
     let mut logdet = 0.0;
     for i in 0..n {
-        quad += inp.y[(i, 0)] * ws.alpha[(i, 0)];
-        logdet += ws.factor[(i, i)].ln();
+        quad += y[(i, 0)] * alpha[(i, 0)];
+        logdet += factor[(i, i)].ln();
     }
-    Ok(0.5 * quad + logdet + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln())
+    let value = 0.5 * quad + logdet + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+    f.save(kmat);
+    f.save(factor);
+    f.save(alpha);
+    f.save(inv);
+    f.save_scalars(&[0.0, if two_threads { 1.0 } else { 0.0 }]);
+    let mut out = f.take(1, 1);
+    out[(0, 0)] = value;
+    Ok(out)
 }
 
-/// `K` and `Ky = K + sn2 I`, lower triangles, one kernel evaluation per pair.
+/// `K` and `Ky = K + sn2 I`, lower triangles, one kernel evaluation per pair;
+/// `xj` (`d` entries) is workspace.
 fn fill_gram<K: Kernel>(
     kernel: &K,
     k: &mut Mat<f64>,
@@ -332,18 +264,14 @@ fn fill_gram<K: Kernel>(
     inv: &[f64],
     sf2: f64,
     sn2: f64,
+    xj: &mut [f64],
 ) {
     let n = x.nrows();
-    let x_cols = columns(x);
-    let mut xj = vec![0.0; x.ncols()];
-    let mut tails: Vec<&[f64]> = Vec::with_capacity(x_cols.len());
     let diag = sf2 * kernel.correlation(0.0);
     for j in 0..n {
-        row_into(&mut xj, x, j);
-        tails.clear();
-        tails.extend(x_cols.iter().map(|c| &c[j..]));
+        row_into(xj, x, j);
         let kj = &mut k.col_as_slice_mut(j)[j..];
-        scaled_sqdist_col(kj, &tails, &xj, inv);
+        scaled_sqdist_col(kj, x, j, xj, inv);
         apply_profile(kernel, kj, sf2);
         kj[0] = diag;
         let fj = &mut ky.col_as_slice_mut(j)[j..];
@@ -352,55 +280,34 @@ fn fill_gram<K: Kernel>(
     }
 }
 
-/// Factorises `ws.factor` (holding `Ky`) in place; on failure the jitter
-/// ladder runs on `Ky` rebuilt from `K`.
-fn factorize(ws: &mut Workspace, sn2: f64, policy: &JitterPolicy) -> std::result::Result<f64, AdError> {
-    let Workspace {
-        k, factor, z, scratch, ..
-    } = ws;
-    let rebuild = |dst: &mut Mat<f64>| {
-        for j in 0..k.nrows() {
-            let src = &k.col_as_slice(j)[j..];
-            let out = &mut dst.col_as_slice_mut(j)[j..];
-            out.copy_from_slice(src);
-            out[0] += sn2;
-        }
-    };
-    cholesky_lower_in_place(factor, z, rebuild, policy, scratch, "gp marginal likelihood")
-}
-
-/// Replaces the factor `L` by the lower triangle of `W = L^-T L^-1`
-/// (split over two threads from `n = 512` when allowed).
-fn invert(ws: &mut Workspace, allow_two: bool) {
-    let n = ws.factor.nrows();
-    resize(&mut ws.z, n, n);
+/// Replaces the factor `L` by the lower triangle of `W = L^-T L^-1`, with
+/// `z` (`n x n`) for `L^-1` (split over two threads from `n = 512` when
+/// allowed).
+fn invert(factor: &mut Mat<f64>, z: &mut Mat<f64>, allow_two: bool) {
+    let n = factor.nrows();
     let two = allow_two && crate::inverse::use_two_threads(n);
-    crate::inverse::invert_lower(ws.z.as_mut(), ws.factor.as_ref(), two);
-    crate::inverse::lauum_lower(ws.factor.as_mut(), ws.z.as_ref(), two);
-    ws.inverted = true;
+    crate::inverse::invert_lower(z.as_mut(), factor.as_ref(), two);
+    crate::inverse::lauum_lower(factor.as_mut(), z.as_ref(), two);
 }
 
-/// The backward half of the fused node.
+/// The backward half of the fused node (a zero-sized op for the built-in
+/// kernels: everything it needs is saved on the node).
 struct FusedNlml<K> {
     kernel: K,
-    workspace: Arc<Mutex<Workspace>>,
-    generation: u64,
-    policy: JitterPolicy,
-    two_threads: bool,
 }
 
-/// Gradients of the contraction, in natural units.
+/// Gradients of the contraction, in natural units (the lengthscales' in the
+/// workspace: `sum_ij T_ij (x_ik - x_jk)^2` per input dimension).
 struct Contraction {
     d_sf2: f64,
     d_sn2: f64,
-    /// `sum_ij T_ij (x_ik - x_jk)^2` per input dimension.
-    d_inv_raw: Vec<f64>,
 }
 
 const LANES: usize = 8;
 
 /// One pass over the lower triangle of `W` and `K`: every gradient but the
-/// one of `y`. `gx` (`n x d`), when given, receives the input gradient.
+/// one of `y`. `gx` (`n x d`), when given, receives the input gradient;
+/// `work` (`2 n + 3 d` entries) is workspace.
 #[allow(clippy::too_many_arguments)]
 fn contract<K: Kernel>(
     kernel: &K,
@@ -412,18 +319,18 @@ fn contract<K: Kernel>(
     sf2: f64,
     s: f64,
     mut gx: Option<&mut Mat<f64>>,
+    work: &mut [f64],
 ) -> Contraction {
     let n = x.nrows();
     let d = x.ncols();
-    let x_cols = columns(x);
-    let mut xj = vec![0.0; d];
-    let mut t = vec![0.0; n];
-    let mut tw = vec![0.0; n];
-    let mut tails: Vec<&[f64]> = Vec::with_capacity(d);
+    let (t, work) = work.split_at_mut(n);
+    let (tw, work) = work.split_at_mut(n);
+    let (xj, work) = work.split_at_mut(d);
+    let (gxj, work) = work.split_at_mut(d);
+    let d_inv_raw = &mut work[..d];
+    d_inv_raw.fill(0.0);
     let mut d_sf2_k = 0.0; // sum of c_ij K_ij, divided by sf2 at the end
     let mut d_sn2 = 0.0;
-    let mut d_inv_raw = vec![0.0; d];
-    let mut gxj = vec![0.0; d];
     let inv_sf2 = 1.0 / sf2;
     for j in 0..n {
         let aj = alpha[j];
@@ -438,11 +345,9 @@ fn contract<K: Kernel>(
             continue;
         }
         let len = n - start;
-        row_into(&mut xj, x, j);
-        tails.clear();
-        tails.extend(x_cols.iter().map(|c| &c[start..]));
+        row_into(xj, x, j);
         let tj = &mut t[..len];
-        scaled_sqdist_col(tj, &tails, &xj, inv);
+        scaled_sqdist_col(tj, x, start, xj, inv);
         // Off-diagonal pairs (i > j) count twice: c_ij = s (W_ij - alpha_i alpha_j).
         let (wt, kt, at) = (&wcol[start..], &kcol[start..], &alpha[start..]);
         let twj = &mut tw[..len];
@@ -464,7 +369,7 @@ fn contract<K: Kernel>(
         }
         d_sf2_k += acc.iter().sum::<f64>() + tail_acc;
         for k in 0..d {
-            let (xk, xjk) = (tails[k], xj[k]);
+            let (xk, xjk) = (&col(x, k)[start..], xj[k]);
             let mut acc_l = [0.0; LANES];
             let mut acc_w = [0.0; LANES];
             for c0 in (0..chunks).step_by(LANES) {
@@ -502,7 +407,6 @@ fn contract<K: Kernel>(
     Contraction {
         d_sf2: d_sf2_k * inv_sf2,
         d_sn2,
-        d_inv_raw,
     }
 }
 
@@ -511,76 +415,67 @@ impl<K: Kernel> CustomOp for FusedNlml<K> {
         "gp marginal likelihood"
     }
 
-    fn backward(
-        &self,
-        inputs: &[MatRef<'_, f64>],
-        _output: MatRef<'_, f64>,
-        g: MatRef<'_, f64>,
-        grads: &mut [Option<MatMut<'_, f64>>],
-    ) -> ad_core::Result<()> {
-        let [x, y, l, sf2, sn2] = inputs else {
+    fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
+        if ctx.inputs() != 5 || saved.len() != 5 {
             return Err(AdError::LengthMismatch {
-                what: "gp marginal likelihood inputs",
-                expected: 5,
-                got: inputs.len(),
+                what: "gp marginal likelihood inputs and saved matrices",
+                expected: 10,
+                got: ctx.inputs() + saved.len(),
             });
-        };
-        let s = g[(0, 0)];
-        let d = x.ncols();
-        let ls: Vec<f64> = (0..d).map(|k| l[(0, k)]).collect();
-        let (sf2, sn2) = (sf2[(0, 0)], sn2[(0, 0)]);
-        let mut ws = lock(&self.workspace);
-        if ws.generation != self.generation {
-            // A later forward pass took the buffers over: redo ours.
-            let inp = Inputs {
-                x: *x,
-                y: *y,
-                ls: ls.clone(),
-                sf2,
-                sn2,
-            };
-            forward(&mut ws, &self.kernel, &inp, &self.policy)?;
-            ws.generation = self.generation;
         }
-        if !ws.inverted {
-            invert(&mut ws, self.two_threads);
+        let s = ctx.grad_output()[(0, 0)];
+        let (x, l) = (ctx.input(0), ctx.input(2));
+        let (sf2, n, d) = (ctx.input(3)[(0, 0)], x.nrows(), x.ncols());
+        if saved[STATE][(0, 0)] == 0.0 {
+            let two_threads = saved[STATE][(0, 1)] != 0.0;
+            let mut z = ctx.temp(n, n);
+            invert(&mut saved[FACTOR], &mut z, two_threads);
+            ctx.give(z);
+            saved[STATE][(0, 0)] = 1.0;
         }
-        let inv = inverse_squares(&ls);
-        let mut gx = grads[0].is_some().then(|| Mat::<f64>::zeros(x.nrows(), d));
-        let ws = &*ws;
-        let alpha = ws.alpha.col_as_slice(0);
-        let c = with_profile!(self.kernel, |k| contract(
-            k,
-            &ws.factor,
-            &ws.k,
+        let (kmat, w) = (&saved[K], &saved[FACTOR]);
+        let (alpha, inv) = (saved[ALPHA].col_as_slice(0), saved[INV].col_as_slice(0));
+        let mut gx = ctx.wants(0).then(|| ctx.temp_zeroed(n, d));
+        let mut work = ctx.temp(2 * n + 3 * d, 1);
+        let c = contract(
+            &self.kernel,
+            w,
+            kmat,
             alpha,
-            *x,
-            &inv,
+            x,
+            inv,
             sf2,
             s,
-            gx.as_mut()
-        ));
-        if let (Some(dst), Some(src)) = (grads[0].as_mut(), gx.as_ref()) {
+            gx.as_mut(),
+            work.col_as_slice_mut(0),
+        );
+        if let (Some(mut dst), Some(src)) = (ctx.grad(0), gx.as_ref()) {
             for k in 0..d {
-                for i in 0..x.nrows() {
+                for i in 0..n {
                     dst[(i, k)] += src[(i, k)];
                 }
             }
         }
-        if let Some(gy) = grads[1].as_mut() {
-            for i in 0..alpha.len() {
+        if let Some(gx) = gx {
+            ctx.give(gx);
+        }
+        if let Some(mut gy) = ctx.grad(1) {
+            for i in 0..n {
                 gy[(i, 0)] += s * alpha[i];
             }
         }
-        if let Some(gl) = grads[2].as_mut() {
+        if let Some(mut gl) = ctx.grad(2) {
+            let d_inv_raw = &work.col_as_slice(0)[2 * n + 2 * d..];
             for k in 0..d {
-                gl[(0, k)] += -2.0 * c.d_inv_raw[k] / (ls[k] * ls[k] * ls[k]);
+                let lk = l[(0, k)];
+                gl[(0, k)] += -2.0 * d_inv_raw[k] / (lk * lk * lk);
             }
         }
-        if let Some(gs) = grads[3].as_mut() {
+        ctx.give(work);
+        if let Some(mut gs) = ctx.grad(3) {
             gs[(0, 0)] += c.d_sf2;
         }
-        if let Some(gn) = grads[4].as_mut() {
+        if let Some(mut gn) = ctx.grad(4) {
             gn[(0, 0)] += c.d_sn2;
         }
         Ok(())

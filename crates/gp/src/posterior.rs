@@ -20,17 +20,17 @@
 use std::sync::Arc;
 
 use ad_core::linalg::{Scratch, cholesky_solve_in_place};
-use ad_core::{CustomOp, JitterPolicy, Tape, Var};
+use ad_core::{CustomBackward, CustomOp, JitterPolicy, Tape, Var};
 use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
-use faer::{Accum, Mat, MatMut, MatRef, Par};
+use faer::{Accum, Mat, MatRef, Par};
 
 use crate::chol::cholesky_lower_in_place;
 use crate::data::{Standardization, validate_test};
 use crate::error::{GpError, Result};
 use crate::hyper::Hyperparameters;
-use crate::kernel::dense::scaled_sqdist_col;
-use crate::kernel::dense::{columns, cross_into, gram_lower_into, inverse_squares, row_into};
+use crate::kernel::dense::{cross_into, gram_lower_into, inverse_squares, row_into, scaled_sqdist_col};
 use crate::kernel::{Kernel, KernelKind};
+use crate::util::col;
 
 /// The cached posterior of one GP output, in model units.
 #[derive(Debug, Clone)]
@@ -389,64 +389,54 @@ impl<K: Kernel> TapePart<K> {
     }
 }
 
-/// What the forward pass of one part keeps for the backward.
-struct PartCache {
-    /// Test inputs in model units (`m x d`).
-    xs: Mat<f64>,
-    /// `k(X, X*)` (`n x m`).
-    kst: Mat<f64>,
-    /// `Q = Ky^-1 k(X, X*)` (`n x m`), when the variance was asked for.
-    q: Option<Mat<f64>>,
-    /// Whether each variance was clamped at 0 (empty without `q`).
-    clamped: Vec<bool>,
-}
-
 /// The backward half of the prediction node: output `m x 2P` holding the
 /// means of the `P` parts, then their variances (data units), or `m x P`
-/// of means alone.
+/// of means alone. The node saves, per part, the test inputs in model units
+/// (`m x d`) and `k(X, X*)` (`n x m`), and with the variances
+/// `Q = Ky^-1 k(X, X*)` (`n x m`) and a `1 x m` row of 0/1 flags telling
+/// which variances were clamped at 0 (`SAVED_PER_PART` matrices, or 2).
 struct PredictOp<K: Kernel> {
     parts: Vec<TapePart<K>>,
-    caches: Vec<PartCache>,
 }
+
+/// Saved matrices per part with the variances.
+const SAVED_PER_PART: usize = 4;
 
 impl<K: Kernel> CustomOp for PredictOp<K> {
     fn name(&self) -> &'static str {
         "gp prediction"
     }
 
-    fn backward(
-        &self,
-        inputs: &[MatRef<'_, f64>],
-        _output: MatRef<'_, f64>,
-        g: MatRef<'_, f64>,
-        grads: &mut [Option<MatMut<'_, f64>>],
-    ) -> ad_core::Result<()> {
-        let Some(Some(gx)) = grads.get_mut(0) else {
+    fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
+        let (m, g) = (ctx.input(0).nrows(), ctx.grad_output());
+        let p = self.parts.len();
+        let per = saved.len() / p.max(1);
+        let Some(mut gx) = ctx.grad(0) else {
             return Ok(());
         };
-        let m = inputs[0].nrows();
-        let p = self.parts.len();
-        for (a, (part, cache)) in self.parts.iter().zip(&self.caches).enumerate() {
+        for (a, part) in self.parts.iter().enumerate() {
             let post = &part.posterior;
+            let (xs, kst) = (&saved[a * per], &saved[a * per + 1]);
+            let with_q = per == SAVED_PER_PART;
             let (n, d) = (post.len(), post.input_dim());
             let sf2 = post.hypers.signal_variance;
             let (_, ys) = part.target_affine();
             let beta = post.beta.col_as_slice(0);
-            let x_cols = columns(post.inputs.as_ref());
+            let x_in = post.inputs.as_ref();
             let mut xj = vec![0.0; d];
             let mut t = vec![0.0; n];
             let mut tt = vec![0.0; n];
             for j in 0..m {
                 // Cotangents of the model-unit mean and latent variance.
                 let gm = g[(j, a)] * ys;
-                let q = cache.q.as_ref().filter(|_| !cache.clamped[j]);
+                let q = (with_q && saved[a * per + 3][(0, j)] == 0.0).then(|| &saved[a * per + 2]);
                 let gv = q.map_or(0.0, |_| g[(j, p + a)] * ys * ys);
                 if gm == 0.0 && gv == 0.0 {
                     continue;
                 }
-                row_into(&mut xj, cache.xs.as_ref(), j);
-                scaled_sqdist_col(&mut t, &x_cols, &xj, &post.inv_l2);
-                let kc = cache.kst.col_as_slice(j);
+                row_into(&mut xj, xs.as_ref(), j);
+                scaled_sqdist_col(&mut t, x_in, 0, &xj, &post.inv_l2);
+                let kc = kst.col_as_slice(j);
                 let qc = q.map(|q| q.col_as_slice(j));
                 for i in 0..n {
                     let gk = match qc {
@@ -456,7 +446,7 @@ impl<K: Kernel> CustomOp for PredictOp<K> {
                     tt[i] = gk * sf2 * post.kernel.correlation_slope(t[i], kc[i] / sf2);
                 }
                 for k in 0..d {
-                    let (xk, xjk) = (x_cols[k], xj[k]);
+                    let (xk, xjk) = (col(x_in, k), xj[k]);
                     let mut acc = 0.0;
                     for i in 0..n {
                         acc += tt[i] * (xjk - xk[i]);
@@ -505,7 +495,7 @@ fn record_prediction<K: Kernel>(tape: &mut Tape, x: Var, parts: Vec<TapePart<K>>
     let m = xv.nrows();
     let p = parts.len();
     let mut out = Mat::zeros(m, if with_variance { 2 * p } else { p });
-    let mut caches = Vec::with_capacity(p);
+    let mut caches = Vec::with_capacity(p * if with_variance { SAVED_PER_PART } else { 2 });
     for (a, part) in parts.iter().enumerate() {
         let post = &part.posterior;
         let xs = Mat::from_fn(m, d, |j, k| {
@@ -519,30 +509,25 @@ fn record_prediction<K: Kernel>(tape: &mut Tape, x: Var, parts: Vec<TapePart<K>>
             for j in 0..m {
                 out[(j, a)] = ym + ys * dot(kst.col_as_slice(j), beta);
             }
-            caches.push(PartCache {
-                xs,
-                kst,
-                q: None,
-                clamped: Vec::new(),
-            });
+            caches.extend([xs, kst]);
             continue;
         }
         let (mean, var, v) = post.moments(kst.clone());
         let mut q = v;
         solve_upper_triangular_in_place(post.factor.as_ref().transpose(), q.as_mut(), Par::Seq);
         let noise = if part.noisy { post.hypers.noise_variance } else { 0.0 };
-        let mut clamped = vec![false; m];
+        let mut clamped = Mat::zeros(1, m);
         for j in 0..m {
             out[(j, a)] = ym + ys * mean[j];
-            clamped[j] = var[j] <= 0.0;
+            clamped[(0, j)] = if var[j] <= 0.0 { 1.0 } else { 0.0 };
             out[(j, p + a)] = ys * ys * (var[j] + noise);
         }
-        caches.push(PartCache {
-            xs,
-            kst,
-            q: Some(q),
-            clamped,
-        });
+        caches.extend([xs, kst, q, clamped]);
     }
-    Ok(tape.custom(&[x], out, Box::new(PredictOp { parts, caches }))?)
+    tape.custom(PredictOp { parts }, [x], |f| {
+        for c in caches {
+            f.save(c);
+        }
+        Ok(out)
+    })
 }

@@ -82,7 +82,7 @@ use std::sync::Arc;
 
 use ad_core::linalg::{JitterPolicy, Scratch as LinalgScratch, cholesky_into, cholesky_solve_in_place};
 use ad_core::vexp::exp_with;
-use ad_core::{CustomOp, Mat, Tape, Var};
+use ad_core::{CustomBackward, CustomOp, Mat, Tape, Var};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
@@ -819,9 +819,9 @@ impl Geometry {
 }
 
 /// Adds `scale * part` to every gradient slot that is asked for.
-fn add_scaled(grads: &mut [Option<MatMut<'_, f64>>], parts: &[Mat<f64>], scale: f64) {
-    for (slot, part) in grads.iter_mut().zip(parts) {
-        if let Some(x) = slot.as_mut() {
+fn add_scaled(ctx: &mut CustomBackward<'_>, parts: &[Mat<f64>], scale: f64) {
+    for (k, part) in parts.iter().enumerate() {
+        if let Some(mut x) = ctx.grad(k) {
             for j in 0..part.ncols() {
                 for i in 0..part.nrows() {
                     x[(i, j)] += scale * part[(i, j)];
@@ -901,32 +901,35 @@ fn sym_node(
 /// A pair node's backward half. The output (`S_ab` before centring,
 /// `c_ab s` with `c_ab = exp(log sf2_a + log sf2_b - 1/2 log |R|)`) is a
 /// scalar, so its gradient for a unit cotangent, computed in the forward
-/// pass from the blocks of exponentials while they are in cache (`unit`,
-/// one matrix per input, `O(n E)`), is all the backward pass needs: it
-/// scales it. `unit` is `None` only when no input took a gradient at
-/// recording, and then the tape asks for none.
-struct PairOp {
-    name: &'static str,
-    unit: Option<Vec<Mat<f64>>>,
-}
+/// pass from the blocks of exponentials while they are in cache (one matrix
+/// per input, `O(n E)`, saved on the node), is all the backward pass needs:
+/// it scales it. Nothing is saved when no input took a gradient at
+/// recording, and then the tape asks for none. `SYM` tells the diagonal
+/// pair (`mm_pair_sym`) from the general one (`mm_pair`) in messages.
+struct PairOp<const SYM: bool>;
 
-impl CustomOp for PairOp {
+impl<const SYM: bool> CustomOp for PairOp<SYM> {
     fn name(&self) -> &'static str {
-        self.name
+        if SYM { "mm_pair_sym" } else { "mm_pair" }
     }
 
-    fn backward(
-        &self,
-        _inputs: &[MatRef<'_, f64>],
-        _output: MatRef<'_, f64>,
-        grad_output: MatRef<'_, f64>,
-        grads: &mut [Option<MatMut<'_, f64>>],
-    ) -> ad_core::Result<()> {
-        if let Some(parts) = &self.unit {
-            add_scaled(grads, parts, grad_output[(0, 0)]);
-        }
+    fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
+        let s = ctx.grad_output()[(0, 0)];
+        add_scaled(ctx, saved, s);
         Ok(())
     }
+}
+
+/// Records a pair node of value `out` with the unit gradients `unit`.
+fn record<const SYM: bool>(tape: &mut Tape, vars: &[Var], out: f64, unit: Option<Vec<Mat<f64>>>) -> Result<Var> {
+    tape.custom(PairOp::<SYM>, vars.iter().copied(), |f| {
+        for m in unit.into_iter().flatten() {
+            f.save(m);
+        }
+        let mut v = f.take(1, 1);
+        v[(0, 0)] = out;
+        Ok(v)
+    })
 }
 
 /// `S_ab` before centring for an output pair `a != b` as one node (module
@@ -968,8 +971,7 @@ pub(crate) fn pair_sum(
         let vals: [MatRef<'_, f64>; 9] = vals.try_into().expect("nine values");
         general_node(&vals, log_sf2, grad)?
     };
-    let out = Mat::from_fn(1, 1, |_, _| out);
-    Ok(tape.custom(&vars, out, Box::new(PairOp { name: "mm_pair", unit }))?)
+    record::<false>(tape, &vars, out, unit)
 }
 
 /// Whether any of `vars` takes a gradient.
@@ -1023,15 +1025,7 @@ pub(crate) fn pair_sum_sym(
         ];
         sym_node(&vals, log_sf2, ky_inv.as_deref(), grad)?
     };
-    let out = Mat::from_fn(1, 1, |_, _| out);
-    Ok(tape.custom(
-        &vars,
-        out,
-        Box::new(PairOp {
-            name: "mm_pair_sym",
-            unit,
-        }),
-    )?)
+    record::<true>(tape, &vars, out, unit)
 }
 
 #[cfg(test)]

@@ -14,7 +14,7 @@
 //! rows than for one row. Here both paths call [`affine_into`], which sums
 //! each output in the same fixed order whatever `n` is.
 
-use ad_core::{AdError, CustomOp, Tape, Var};
+use ad_core::{AdError, CustomBackward, CustomOp, Tape, Var};
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
@@ -35,7 +35,7 @@ pub(crate) fn affine_into(x: MatRef<'_, f64>, w: MatRef<'_, f64>, b: MatRef<'_, 
     }
 }
 
-/// The backward half of the affine node.
+/// The backward half of the affine node (zero-sized: nothing is saved).
 struct Affine;
 
 impl CustomOp for Affine {
@@ -43,21 +43,15 @@ impl CustomOp for Affine {
         "policies::affine"
     }
 
-    fn backward(
-        &self,
-        inputs: &[MatRef<'_, f64>],
-        _output: MatRef<'_, f64>,
-        g: MatRef<'_, f64>,
-        grads: &mut [Option<MatMut<'_, f64>>],
-    ) -> ad_core::Result<()> {
-        let (x, w) = (inputs[0], inputs[1]);
-        if let Some(gx) = grads[0].as_mut() {
-            matmul(gx.as_mut(), Accum::Add, g, w, 1.0, Par::Seq);
+    fn backward(&self, ctx: &mut CustomBackward<'_>, _saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
+        let (x, w, g) = (ctx.input(0), ctx.input(1), ctx.grad_output());
+        if let Some(gx) = ctx.grad(0) {
+            matmul(gx, Accum::Add, g, w, 1.0, Par::Seq);
         }
-        if let Some(gw) = grads[1].as_mut() {
-            matmul(gw.as_mut(), Accum::Add, g.transpose(), x, 1.0, Par::Seq);
+        if let Some(gw) = ctx.grad(1) {
+            matmul(gw, Accum::Add, g.transpose(), x, 1.0, Par::Seq);
         }
-        if let Some(gb) = grads[2].as_mut() {
+        if let Some(mut gb) = ctx.grad(2) {
             for o in 0..g.ncols() {
                 let mut s = 0.0;
                 for i in 0..g.nrows() {
@@ -89,7 +83,9 @@ pub(crate) fn affine(tape: &mut Tape, x: Var, w: Var, b: Var) -> Result<Var> {
         }
         .into());
     }
-    let mut y = Mat::zeros(xs.0, ws.0);
-    affine_into(tape.value(x)?, tape.value(w)?, tape.value(b)?, y.as_mut());
-    Ok(tape.custom(&[x, w, b], y, Box::new(Affine))?)
+    tape.custom(Affine, [x, w, b], |f| {
+        let mut y = f.take(xs.0, ws.0);
+        affine_into(f.input(0), f.input(1), f.input(2), y.as_mut());
+        Ok(y)
+    })
 }

@@ -11,23 +11,28 @@ pub(crate) fn inverse_squares(lengthscales: &[f64]) -> Vec<f64> {
     lengthscales.iter().map(|l| 1.0 / (l * l)).collect()
 }
 
-/// Scaled squared distances `t_ij = sum_k s_k (a_ik - b_jk)^2` into the
-/// column `out_j` for the row `b_j` (given as its `d` coordinates).
+/// `1 / l_k^2` into `out` for the lengthscales of the `1 x d` row `l`.
+pub(crate) fn inverse_squares_into(out: &mut [f64], l: MatRef<'_, f64>) {
+    for (k, o) in out.iter_mut().enumerate() {
+        let lk = l[(0, k)];
+        *o = 1.0 / (lk * lk);
+    }
+}
+
+/// Scaled squared distances `t_i = sum_k s_k (a_{start + i, k} - b_k)^2`
+/// into `out` (`i < out.len()`) for the row `b` (given as its `d`
+/// coordinates) against the rows of the column-major `a` from `start` on.
 #[inline]
-pub(crate) fn scaled_sqdist_col(out: &mut [f64], a_cols: &[&[f64]], b_row: &[f64], inv: &[f64]) {
+pub(crate) fn scaled_sqdist_col(out: &mut [f64], a: MatRef<'_, f64>, start: usize, b_row: &[f64], inv: &[f64]) {
     out.fill(0.0);
-    for (k, ak) in a_cols.iter().enumerate() {
+    for k in 0..a.ncols() {
+        let ak = &col(a, k)[start..];
         let (bk, sk) = (b_row[k], inv[k]);
         for (o, &x) in out.iter_mut().zip(ak.iter()) {
             let d = x - bk;
             *o += sk * d * d;
         }
     }
-}
-
-/// The columns of a column-major matrix as slices.
-pub(crate) fn columns(m: MatRef<'_, f64>) -> Vec<&[f64]> {
-    (0..m.ncols()).map(|k| col(m, k)).collect()
 }
 
 /// Row `i` of `m` into `buf`.
@@ -58,12 +63,11 @@ pub(crate) fn cross_into<K: Kernel>(
     );
     let a_own = owned_if_strided(a);
     let a = a_own.as_ref().map_or(a, |m| m.as_ref());
-    let a_cols = columns(a);
     let mut brow = vec![0.0; d];
     let mut t = vec![0.0; n];
     for j in 0..m {
         row_into(&mut brow, b, j);
-        scaled_sqdist_col(&mut t, &a_cols, &brow, inv);
+        scaled_sqdist_col(&mut t, a, 0, &brow, inv);
         with_profile!(*kernel, |k| apply_profile(k, &mut t, sf2));
         let mut oj = out.as_mut().col_mut(j);
         for i in 0..n {
@@ -97,14 +101,12 @@ pub(crate) fn gram_lower_into<K: Kernel>(
     }
     let x_own = owned_if_strided(x);
     let x = x_own.as_ref().map_or(x, |m| m.as_ref());
-    let x_cols = columns(x);
     let mut xj = vec![0.0; x.ncols()];
     let diag = sf2 * kernel.correlation(0.0) + diag_add;
     for j in 0..n {
         row_into(&mut xj, x, j);
         let oj = &mut out.col_as_slice_mut(j)[j..];
-        let tails: Vec<&[f64]> = x_cols.iter().map(|c| &c[j..]).collect();
-        scaled_sqdist_col(oj, &tails, &xj, inv);
+        scaled_sqdist_col(oj, x, j, &xj, inv);
         with_profile!(*kernel, |k| apply_profile(k, oj, sf2));
         oj[0] = diag;
     }

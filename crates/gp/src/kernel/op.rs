@@ -1,14 +1,16 @@
 //! `k(A, B)` as one custom node of the tape (gradient formulas in the
 //! module docs of [`crate::kernel`]).
 
-use ad_core::{AdError, CustomOp, Tape, Var};
-use faer::{Mat, MatMut, MatRef};
+use ad_core::{AdError, CustomBackward, CustomOp, Tape, Var};
+use faer::Mat;
 
-use super::dense::{columns, cross_into, inverse_squares, row_into, scaled_sqdist_col};
-use super::{Kernel, KernelVars};
+use super::dense::{cross_into, inverse_squares_into, row_into, scaled_sqdist_col};
+use super::{Kernel, KernelVars, with_profile};
 use crate::error::{GpError, Result};
+use crate::util::col;
 
-/// The backward half of the kernel node.
+/// The backward half of the kernel node (zero-sized for the built-in
+/// kernels); the node saves `1 / l_k^2` (`d x 1`).
 struct CrossCovariance<K> {
     kernel: K,
 }
@@ -18,37 +20,32 @@ impl<K: Kernel> CustomOp for CrossCovariance<K> {
         "gp kernel matrix"
     }
 
-    fn backward(
-        &self,
-        inputs: &[MatRef<'_, f64>],
-        _output: MatRef<'_, f64>,
-        g: MatRef<'_, f64>,
-        grads: &mut [Option<MatMut<'_, f64>>],
-    ) -> ad_core::Result<()> {
-        let [a, b, l, s] = inputs else {
+    fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
+        let (Some(inv), 4) = (saved.first(), ctx.inputs()) else {
             return Err(AdError::LengthMismatch {
                 what: "gp kernel matrix inputs",
                 expected: 4,
-                got: inputs.len(),
+                got: ctx.inputs(),
             });
         };
+        let (a, b, l, g) = (ctx.input(0), ctx.input(1), ctx.input(2), ctx.grad_output());
         let (n, m, d) = (a.nrows(), b.nrows(), a.ncols());
-        let sf2 = s[(0, 0)];
-        let ls: Vec<f64> = (0..d).map(|k| l[(0, k)]).collect();
-        let inv = inverse_squares(&ls);
-        let a_cols = columns(*a);
-        let (want_a, want_b) = (grads[0].is_some(), grads[1].is_some());
-        let want_l = grads[2].is_some();
+        let sf2 = ctx.input(3)[(0, 0)];
+        let inv = inv.col_as_slice(0);
+        let (want_a, want_b, want_l) = (ctx.wants(0), ctx.wants(1), ctx.wants(2));
         let mut d_sf2 = 0.0;
-        let mut d_inv = vec![0.0; d];
-        let mut ga = want_a.then(|| Mat::<f64>::zeros(n, d));
-        let mut brow = vec![0.0; d];
-        let mut t = vec![0.0; n];
-        let mut tt = vec![0.0; n];
-        let mut gb_row = vec![0.0; d];
+        let mut ga = want_a.then(|| ctx.temp_zeroed(n, d));
+        // t, tt (n each); brow, gb_row, d_inv (d each).
+        let mut work = ctx.temp(2 * n + 3 * d, 1);
+        let (t, rest) = work.col_as_slice_mut(0).split_at_mut(n);
+        let (tt, rest) = rest.split_at_mut(n);
+        let (brow, rest) = rest.split_at_mut(d);
+        let (gb_row, rest) = rest.split_at_mut(d);
+        let d_inv = &mut rest[..d];
+        d_inv.fill(0.0);
         for j in 0..m {
-            row_into(&mut brow, *b, j);
-            scaled_sqdist_col(&mut t, &a_cols, &brow, &inv);
+            row_into(brow, b, j);
+            scaled_sqdist_col(t, a, 0, brow, inv);
             for i in 0..n {
                 let r = self.kernel.correlation(t[i]);
                 let gij = g[(i, j)];
@@ -60,7 +57,7 @@ impl<K: Kernel> CustomOp for CrossCovariance<K> {
             }
             gb_row.fill(0.0);
             for k in 0..d {
-                let (bk, ak) = (brow[k], a_cols[k]);
+                let (bk, ak) = (brow[k], col(a, k));
                 let two_s = 2.0 * inv[k];
                 let mut acc_b = 0.0;
                 let mut acc_l = 0.0;
@@ -76,36 +73,41 @@ impl<K: Kernel> CustomOp for CrossCovariance<K> {
                 gb_row[k] = -two_s * acc_b;
                 d_inv[k] += acc_l;
             }
-            if let Some(gb) = grads[1].as_mut() {
+            if let Some(mut gb) = ctx.grad(1) {
                 for k in 0..d {
                     gb[(j, k)] += gb_row[k];
                 }
             }
         }
-        if let (Some(dst), Some(src)) = (grads[0].as_mut(), ga.as_ref()) {
+        if let (Some(mut dst), Some(src)) = (ctx.grad(0), ga.as_ref()) {
             for k in 0..d {
                 for i in 0..n {
                     dst[(i, k)] += src[(i, k)];
                 }
             }
         }
-        if let Some(gl) = grads[2].as_mut() {
+        if let Some(mut gl) = ctx.grad(2) {
             // d t / d l_k = -2 (diff)^2 / l_k^3.
             for k in 0..d {
-                gl[(0, k)] += -2.0 * d_inv[k] / (ls[k] * ls[k] * ls[k]);
+                let lk = l[(0, k)];
+                gl[(0, k)] += -2.0 * d_inv[k] / (lk * lk * lk);
             }
         }
-        if let Some(gs) = grads[3].as_mut() {
+        if let Some(mut gs) = ctx.grad(3) {
             gs[(0, 0)] += d_sf2;
         }
+        if let Some(ga) = ga {
+            ctx.give(ga);
+        }
+        ctx.give(work);
         Ok(())
     }
 }
 
-/// Reads and checks the kernel hyperparameters on a tape: lengthscales a
-/// `1 x d` row of positive finite values, signal variance a non-negative
-/// finite `1 x 1`.
-pub(crate) fn read_kernel_vars(tape: &Tape, d: usize, hypers: KernelVars) -> Result<(Vec<f64>, f64)> {
+/// Checks the kernel hyperparameters on a tape (lengthscales a `1 x d` row
+/// of positive finite values, signal variance a non-negative finite
+/// `1 x 1`) and returns the signal variance.
+pub(crate) fn read_kernel_vars(tape: &Tape, d: usize, hypers: KernelVars) -> Result<f64> {
     let l = tape.value(hypers.lengthscales)?;
     if l.nrows() != 1 || l.ncols() != d {
         return Err(GpError::DimensionMismatch {
@@ -118,8 +120,8 @@ pub(crate) fn read_kernel_vars(tape: &Tape, d: usize, hypers: KernelVars) -> Res
             },
         });
     }
-    let ls: Vec<f64> = (0..d).map(|k| l[(0, k)]).collect();
-    for (k, &v) in ls.iter().enumerate() {
+    for k in 0..d {
+        let v = l[(0, k)];
         if !(v > 0.0 && v.is_finite()) {
             return Err(GpError::InvalidHyperparameter {
                 name: format!("lengthscales[{k}]"),
@@ -144,7 +146,7 @@ pub(crate) fn read_kernel_vars(tape: &Tape, d: usize, hypers: KernelVars) -> Res
             reason: "must be non-negative and finite".into(),
         });
     }
-    Ok((ls, sf2))
+    Ok(sf2)
 }
 
 pub(crate) fn cross_covariance<K: Kernel>(
@@ -162,13 +164,14 @@ pub(crate) fn cross_covariance<K: Kernel>(
             got: sb.1,
         });
     }
-    let (ls, sf2) = read_kernel_vars(tape, sa.1, hypers)?;
-    let inv = inverse_squares(&ls);
-    let mut out = Mat::zeros(sa.0, sb.0);
-    cross_into(&kernel, out.as_mut(), tape.value(a)?, tape.value(b)?, &inv, sf2);
-    Ok(tape.custom(
-        &[a, b, hypers.lengthscales, hypers.signal_variance],
-        out,
-        Box::new(CrossCovariance { kernel }),
-    )?)
+    let sf2 = read_kernel_vars(tape, sa.1, hypers)?;
+    let inputs = [a, b, hypers.lengthscales, hypers.signal_variance];
+    with_profile!(kernel, |k| tape.custom(CrossCovariance { kernel: k.clone() }, inputs, |f| {
+        let mut inv = f.take(sa.1, 1);
+        inverse_squares_into(inv.col_as_slice_mut(0), f.input(2));
+        let mut out = f.take(sa.0, sb.0);
+        cross_into(k, out.as_mut(), f.input(0), f.input(1), inv.col_as_slice(0), sf2);
+        f.save(inv);
+        Ok::<_, GpError>(out)
+    }))
 }

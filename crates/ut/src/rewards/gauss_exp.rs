@@ -30,10 +30,11 @@
 //! Only the symmetric part of `S` is read, so the gradient with respect to
 //! `S` is symmetric and exact along any perturbation.
 
-use ad_core::{AdError, CustomOp, Mat, Tape, Var};
-use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use ad_core::linalg::Scratch;
+use ad_core::{AdError, CustomBackward, CustomOp, Mat, Tape, Var};
+use faer::dyn_stack::StackReq;
 use faer::linalg::lu::partial_pivoting::{factor, solve};
-use faer::{MatMut, MatRef, Par};
+use faer::{MatRef, Par};
 
 use crate::error::Result;
 
@@ -43,35 +44,32 @@ pub(crate) struct Component<'a> {
     pub(crate) target: &'a [f64],
 }
 
-struct GaussExpOp {
-    /// `d value / d m`, `1 x D`.
-    grad_m: Mat<f64>,
-    /// `d value / d S`, `D x D`.
-    grad_s: Mat<f64>,
-}
+/// The node saves `d value / d m` (`1 x D`) and `d value / d S` (`D x D`).
+struct GaussExpOp;
 
 impl CustomOp for GaussExpOp {
     fn name(&self) -> &'static str {
         "expected_exponential_reward"
     }
 
-    fn backward(
-        &self,
-        _inputs: &[MatRef<'_, f64>],
-        _output: MatRef<'_, f64>,
-        g: MatRef<'_, f64>,
-        grads: &mut [Option<MatMut<'_, f64>>],
-    ) -> ad_core::Result<()> {
-        let s = g[(0, 0)];
-        if let Some(gm) = grads[0].as_mut() {
+    fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
+        let [grad_m, grad_s] = saved else {
+            return Err(AdError::LengthMismatch {
+                what: "saved gradients of the expected reward",
+                expected: 2,
+                got: saved.len(),
+            });
+        };
+        let s = ctx.grad_output()[(0, 0)];
+        if let Some(mut gm) = ctx.grad(0) {
             for j in 0..gm.ncols() {
-                gm[(0, j)] += s * self.grad_m[(0, j)];
+                gm[(0, j)] += s * grad_m[(0, j)];
             }
         }
-        if let Some(gs) = grads[1].as_mut() {
+        if let Some(mut gs) = ctx.grad(1) {
             for j in 0..gs.ncols() {
                 for i in 0..gs.nrows() {
-                    gs[(i, j)] += s * self.grad_s[(i, j)];
+                    gs[(i, j)] += s * grad_s[(i, j)];
                 }
             }
         }
@@ -88,14 +86,17 @@ pub(crate) fn gauss_exp(
     comps: &[Component<'_>],
     linear: Option<(&[f64], f64)>,
 ) -> Result<Var> {
-    let needs_grad = tape.requires_grad(mean)? || tape.requires_grad(cov)?;
-    let (value, grad_m, grad_s) = {
-        let (m, s) = (tape.value(mean)?, tape.value(cov)?);
-        evaluate(m, s, comps, linear, needs_grad)?
-    };
-    let mut out = Mat::<f64>::zeros(1, 1);
-    out[(0, 0)] = value;
-    Ok(tape.custom(&[mean, cov], out, Box::new(GaussExpOp { grad_m, grad_s }))?)
+    tape.custom(GaussExpOp, [mean, cov], |f| {
+        let needs_grad = f.any_requires_grad();
+        let (value, grad_m, grad_s) = evaluate(f.input(0), f.input(1), comps, linear, needs_grad, f.scratch())?;
+        if needs_grad {
+            f.save(grad_m);
+            f.save(grad_s);
+        }
+        let mut out = f.take(1, 1);
+        out[(0, 0)] = value;
+        Ok(out)
+    })
 }
 
 /// Workspace of the LU of `B` (`k x k`, partial pivoting, faer) and of its
@@ -131,6 +132,7 @@ fn evaluate(
     comps: &[Component<'_>],
     linear: Option<(&[f64], f64)>,
     needs_grad: bool,
+    scratch: &mut Scratch,
 ) -> Result<(f64, Mat<f64>, Mat<f64>)> {
     // The `k x k` algebra on plain row-major buffers (`k` is a handful of
     // dimensions), faer matrices only where the LU needs them: a call makes
@@ -166,8 +168,7 @@ fn evaluate(
         let sa: f64 = (0..k).map(|l| s[i * k + l] * a[l * k + j]).sum();
         if i == j { 1.0 + sa } else { sa }
     });
-    let mut mem = MemBuffer::new(lu_scratch(k));
-    let stack = MemStack::new(&mut mem);
+    let stack = scratch.stack(lu_scratch(k));
     let (mut perm_fwd, stack) = stack.make_with(k, |_| 0usize);
     let (mut perm_inv, stack) = stack.make_with(k, |_| 0usize);
     let (info, perm) = factor::lu_in_place(lu.as_mut(), &mut perm_fwd, &mut perm_inv, Par::Seq, stack, Default::default());
