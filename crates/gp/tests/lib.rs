@@ -1,5 +1,6 @@
 //! Integration tests of the `gp` crate, one binary with a module per theme.
 
+mod allocations;
 mod common;
 mod config;
 mod errors;

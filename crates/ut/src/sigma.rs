@@ -98,15 +98,15 @@ impl UtParams {
             });
         }
         let wi = 1.0 / (2.0 * spread);
-        let mut mean = vec![wi; 2 * dim + 1];
-        mean[0] = lambda / spread;
-        let mut cov = mean.clone();
-        cov[0] += 1.0 - self.alpha * self.alpha + self.beta;
+        let w0 = lambda / spread;
+        let c0 = w0 + (1.0 - self.alpha * self.alpha + self.beta);
+        // Collected straight into the shared slices: one allocation each.
+        let first_then = |w: f64| (0..2 * dim + 1).map(move |i| if i == 0 { w } else { wi });
         Ok(SigmaWeights {
             dim,
             spread,
-            mean: mean.into(),
-            cov: cov.into(),
+            mean: first_then(w0).collect(),
+            cov: first_then(c0).collect(),
         })
     }
 }

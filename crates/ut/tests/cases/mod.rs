@@ -1,5 +1,6 @@
 //! The test modules.
 
+mod allocations;
 mod gradients;
 mod monte_carlo;
 mod rewards;
