@@ -1,6 +1,6 @@
 //! Dense kernels shared by the tape ops and by downstream crates: the one
-//! Cholesky jitter policy of the project (maths.md section 2), triangular solves,
-//! symmetrisation and a small LU for determinants.
+//! Cholesky jitter policy of the project (maths.md section 2), triangular solves
+//! and symmetrisation.
 //!
 //! These work on plain faer matrices, off the tape.
 
@@ -327,160 +327,6 @@ pub fn cholesky_inverse_into(out: &mut Mat<f64>, l: MatRef<'_, f64>, scratch: &m
     mirror_lower_to_upper(out);
 }
 
-/// Block size of [`inverse_lower_from_factor`]'s products.
-const INVERSE_BLOCK: usize = 128;
-
-/// Writes the lower triangle of `(L L^T)^-1` into `out` (the strict upper
-/// triangle is left as it was) from a lower-triangular factor `L` (only its
-/// lower triangle is read), using `z` (`n x n`) as workspace for `L^-1`.
-///
-/// `Z = L^-1` by faer's triangular inverse; then `W = Z^T Z` by block rows
-/// of [`INVERSE_BLOCK`]: `W_{I,:I} = Z_{I:,I}^T Z_{I:,:I}` is one general
-/// product (faer's gemm, its fastest kernel) and the diagonal block
-/// `W_{I,I}` one triangular-output product. The same `n^3 / 3` flops as
-/// faer's triangular product, in fewer, larger calls (measured 5 to 15 %
-/// faster at `n = 1000` and `2000` on one thread).
-pub(crate) fn inverse_lower_from_factor(out: &mut Mat<f64>, l: MatRef<'_, f64>, z: &mut Mat<f64>, par: Par) {
-    use faer::linalg::matmul::triangular::{BlockStructure, matmul as tri_matmul};
-    let n = l.nrows();
-    faer::linalg::triangular_inverse::invert_lower_triangular(z.as_mut(), l, par);
-    // faer writes the lower triangle only; the products below read the
-    // strict upper triangles of the diagonal blocks `Z_{I,I}` (as zeros).
-    for i0 in (0..n).step_by(INVERSE_BLOCK) {
-        let ib = INVERSE_BLOCK.min(n - i0);
-        zero_upper(z.as_mut().submatrix_mut(i0, i0, ib, ib));
-    }
-    let z = z.as_ref();
-    let mut i0 = 0;
-    while i0 < n {
-        let ib = INVERSE_BLOCK.min(n - i0);
-        let zi = z.submatrix(i0, i0, n - i0, ib);
-        let (top, below) = zi.split_at_row(ib);
-        let mut wii = out.as_mut().submatrix_mut(i0, i0, ib, ib);
-        tri_matmul(
-            wii.as_mut(),
-            BlockStructure::TriangularLower,
-            faer::Accum::Replace,
-            top.transpose(),
-            BlockStructure::TriangularUpper,
-            top,
-            BlockStructure::TriangularLower,
-            1.0,
-            par,
-        );
-        if below.nrows() > 0 {
-            tri_matmul(
-                wii,
-                BlockStructure::TriangularLower,
-                faer::Accum::Add,
-                below.transpose(),
-                BlockStructure::Rectangular,
-                below,
-                BlockStructure::Rectangular,
-                1.0,
-                par,
-            );
-        }
-        if i0 > 0 {
-            // Z_{I:, :I} has no structure to exploit: rows I.. of the first
-            // I columns of a lower-triangular matrix are full.
-            faer::linalg::matmul::matmul(
-                out.as_mut().submatrix_mut(i0, 0, ib, i0),
-                faer::Accum::Replace,
-                zi.transpose(),
-                z.submatrix(i0, 0, n - i0, i0),
-                1.0,
-                par,
-            );
-        }
-        i0 += ib;
-    }
-}
-
-/// LU factorisation with partial pivoting of a small square matrix, for
-/// determinants and their gradients.
-#[derive(Debug, Clone)]
-pub struct SmallLu {
-    lu: Mat<f64>,
-    perm: Vec<usize>,
-    sign: f64,
-}
-
-impl SmallLu {
-    /// Factorises `a`. A zero pivot is allowed (the determinant is then 0).
-    pub fn new(a: MatRef<'_, f64>) -> Self {
-        let n = a.nrows();
-        let mut lu = a.to_owned();
-        let mut perm: Vec<usize> = (0..n).collect();
-        let mut sign = 1.0;
-        for k in 0..n {
-            let mut p = k;
-            for i in (k + 1)..n {
-                if lu[(i, k)].abs() > lu[(p, k)].abs() {
-                    p = i;
-                }
-            }
-            if p != k {
-                for j in 0..n {
-                    let t = lu[(k, j)];
-                    lu[(k, j)] = lu[(p, j)];
-                    lu[(p, j)] = t;
-                }
-                perm.swap(k, p);
-                sign = -sign;
-            }
-            let piv = lu[(k, k)];
-            if piv == 0.0 {
-                continue;
-            }
-            for i in (k + 1)..n {
-                let f = lu[(i, k)] / piv;
-                lu[(i, k)] = f;
-                for j in (k + 1)..n {
-                    let v = lu[(k, j)];
-                    lu[(i, j)] -= f * v;
-                }
-            }
-        }
-        Self { lu, perm, sign }
-    }
-
-    /// The determinant.
-    pub fn det(&self) -> f64 {
-        (0..self.lu.nrows()).fold(self.sign, |d, i| d * self.lu[(i, i)])
-    }
-
-    /// Solves `A^T X = B` in place (`B` is overwritten by `X`).
-    pub fn solve_transpose_in_place(&self, b: &mut Mat<f64>) -> Result<()> {
-        let n = self.lu.nrows();
-        if (0..n).any(|i| self.lu[(i, i)] == 0.0) {
-            return Err(AdError::Singular { op: "det" });
-        }
-        // A = P^T L U, so A^T = U^T L^T P: solve U^T w = b, L^T v = w, x = P^T v.
-        for c in 0..b.ncols() {
-            for i in 0..n {
-                let mut s = b[(i, c)];
-                for k in 0..i {
-                    s -= self.lu[(k, i)] * b[(k, c)];
-                }
-                b[(i, c)] = s / self.lu[(i, i)];
-            }
-            for i in (0..n).rev() {
-                let mut s = b[(i, c)];
-                for k in (i + 1)..n {
-                    s -= self.lu[(k, i)] * b[(k, c)];
-                }
-                b[(i, c)] = s;
-            }
-            let v: Vec<f64> = (0..n).map(|i| b[(i, c)]).collect();
-            for i in 0..n {
-                b[(self.perm[i], c)] = v[i];
-            }
-        }
-        Ok(())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -549,28 +395,6 @@ mod tests {
     }
 
     #[test]
-    fn blocked_inverse_matches_faers() {
-        for n in [1, 7, 128, 129, 300] {
-            let b = Mat::from_fn(n, n, |i, j| ((i * 5 + j * 11) % 13) as f64 / 13.0 - 0.5);
-            let a = &b * b.transpose() * (1.0 / n as f64) + Mat::<f64>::identity(n, n);
-            let mut s = Scratch::default();
-            let mut l = Mat::from_fn(n, n, |_, _| f64::NAN);
-            cholesky_lower_into(&mut l, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t").unwrap();
-            let mut want = Mat::zeros(n, n);
-            let req = llt::inverse::inverse_scratch::<f64>(n, Par::Seq);
-            llt::inverse::inverse(want.as_mut(), l.as_ref(), Par::Seq, s.stack(req));
-            let mut got = Mat::from_fn(n, n, |_, _| f64::NAN);
-            let mut z = Mat::from_fn(n, n, |_, _| f64::NAN);
-            inverse_lower_from_factor(&mut got, l.as_ref(), &mut z, Par::Seq);
-            for j in 0..n {
-                for i in j..n {
-                    assert!((got[(i, j)] - want[(i, j)]).abs() < 1e-13, "n = {n} ({i}, {j})");
-                }
-            }
-        }
-    }
-
-    #[test]
     fn mirror_copies_the_lower_triangle() {
         for n in [1, 5, 32, 33, 70] {
             let mut a = Mat::from_fn(n, n, |i, j| if i >= j { (i * n + j) as f64 } else { -1.0 });
@@ -590,22 +414,5 @@ mod tests {
         let mut s = Scratch::default();
         let err = cholesky_into(&mut l, a.as_ref(), &JitterPolicy::default(), &mut s, Par::Seq, "t");
         assert!(matches!(err, Err(AdError::NonFinite { .. })));
-    }
-
-    #[test]
-    fn small_lu_determinant_and_transpose_solve() {
-        let a = faer::mat![[0.0, 2.0, 1.0], [1.0, 1.0, 0.0], [3.0, 0.0, 1.0]];
-        let lu = SmallLu::new(a.as_ref());
-        // det = 0*(1) - 2*(1 - 0) + 1*(0 - 3) = -5
-        assert!((lu.det() + 5.0).abs() < 1e-12);
-        let mut b = Mat::<f64>::identity(3, 3);
-        lu.solve_transpose_in_place(&mut b).unwrap();
-        let prod = a.transpose() * &b;
-        for i in 0..3 {
-            for j in 0..3 {
-                let e = if i == j { 1.0 } else { 0.0 };
-                assert!((prod[(i, j)] - e).abs() < 1e-12);
-            }
-        }
     }
 }
