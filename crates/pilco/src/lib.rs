@@ -39,8 +39,10 @@
 //! - `thiserror`: the [`PilcoError`] type.
 //! - `plotters`: the figures of a run ([`figures`]: return per iteration,
 //!   predicted against real trajectories with the 95% band).
-//! - `clap`, `indicatif`, `anyhow`: the `pilco` program's command line,
-//!   progress bars and top-level error plumbing (not used by the library).
+//! - `clap`, `indicatif`, `anyhow` (optional, the `cli` feature, on by
+//!   default): the `pilco` program's command line, progress bars and
+//!   top-level error plumbing. The library uses none of them; build it with
+//!   `default-features = false` to leave them out.
 
 mod config;
 mod error;

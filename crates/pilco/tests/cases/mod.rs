@@ -1,6 +1,8 @@
 //! The test modules, and the set-ups they share.
 
 mod bad_input;
+// Runs the `pilco` program, which only the `cli` feature builds.
+#[cfg(feature = "cli")]
 mod cli_eval;
 mod filter;
 mod gymnasium;
