@@ -127,6 +127,16 @@ pub enum EnvError {
         /// The first non-finite state component.
         index: usize,
     },
+    /// A matrix the simulation factorises (the swimmer's mass matrix) has
+    /// no Cholesky factor, which happens only once the state has left the
+    /// finite numbers; the environment is left at the state before the step.
+    #[error("the simulation diverged in step {step} of the episode: the {what} is not positive definite")]
+    NotPositiveDefinite {
+        /// Which matrix (`"mass matrix"`, `"constrained mass matrix"`, ...).
+        what: &'static str,
+        /// The step (1-based, within the episode) that diverged.
+        step: usize,
+    },
     /// The Python interpreter of the Gymnasium bridge could not be started.
     #[error(
         "could not start the Python interpreter `{interpreter}`: {reason}; install Python 3 \

@@ -56,6 +56,10 @@
 //! ```
 //!
 //! Dependencies:
+//! - `nalgebra`: the swimmer's small fixed-size linear algebra (5-dof
+//!   vectors, the 2 x 5 Jacobians, the 5 x 5 mass matrix and its Cholesky
+//!   solve), on the stack and without allocation; it stays inside the crate
+//!   (the [`Env`] interface is plain `f64` slices).
 //! - `rand`: the `RngExt::random` draw of uniform `f64`s from the seeded
 //!   generators.
 //! - `rand_xoshiro`: `Xoshiro256PlusPlus`, the portable seeded generator of

@@ -28,7 +28,9 @@
 //! velocity is about `z`. The out-of-plane components are zero, so the
 //! model reduces to an axial force, a normal force and a torque about `z`.
 
-use super::model::{DENSITY, INERTIA, Kinematics, MASS, NQ, VISCOSITY};
+use nalgebra::Vector2;
+
+use super::model::{DENSITY, Dofs, INERTIA, Kinematics, MASS, VISCOSITY};
 
 /// Coefficients of the inertia-box model for the swimmer's bodies.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,19 +77,19 @@ impl InertiaBox {
 
     /// Add the fluid's generalised forces at joint velocities `v` (with the
     /// kinematics of the current positions) to `qfrc`.
-    pub fn add_forces(&self, kin: &Kinematics, v: &[f64; NQ], qfrc: &mut [f64; NQ]) {
+    pub fn add_forces(&self, kin: &Kinematics, v: &Dofs, qfrc: &mut Dofs) {
         let w = [v[2], v[2] + v[3], v[2] + v[3] + v[4]];
         for b in 0..3 {
             let vel = kin.com_velocity(b, v);
+            // The capsule's axis and its in-plane normal.
             let u = kin.dir[b];
-            let n = [-u[1], u[0]];
-            let vu = vel[0] * u[0] + vel[1] * u[1];
-            let vn = vel[0] * n[0] + vel[1] * n[1];
+            let n = Vector2::new(-u.y, u.x);
+            let vu = vel.dot(&u);
+            let vn = vel.dot(&n);
             let fu = -self.linear_viscous * vu - self.axial_drag * vu.abs() * vu;
             let fn_ = -self.linear_viscous * vn - self.normal_drag * vn.abs() * vn;
             let tau = -self.angular_viscous * w[b] - self.angular_drag * w[b].abs() * w[b];
-            let force = [fu * u[0] + fn_ * n[0], fu * u[1] + fn_ * n[1]];
-            kin.apply_force(b, force, tau, qfrc);
+            kin.apply_force(b, u * fu + n * fn_, tau, qfrc);
         }
     }
 }
@@ -111,20 +113,20 @@ mod tests {
     fn forces_oppose_the_motion() {
         // Power of the fluid forces is never positive.
         let fluid = InertiaBox::swimmer();
-        let q = [0.2, -0.1, 0.5, -0.8, 1.1];
+        let q = Dofs::new(0.2, -0.1, 0.5, -0.8, 1.1);
         let kin = Kinematics::new(&q);
         for v in [
-            [1.0, 0.0, 0.0, 0.0, 0.0],
-            [0.0, -2.0, 0.3, 0.0, 0.0],
-            [0.4, 0.1, -1.0, 2.0, -3.0],
+            Dofs::new(1.0, 0.0, 0.0, 0.0, 0.0),
+            Dofs::new(0.0, -2.0, 0.3, 0.0, 0.0),
+            Dofs::new(0.4, 0.1, -1.0, 2.0, -3.0),
         ] {
-            let mut f = [0.0; NQ];
+            let mut f = Dofs::zeros();
             fluid.add_forces(&kin, &v, &mut f);
-            let power: f64 = f.iter().zip(&v).map(|(a, b)| a * b).sum();
+            let power = f.dot(&v);
             assert!(power < 0.0, "{power}");
         }
-        let mut f = [0.0; NQ];
-        fluid.add_forces(&kin, &[0.0; NQ], &mut f);
-        assert_eq!(f, [0.0; NQ]);
+        let mut f = Dofs::zeros();
+        fluid.add_forces(&kin, &Dofs::zeros(), &mut f);
+        assert_eq!(f, Dofs::zeros());
     }
 }

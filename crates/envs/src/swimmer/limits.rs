@@ -33,7 +33,7 @@
 //! lower cost). Against MuJoCo 4.0.1 this reproduces Gymnasium's steps with
 //! active limits to ~1e-15, as well as the free steps.
 
-use super::model::{HINGE_RANGE, NQ, TIMESTEP, cholesky, cholesky_solve, inverse_weights_at_rest};
+use super::model::{DofMatrix, Dofs, HINGE_RANGE, NotPositiveDefinite, TIMESTEP, cholesky, inverse_weights_at_rest};
 
 /// MuJoCo's `mjMINVAL`.
 const MIN_VAL: f64 = 1e-15;
@@ -63,8 +63,9 @@ pub(crate) struct SoftLimits {
     k: f64,
     /// Velocity gain `B`.
     b: f64,
-    /// `dof_invweight0`.
-    inv_weight: [f64; NQ],
+    /// `dof_invweight0` (an error if the mass matrix at rest could not be
+    /// factorised; reported when a limit becomes active).
+    inv_weight: Result<Dofs, NotPositiveDefinite>,
 }
 
 impl SoftLimits {
@@ -119,7 +120,7 @@ impl SoftLimits {
 
     /// The violated limits at positions `q` and velocities `v`, written to
     /// `rows`; returns how many.
-    pub fn active_rows(&self, q: &[f64; NQ], v: &[f64; NQ], rows: &mut [LimitRow; 4]) -> usize {
+    pub fn active_rows(&self, q: &Dofs, v: &Dofs, rows: &mut [LimitRow; 4]) -> Result<usize, NotPositiveDefinite> {
         let mut n = 0;
         for dof in LIMITED_DOFS {
             for (sign, r) in [(1.0, q[dof] - HINGE_RANGE[0]), (-1.0, HINGE_RANGE[1] - q[dof])] {
@@ -127,7 +128,8 @@ impl SoftLimits {
                     let imp = self.impedance(r);
                     let vel = sign * v[dof];
                     let aref = -self.b * vel - self.k * imp * r;
-                    let big_r = ((1.0 - imp) * self.inv_weight[dof] / imp).max(MIN_VAL);
+                    let inv_weight = self.inv_weight?[dof];
+                    let big_r = ((1.0 - imp) * inv_weight / imp).max(MIN_VAL);
                     rows[n] = LimitRow {
                         dof,
                         sign,
@@ -138,7 +140,7 @@ impl SoftLimits {
                 }
             }
         }
-        n
+        Ok(n)
     }
 }
 
@@ -147,24 +149,18 @@ impl SoftLimits {
 /// `qfrc`, the unconstrained acceleration `a0 = m^-1 qfrc` and the active
 /// rows.
 pub(crate) fn constrained_acceleration(
-    m: &[[f64; NQ]; NQ],
-    qfrc: &[f64; NQ],
-    a0: &[f64; NQ],
+    m: &DofMatrix,
+    qfrc: &Dofs,
+    a0: &Dofs,
     rows: &[LimitRow],
-) -> [f64; NQ] {
-    let jar = |a: &[f64; NQ], row: &LimitRow| row.sign * a[row.dof] - row.aref;
+) -> Result<Dofs, NotPositiveDefinite> {
+    let jar = |a: &Dofs, row: &LimitRow| row.sign * a[row.dof] - row.aref;
     if rows.iter().all(|row| jar(a0, row) >= 0.0) {
-        return *a0;
+        return Ok(*a0);
     }
-    let cost = |a: &[f64; NQ]| {
-        let mut c = 0.0;
-        for i in 0..NQ {
-            let mut mi = 0.0;
-            for j in 0..NQ {
-                mi += m[i][j] * (a[j] - a0[j]);
-            }
-            c += 0.5 * (a[i] - a0[i]) * mi;
-        }
+    let cost = |a: &Dofs| {
+        let da = a - a0;
+        let mut c = 0.5 * da.dot(&(m * da));
         for row in rows {
             let r = jar(a, row).min(0.0);
             c += 0.5 * row.d * r * r;
@@ -179,19 +175,18 @@ pub(crate) fn constrained_acceleration(
         for (i, row) in rows.iter().enumerate() {
             if subset & (1 << i) != 0 {
                 // J J^T = e_dof e_dof^T since sign^2 = 1.
-                a_mat[row.dof][row.dof] += row.d;
+                a_mat[(row.dof, row.dof)] += row.d;
                 rhs[row.dof] += row.d * row.sign * row.aref;
             }
         }
-        let Some(l) = cholesky(&a_mat) else { continue };
-        let a = cholesky_solve(&l, &rhs);
+        let a = cholesky(&a_mat, "constrained mass matrix")?.solve(&rhs);
         let c = cost(&a);
         if c < best_cost {
             best = a;
             best_cost = c;
         }
     }
-    best
+    Ok(best)
 }
 
 #[cfg(test)]
@@ -223,9 +218,14 @@ mod tests {
             aref: 0.0,
             d: 0.0,
         }; 4];
-        let v = [0.0, 0.0, 0.0, 1.0, -1.0];
-        assert_eq!(s.active_rows(&[0.0, 0.0, 0.0, 1.7, -1.7], &v, &mut rows), 0);
-        let n = s.active_rows(&[0.0, 0.0, 0.0, 1.8, -1.8], &v, &mut rows);
+        let v = Dofs::new(0.0, 0.0, 0.0, 1.0, -1.0);
+        assert_eq!(
+            s.active_rows(&Dofs::new(0.0, 0.0, 0.0, 1.7, -1.7), &v, &mut rows),
+            Ok(0)
+        );
+        let n = s
+            .active_rows(&Dofs::new(0.0, 0.0, 0.0, 1.8, -1.8), &v, &mut rows)
+            .unwrap();
         assert_eq!(n, 2);
         assert_eq!((rows[0].dof, rows[0].sign), (3, -1.0));
         assert_eq!((rows[1].dof, rows[1].sign), (4, 1.0));
@@ -238,36 +238,27 @@ mod tests {
         // Check the optimality conditions: M (a - a0) = sum J f with
         // f = -D min(0, jar) >= 0, by brute-force perturbation of the cost.
         let s = SoftLimits::mujoco_default();
-        let q = [0.0, 0.0, 0.2, 1.76, -1.8];
-        let v = [0.1, 0.0, 0.3, 2.0, -1.0];
+        let q = Dofs::new(0.0, 0.0, 0.2, 1.76, -1.8);
+        let v = Dofs::new(0.1, 0.0, 0.3, 2.0, -1.0);
         let m = Kinematics::new(&q).mass_matrix();
-        let qfrc = [0.0, 0.0, 0.0, 150.0, -150.0];
-        let l = cholesky(&m).unwrap();
-        let a0 = cholesky_solve(&l, &qfrc);
+        let qfrc = Dofs::new(0.0, 0.0, 0.0, 150.0, -150.0);
+        let a0 = cholesky(&m, "mass matrix").unwrap().solve(&qfrc);
         let mut rows = [LimitRow {
             dof: 0,
             sign: 0.0,
             aref: 0.0,
             d: 0.0,
         }; 4];
-        let n = s.active_rows(&q, &v, &mut rows);
+        let n = s.active_rows(&q, &v, &mut rows).unwrap();
         assert_eq!(n, 2);
-        let a = constrained_acceleration(&m, &qfrc, &a0, &rows[..n]);
-        let mut residual = [0.0; NQ];
-        for i in 0..NQ {
-            for j in 0..NQ {
-                residual[i] += m[i][j] * (a[j] - a0[j]);
-            }
-        }
+        let a = constrained_acceleration(&m, &qfrc, &a0, &rows[..n]).unwrap();
+        let mut residual = m * (a - a0);
         for row in &rows[..n] {
             let jar = row.sign * a[row.dof] - row.aref;
             let force = -row.d * jar.min(0.0);
             assert!(force >= 0.0);
             residual[row.dof] -= row.sign * force;
         }
-        let scale = qfrc.iter().fold(0.0f64, |s, x| s.max(x.abs()));
-        for r in residual {
-            assert!(r.abs() < 1e-9 * scale, "{residual:?}");
-        }
+        assert!(residual.amax() < 1e-9 * qfrc.amax(), "{residual:?}");
     }
 }

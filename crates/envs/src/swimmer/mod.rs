@@ -20,7 +20,7 @@ use crate::EnvError;
 use crate::env::{Bounds, Env, Episode, StepOutcome, check_action, check_observation_buffer, check_state};
 use crate::seeding;
 use dynamics::Dynamics;
-use model::{NQ, NU, TIMESTEP};
+use model::{Dofs, NQ, NU, TIMESTEP};
 
 const ACTION_LOW: [f64; NU] = [-1.0; NU];
 const ACTION_HIGH: [f64; NU] = [1.0; NU];
@@ -264,21 +264,22 @@ impl Env for Swimmer {
         check_observation_buffer(observation, self.obs_dim())?;
         self.episode.check_running()?;
         let ctrl = [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)];
-        let mut q: [f64; NQ] = std::array::from_fn(|i| self.state[i]);
-        let mut v: [f64; NQ] = std::array::from_fn(|i| self.state[NQ + i]);
+        let mut q = Dofs::from_column_slice(&self.state[..NQ]);
+        let mut v = Dofs::from_column_slice(&self.state[NQ..]);
         let x_before = q[0];
         let mut limited = false;
+        let step = self.episode.steps() + 1;
         for _ in 0..self.config.frame_skip {
-            limited |= self.dynamics.rk4_step(&mut q, &mut v, &ctrl, TIMESTEP);
+            limited |= self
+                .dynamics
+                .rk4_step(&mut q, &mut v, &ctrl, TIMESTEP)
+                .map_err(|e| EnvError::NotPositiveDefinite { what: e.what, step })?;
         }
         if let Some(index) = q.iter().chain(&v).position(|x| !x.is_finite()) {
-            return Err(EnvError::SimulationDiverged {
-                step: self.episode.steps() + 1,
-                index,
-            });
+            return Err(EnvError::SimulationDiverged { step, index });
         }
-        self.state[..NQ].copy_from_slice(&q);
-        self.state[NQ..].copy_from_slice(&v);
+        self.state[..NQ].copy_from_slice(q.as_slice());
+        self.state[NQ..].copy_from_slice(v.as_slice());
         self.limit_active = limited;
         let velocity = (q[0] - x_before) / self.dt();
         let ctrl_cost = self.config.ctrl_cost_weight * (action[0] * action[0] + action[1] * action[1]);
@@ -381,7 +382,15 @@ mod tests {
         s[7] = 1e200;
         env.reset_to(&s).unwrap();
         let r = env.step(&[0.0, 0.0]);
-        assert!(matches!(r, Err(EnvError::SimulationDiverged { step: 1, .. })), "{r:?}");
+        // The first stage's acceleration overflows, the next stage's angles
+        // are NaN and so is their mass matrix: an error, not a NaN state.
+        assert_eq!(
+            r,
+            Err(EnvError::NotPositiveDefinite {
+                what: "mass matrix",
+                step: 1
+            })
+        );
         assert_eq!(env.state(), &s[..]);
     }
 }

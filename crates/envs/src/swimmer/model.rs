@@ -34,6 +34,8 @@
 //! the angular velocity stays along the principal axis `z`). Gravity acts
 //! along `-z`, which no dof can move: its generalised force is exactly 0.
 
+use nalgebra::{Cholesky, Const, SMatrix, SVector, Vector2};
+
 /// Number of position (and velocity) coordinates: `x, y, theta_torso,
 /// theta_1, theta_2`.
 pub const NQ: usize = 5;
@@ -83,155 +85,106 @@ const SEGMENTS: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.5, -0.5, 0.0], [0.5, -1.0, 
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Kinematics {
     /// Link directions `e_k = (cos phi_k, sin phi_k)`.
-    pub dir: [[f64; 2]; 3],
-    /// Translational Jacobians of the three centres of mass, `jac[b][dof]`
-    /// is the column for `dof` (zero for hinges beyond `b`).
-    pub jac: [[[f64; 2]; NQ]; 3],
+    pub dir: [Vector2<f64>; 3],
+    /// Translational Jacobians `J_b` of the three centres of mass (2 x 5;
+    /// column `dof` is zero for the hinges beyond `b`).
+    pub jac: [Jacobian; 3],
 }
+
+/// A vector over the five dofs: positions, velocities, accelerations or
+/// generalised forces.
+pub(crate) type Dofs = SVector<f64, NQ>;
+
+/// A joint-space matrix: the mass matrix and its constrained variants.
+pub(crate) type DofMatrix = SMatrix<f64, NQ, NQ>;
+
+/// The translational Jacobian of a centre of mass (plane velocity per dof).
+pub(crate) type Jacobian = SMatrix<f64, 2, NQ>;
 
 impl Kinematics {
     /// Kinematics at the joint positions `q`.
-    pub fn new(q: &[f64; NQ]) -> Self {
+    pub fn new(q: &Dofs) -> Self {
         let phi = [q[2], q[2] + q[3], q[2] + q[3] + q[4]];
         let dir = phi.map(|p| {
             let (s, c) = p.sin_cos();
-            [c, s]
+            Vector2::new(c, s)
         });
-        let mut jac = [[[0.0; 2]; NQ]; 3];
+        let mut jac = [Jacobian::zeros(); 3];
         for (b, jb) in jac.iter_mut().enumerate() {
-            jb[0] = [1.0, 0.0];
-            jb[1] = [0.0, 1.0];
+            jb[(0, 0)] = 1.0;
+            jb[(1, 1)] = 1.0;
             // Lever arm from the anchor of hinge j to the centre of body b,
             // accumulated from the outermost segment inwards.
-            let mut arm = [0.0; 2];
+            let mut arm = Vector2::zeros();
             for j in (0..=b).rev() {
-                arm[0] += SEGMENTS[b][j] * dir[j][0];
-                arm[1] += SEGMENTS[b][j] * dir[j][1];
-                jb[2 + j] = [-arm[1], arm[0]];
+                arm += dir[j] * SEGMENTS[b][j];
+                jb.set_column(2 + j, &Vector2::new(-arm.y, arm.x));
             }
         }
         Self { dir, jac }
     }
 
-    /// Linear velocity of the centre of body `b` for the joint velocities `v`.
+    /// Linear velocity `J_b v` of the centre of body `b` for the joint
+    /// velocities `v`.
     #[inline]
-    pub fn com_velocity(&self, b: usize, v: &[f64; NQ]) -> [f64; 2] {
-        let mut vel = [0.0; 2];
-        for (dof, col) in self.jac[b].iter().enumerate() {
-            vel[0] += col[0] * v[dof];
-            vel[1] += col[1] * v[dof];
-        }
-        vel
+    pub fn com_velocity(&self, b: usize, v: &Dofs) -> Vector2<f64> {
+        self.jac[b] * v
     }
 
     /// Map a force `f` at the centre of body `b` and a torque `tau` about
     /// `z` to generalised forces, added to `qfrc` (`J_b^T f + Jw_b^T tau`).
     #[inline]
-    pub fn apply_force(&self, b: usize, f: [f64; 2], tau: f64, qfrc: &mut [f64; NQ]) {
-        for (dof, col) in self.jac[b].iter().enumerate() {
-            qfrc[dof] += col[0] * f[0] + col[1] * f[1];
-        }
-        for dof in 2..=2 + b {
-            qfrc[dof] += tau;
-        }
+    pub fn apply_force(&self, b: usize, f: Vector2<f64>, tau: f64, qfrc: &mut Dofs) {
+        *qfrc += self.jac[b].tr_mul(&f);
+        qfrc.rows_mut(2, b + 1).add_scalar_mut(tau);
     }
 
-    /// The joint-space mass matrix (symmetric positive definite).
-    pub fn mass_matrix(&self) -> [[f64; NQ]; NQ] {
-        let mut m = [[0.0; NQ]; NQ];
-        for i in 0..NQ {
-            m[i][i] = ARMATURE;
-        }
+    /// The joint-space mass matrix (symmetric positive definite),
+    /// `sum_b (m J_b^T J_b + I_zz Jw_b^T Jw_b) + armature * Id`.
+    pub fn mass_matrix(&self) -> DofMatrix {
+        let mut m = DofMatrix::from_diagonal_element(ARMATURE);
         for (b, jb) in self.jac.iter().enumerate() {
-            for i in 0..NQ {
-                for j in 0..=i {
-                    let t = MASS * (jb[i][0] * jb[j][0] + jb[i][1] * jb[j][1]);
-                    m[i][j] += t;
-                }
-            }
+            m += jb.tr_mul(jb) * MASS;
             // Rotational part: 1 on the hinges 2..=2+b.
-            for i in 2..=2 + b {
-                for j in 2..=i {
-                    m[i][j] += INERTIA_ZZ;
-                }
-            }
-        }
-        for i in 0..NQ {
-            for j in 0..i {
-                m[j][i] = m[i][j];
-            }
+            m.view_mut((2, 2), (b + 1, b + 1)).add_scalar_mut(INERTIA_ZZ);
         }
         m
     }
 
     /// Bias forces `c(q, v)` (Coriolis and centrifugal; `M qacc + c = tau`).
-    pub fn bias(&self, v: &[f64; NQ]) -> [f64; NQ] {
+    pub fn bias(&self, v: &Dofs) -> Dofs {
         let w = [v[2], v[2] + v[3], v[2] + v[3] + v[4]];
-        let mut c = [0.0; NQ];
+        let mut c = Dofs::zeros();
         for b in 0..3 {
-            let mut acc = [0.0; 2];
+            let mut acc = Vector2::zeros();
             for k in 0..=b {
-                let s = -SEGMENTS[b][k] * w[k] * w[k];
-                acc[0] += s * self.dir[k][0];
-                acc[1] += s * self.dir[k][1];
+                acc += self.dir[k] * (-SEGMENTS[b][k] * w[k] * w[k]);
             }
-            self.apply_force(b, [MASS * acc[0], MASS * acc[1]], 0.0, &mut c);
+            self.apply_force(b, acc * MASS, 0.0, &mut c);
         }
         c
     }
 }
 
-/// Cholesky factor `L` (lower, `A = L L^T`) of a symmetric positive-definite
-/// matrix, or `None` if a pivot is not positive.
-pub(crate) fn cholesky(a: &[[f64; NQ]; NQ]) -> Option<[[f64; NQ]; NQ]> {
-    let mut l = [[0.0; NQ]; NQ];
-    for i in 0..NQ {
-        for j in 0..=i {
-            let mut s = a[i][j];
-            for k in 0..j {
-                s -= l[i][k] * l[j][k];
-            }
-            if i == j {
-                if !(s > 0.0) {
-                    return None;
-                }
-                l[i][i] = s.sqrt();
-            } else {
-                l[i][j] = s / l[j][j];
-            }
-        }
-    }
-    Some(l)
+/// A joint-space matrix without a Cholesky factor: a pivot is not positive.
+/// The swimmer's matrices are positive definite at every finite state, so
+/// this means that the simulation left the finite numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct NotPositiveDefinite {
+    /// Which matrix (`"mass matrix"`, ...).
+    pub what: &'static str,
 }
 
-/// Solve `L L^T x = b` with the factor from [`cholesky`].
-pub(crate) fn cholesky_solve(l: &[[f64; NQ]; NQ], b: &[f64; NQ]) -> [f64; NQ] {
-    let mut y = *b;
-    for i in 0..NQ {
-        for k in 0..i {
-            y[i] -= l[i][k] * y[k];
-        }
-        y[i] /= l[i][i];
-    }
-    for i in (0..NQ).rev() {
-        for k in i + 1..NQ {
-            y[i] -= l[k][i] * y[k];
-        }
-        y[i] /= l[i][i];
-    }
-    y
+/// The Cholesky factorisation `m = L L^T` of the joint-space matrix `what`.
+pub(crate) fn cholesky(m: &DofMatrix, what: &'static str) -> Result<Cholesky<f64, Const<NQ>>, NotPositiveDefinite> {
+    Cholesky::new(*m).ok_or(NotPositiveDefinite { what })
 }
 
 /// `dof_invweight0`: the diagonal of `M^-1` at the reference configuration
 /// `q = 0`, MuJoCo's scale of the constraint regularisation.
-pub(crate) fn inverse_weights_at_rest() -> [f64; NQ] {
-    let m = Kinematics::new(&[0.0; NQ]).mass_matrix();
-    let l = cholesky(&m).unwrap_or([[f64::NAN; NQ]; NQ]);
-    std::array::from_fn(|i| {
-        let mut e = [0.0; NQ];
-        e[i] = 1.0;
-        cholesky_solve(&l, &e)[i]
-    })
+pub(crate) fn inverse_weights_at_rest() -> Result<Dofs, NotPositiveDefinite> {
+    let m = Kinematics::new(&Dofs::zeros()).mass_matrix();
+    Ok(cholesky(&m, "mass matrix at rest")?.inverse().diagonal())
 }
 
 #[cfg(test)]
@@ -255,7 +208,7 @@ mod tests {
     fn inverse_weights_match_the_compiled_model() {
         // `dof_invweight0` printed by MuJoCo 4.0.1 for this model.
         let mujoco = [0.0093533, 0.13620963, 0.15282483, 0.38529334, 0.39333367];
-        let ours = inverse_weights_at_rest();
+        let ours = inverse_weights_at_rest().unwrap();
         for (a, b) in ours.iter().zip(mujoco) {
             assert!((a - b).abs() < 1e-8, "{a} vs {b}");
         }
@@ -263,9 +216,9 @@ mod tests {
 
     #[test]
     fn jacobians_match_finite_differences() {
-        let q = [0.3, -0.2, 0.7, -1.1, 0.4];
+        let q = Dofs::new(0.3, -0.2, 0.7, -1.1, 0.4);
         let k = Kinematics::new(&q);
-        let com = |q: &[f64; NQ], b: usize| -> [f64; 2] {
+        let com = |q: &Dofs, b: usize| -> [f64; 2] {
             let phi = [q[2], q[2] + q[3], q[2] + q[3] + q[4]];
             let mut c = [q[0], q[1]];
             for j in 0..3 {
@@ -283,7 +236,7 @@ mod tests {
                 let (p, m) = (com(&qp, b), com(&qm, b));
                 for axis in 0..2 {
                     let fd = (p[axis] - m[axis]) / (2.0 * h);
-                    assert!((fd - k.jac[b][dof][axis]).abs() < 1e-8, "b {b} dof {dof}");
+                    assert!((fd - k.jac[b][(axis, dof)]).abs() < 1e-8, "b {b} dof {dof}");
                 }
             }
         }
@@ -293,20 +246,16 @@ mod tests {
     fn bias_is_the_velocity_derivative_of_the_jacobian() {
         // c = sum_b m J_b^T (dJ_b/dt v): compare with a central difference
         // of J(q + t v) v along the motion.
-        let q = [0.1, 0.2, -0.4, 0.9, -0.6];
-        let v = [0.5, -0.3, 1.2, -2.0, 0.7];
+        let q = Dofs::new(0.1, 0.2, -0.4, 0.9, -0.6);
+        let v = Dofs::new(0.5, -0.3, 1.2, -2.0, 0.7);
         let k = Kinematics::new(&q);
         let h = 1e-6;
-        let shifted = |s: f64| {
-            let qs: [f64; NQ] = std::array::from_fn(|i| q[i] + s * v[i]);
-            Kinematics::new(&qs)
-        };
+        let shifted = |s: f64| Kinematics::new(&(q + v * s));
         let (kp, km) = (shifted(h), shifted(-h));
-        let mut expected = [0.0; NQ];
+        let mut expected = Dofs::zeros();
         for b in 0..3 {
-            let (vp, vm) = (kp.com_velocity(b, &v), km.com_velocity(b, &v));
-            let acc = [(vp[0] - vm[0]) / (2.0 * h), (vp[1] - vm[1]) / (2.0 * h)];
-            k.apply_force(b, [MASS * acc[0], MASS * acc[1]], 0.0, &mut expected);
+            let acc = (kp.com_velocity(b, &v) - km.com_velocity(b, &v)) / (2.0 * h);
+            k.apply_force(b, acc * MASS, 0.0, &mut expected);
         }
         let c = k.bias(&v);
         for i in 0..NQ {
@@ -315,15 +264,17 @@ mod tests {
     }
 
     #[test]
-    fn cholesky_solves() {
-        let m = Kinematics::new(&[0.0, 0.0, 0.3, 0.5, -0.2]).mass_matrix();
-        let l = cholesky(&m).unwrap();
-        let b = [1.0, -2.0, 0.5, 3.0, -1.0];
-        let x = cholesky_solve(&l, &b);
-        for i in 0..NQ {
-            let r: f64 = (0..NQ).map(|j| m[i][j] * x[j]).sum();
-            assert!((r - b[i]).abs() < 1e-10);
-        }
-        assert!(cholesky(&[[0.0; NQ]; NQ]).is_none());
+    fn mass_matrix_is_symmetric_and_solves() {
+        let m = Kinematics::new(&Dofs::new(0.0, 0.0, 0.3, 0.5, -0.2)).mass_matrix();
+        assert_eq!(m, m.transpose());
+        let b = Dofs::new(1.0, -2.0, 0.5, 3.0, -1.0);
+        let x = cholesky(&m, "mass matrix").unwrap().solve(&b);
+        assert!((m * x - b).amax() < 1e-10);
+        let nan = Kinematics::new(&Dofs::repeat(f64::NAN)).mass_matrix();
+        assert_eq!(
+            cholesky(&nan, "mass matrix").err(),
+            Some(NotPositiveDefinite { what: "mass matrix" })
+        );
+        assert!(cholesky(&DofMatrix::zeros(), "zero").is_err());
     }
 }
