@@ -25,32 +25,65 @@ pub trait CustomOp: Send + Sync + 'static {
     fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> Result<()>;
 }
 
-/// What the forward pass of a custom node sees: its inputs, the tape's
-/// buffer pool, and the node's saved matrices.
-pub struct CustomForward<'t> {
+/// The methods both contexts have: buffers from the tape's pool, its
+/// scratch memory, its parallelism.
+macro_rules! pool_access {
+    () => {
+        /// A `rows x cols` matrix from the tape's pool, contents unspecified:
+        /// in the forward pass for the output, intermediates to save, or
+        /// temporaries; in the backward pass for temporaries.
+        /// [`give`](Self::give) temporaries back.
+        pub fn take(&mut self, rows: usize, cols: usize) -> Mat<f64> {
+            self.pool.take(rows, cols)
+        }
+
+        /// [`take`](Self::take), filled with zeros.
+        pub fn take_zeroed(&mut self, rows: usize, cols: usize) -> Mat<f64> {
+            self.pool.take_zeroed(rows, cols)
+        }
+
+        /// Returns a temporary to the pool.
+        pub fn give(&mut self, m: Mat<f64>) {
+            self.pool.give(m);
+        }
+
+        /// The tape's scratch memory for faer's low-level kernels.
+        pub fn scratch(&mut self) -> &mut Scratch {
+            self.scratch
+        }
+
+        /// The tape's faer parallelism.
+        pub fn par(&self) -> Par {
+            self.par
+        }
+    };
+}
+
+/// The inputs of a custom node, as both passes see them.
+#[derive(Clone, Copy)]
+pub struct CustomInputs<'t> {
     parents: &'t [usize],
     nodes: &'t [Node],
     values: &'t [Mat<f64>],
-    pool: &'t mut Pool,
-    saved: &'t mut Vec<Mat<f64>>,
-    saved_start: usize,
-    scratch: &'t mut Scratch,
-    jitter: &'t JitterPolicy,
-    par: Par,
 }
 
-impl<'t> CustomForward<'t> {
+impl<'t> CustomInputs<'t> {
     /// Number of inputs.
-    pub fn inputs(&self) -> usize {
+    pub fn len(&self) -> usize {
         self.parents.len()
+    }
+
+    /// Whether the node has no inputs.
+    pub fn is_empty(&self) -> bool {
+        self.parents.is_empty()
     }
 
     /// The value of input `k`.
     ///
     /// # Panics
     ///
-    /// If `k` is not below [`inputs`](Self::inputs) (a bug of the op).
-    pub fn input(&self, k: usize) -> MatRef<'t, f64> {
+    /// If `k` is not below [`len`](Self::len) (a bug of the op).
+    pub fn get(&self, k: usize) -> MatRef<'t, f64> {
         let values: &'t [Mat<f64>] = self.values;
         values[self.parents[k]].as_ref()
     }
@@ -59,7 +92,7 @@ impl<'t> CustomForward<'t> {
     ///
     /// # Panics
     ///
-    /// If `k` is not below [`inputs`](Self::inputs).
+    /// If `k` is not below [`len`](Self::len).
     pub fn requires_grad(&self, k: usize) -> bool {
         self.nodes[self.parents[k]].needs_grad
     }
@@ -69,23 +102,32 @@ impl<'t> CustomForward<'t> {
     pub fn any_requires_grad(&self) -> bool {
         self.parents.iter().any(|&p| self.nodes[p].needs_grad)
     }
+}
 
-    /// A `rows x cols` matrix from the pool, contents unspecified: for the
-    /// output, for intermediates to [`save`](Self::save), or for
-    /// temporaries to [`give`](Self::give) back.
-    pub fn take(&mut self, rows: usize, cols: usize) -> Mat<f64> {
-        self.pool.take(rows, cols)
+/// What the forward pass of a custom node sees: its inputs, the tape's
+/// buffer pool, and the node's saved matrices.
+pub struct CustomForward<'t> {
+    inputs: CustomInputs<'t>,
+    pool: &'t mut Pool,
+    saved: &'t mut Vec<Mat<f64>>,
+    saved_start: usize,
+    scratch: &'t mut Scratch,
+    jitter: &'t JitterPolicy,
+    par: Par,
+}
+
+impl<'t> CustomForward<'t> {
+    /// The inputs.
+    pub fn inputs(&self) -> CustomInputs<'t> {
+        self.inputs
     }
 
-    /// [`take`](Self::take), filled with zeros.
-    pub fn take_zeroed(&mut self, rows: usize, cols: usize) -> Mat<f64> {
-        self.pool.take_zeroed(rows, cols)
+    /// The value of input `k` (`self.inputs().get(k)`).
+    pub fn input(&self, k: usize) -> MatRef<'t, f64> {
+        self.inputs.get(k)
     }
 
-    /// Returns a temporary to the pool.
-    pub fn give(&mut self, m: Mat<f64>) {
-        self.pool.give(m);
-    }
+    pool_access!();
 
     /// Keeps `m` on the node for the backward pass; returns its index in
     /// the backward pass's `saved` slice. Take it from the context so a
@@ -106,28 +148,16 @@ impl<'t> CustomForward<'t> {
         self.save(m)
     }
 
-    /// The tape's scratch memory for faer's low-level kernels.
-    pub fn scratch(&mut self) -> &mut Scratch {
-        self.scratch
-    }
-
     /// The tape's Cholesky jitter policy.
     pub fn jitter_policy(&self) -> &'t JitterPolicy {
         self.jitter
-    }
-
-    /// The tape's faer parallelism.
-    pub fn par(&self) -> Par {
-        self.par
     }
 }
 
 /// What the backward pass of a custom node sees: its inputs and output, the
 /// output's cotangent, one gradient accumulator per input, and the pool.
 pub struct CustomBackward<'t> {
-    parents: &'t [usize],
-    nodes: &'t [Node],
-    values: &'t [Mat<f64>],
+    inputs: CustomInputs<'t>,
     output: usize,
     grad_output: MatRef<'t, f64>,
     grads: &'t mut [Option<Mat<f64>>],
@@ -137,24 +167,19 @@ pub struct CustomBackward<'t> {
 }
 
 impl<'t> CustomBackward<'t> {
-    /// Number of inputs.
-    pub fn inputs(&self) -> usize {
-        self.parents.len()
+    /// The inputs.
+    pub fn inputs(&self) -> CustomInputs<'t> {
+        self.inputs
     }
 
-    /// The value of input `k`.
-    ///
-    /// # Panics
-    ///
-    /// If `k` is not below [`inputs`](Self::inputs) (a bug of the op).
+    /// The value of input `k` (`self.inputs().get(k)`).
     pub fn input(&self, k: usize) -> MatRef<'t, f64> {
-        let values: &'t [Mat<f64>] = self.values;
-        values[self.parents[k]].as_ref()
+        self.inputs.get(k)
     }
 
     /// The node's value.
     pub fn output(&self) -> MatRef<'t, f64> {
-        let values: &'t [Mat<f64>] = self.values;
+        let values: &'t [Mat<f64>] = self.inputs.values;
         values[self.output].as_ref()
     }
 
@@ -163,57 +188,24 @@ impl<'t> CustomBackward<'t> {
         self.grad_output
     }
 
-    /// Whether input `k` takes a gradient.
-    ///
-    /// # Panics
-    ///
-    /// If `k` is not below [`inputs`](Self::inputs).
-    pub fn wants(&self, k: usize) -> bool {
-        self.nodes[self.parents[k]].needs_grad
-    }
-
     /// The gradient accumulator of input `k` (its shape, taken zeroed from
     /// the pool on first touch), or `None` when the input takes no
     /// gradient. Add into it.
     ///
     /// # Panics
     ///
-    /// If `k` is not below [`inputs`](Self::inputs).
+    /// If `k` is not below the number of inputs.
     pub fn grad(&mut self, k: usize) -> Option<MatMut<'_, f64>> {
-        let p = self.parents[k];
-        if !self.nodes[p].needs_grad {
+        let p = self.inputs.parents[k];
+        if !self.inputs.nodes[p].needs_grad {
             return None;
         }
-        let (r, c) = (self.values[p].nrows(), self.values[p].ncols());
+        let (r, c) = (self.inputs.values[p].nrows(), self.inputs.values[p].ncols());
         let pool = &mut *self.pool;
         Some(self.grads[p].get_or_insert_with(|| pool.take_zeroed(r, c)).as_mut())
     }
 
-    /// A temporary `rows x cols` matrix from the pool, contents
-    /// unspecified; [`give`](Self::give) it back when done.
-    pub fn temp(&mut self, rows: usize, cols: usize) -> Mat<f64> {
-        self.pool.take(rows, cols)
-    }
-
-    /// [`temp`](Self::temp), filled with zeros.
-    pub fn temp_zeroed(&mut self, rows: usize, cols: usize) -> Mat<f64> {
-        self.pool.take_zeroed(rows, cols)
-    }
-
-    /// Returns a temporary to the pool.
-    pub fn give(&mut self, m: Mat<f64>) {
-        self.pool.give(m);
-    }
-
-    /// The tape's scratch memory for faer's low-level kernels.
-    pub fn scratch(&mut self) -> &mut Scratch {
-        self.scratch
-    }
-
-    /// The tape's faer parallelism.
-    pub fn par(&self) -> Par {
-        self.par
-    }
+    pool_access!();
 }
 
 impl Tape {
@@ -226,7 +218,12 @@ impl Tape {
     /// Errors: a stale input variable, an error of `forward` (anything
     /// built from an [`AdError`]), or a non-finite output. On error the tape
     /// is as it was and every buffer taken goes back to the pool.
-    pub fn custom<O, E, F>(&mut self, op: O, inputs: impl IntoIterator<Item = Var>, forward: F) -> std::result::Result<Var, E>
+    pub fn custom<O, E, F>(
+        &mut self,
+        op: O,
+        inputs: impl IntoIterator<Item = Var>,
+        forward: F,
+    ) -> std::result::Result<Var, E>
     where
         O: CustomOp,
         E: From<AdError>,
@@ -245,9 +242,11 @@ impl Tape {
         let saved_start = self.saved.len();
         let result = {
             let mut ctx = CustomForward {
-                parents: &self.extra[start..],
-                nodes: &self.nodes,
-                values: &self.values,
+                inputs: CustomInputs {
+                    parents: &self.extra[start..],
+                    nodes: &self.nodes,
+                    values: &self.values,
+                },
                 pool: &mut self.pool,
                 saved: &mut self.saved,
                 saved_start,
@@ -298,9 +297,11 @@ impl Tape {
         (start, len, op, saved, saved_len): (usize, usize, usize, usize, usize),
     ) -> Result<()> {
         let mut ctx = CustomBackward {
-            parents: &self.extra[start..start + len],
-            nodes: &self.nodes,
-            values: &self.values,
+            inputs: CustomInputs {
+                parents: &self.extra[start..start + len],
+                nodes: &self.nodes,
+                values: &self.values,
+            },
             output: i,
             grad_output: g.as_ref(),
             grads: &mut self.grads,

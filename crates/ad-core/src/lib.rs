@@ -166,7 +166,7 @@ mod tape;
 pub mod testing;
 pub mod vexp;
 
-pub use custom::{CustomBackward, CustomForward, CustomOp};
+pub use custom::{CustomBackward, CustomForward, CustomInputs, CustomOp};
 pub use error::{AdError, Result, Shape};
 pub use linalg::JitterPolicy;
 pub use ops::{Side, TriSolveSpec, Triangle};

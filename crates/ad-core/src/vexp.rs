@@ -83,13 +83,10 @@ pub fn exp_with<const FMA: bool>(x: f64) -> f64 {
     let r2 = r * r;
     let r4 = r2 * r2;
     let r8 = r4 * r4;
+    // Estrin: pairs c_2k + c_2k+1 r, then pairs of pairs in r^2, r^4, r^8.
     let p01 = 1.0 + r;
-    let p23 = madd::<FMA>(C3, r, C2);
-    let p45 = madd::<FMA>(C5, r, C4);
-    let p67 = madd::<FMA>(C7, r, C6);
-    let p89 = madd::<FMA>(C9, r, C8);
-    let p1011 = madd::<FMA>(C11, r, C10);
-    let p1213 = madd::<FMA>(C13, r, C12);
+    let [p23, p45, p67, p89, p1011, p1213] =
+        [(C3, C2), (C5, C4), (C7, C6), (C9, C8), (C11, C10), (C13, C12)].map(|(odd, even)| madd::<FMA>(odd, r, even));
     let q0 = madd::<FMA>(p23, r2, p01);
     let q1 = madd::<FMA>(p67, r2, p45);
     let q2 = madd::<FMA>(p1011, r2, p89);
@@ -155,7 +152,10 @@ mod tests {
 
     #[test]
     fn matches_std_exp_to_a_few_ulp() {
-        for (name, f) in [("fused", exp_with::<true> as fn(f64) -> f64), ("unfused", exp_with::<false>)] {
+        for (name, f) in [
+            ("fused", exp_with::<true> as fn(f64) -> f64),
+            ("unfused", exp_with::<false>),
+        ] {
             let worst = worst_relative_error(f);
             assert!(worst < 1e-15, "{name}: worst relative error {worst:e}");
         }

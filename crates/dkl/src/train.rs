@@ -21,8 +21,8 @@
 //! watches the validation loss (the training loss without a split).
 //!
 //! One [`Tape`] serves every step (cleared in between, its buffers
-//! recycled), and one [`MarginalLikelihood`] per output and batch size
-//! keeps the `n x n` workspace, so a step allocates nothing large.
+//! recycled: the `n x n` matrices of each output's [`MarginalLikelihood`]
+//! node among them), so a step allocates nothing large.
 
 use ad_core::optim::{AdamConfig, AdamState, Control};
 use ad_core::{JitterPolicy, Tape, Var};
@@ -198,7 +198,6 @@ pub(crate) struct Engine {
     policy: JitterPolicy,
     weight_decay: f64,
     full_batch: bool,
-    two_threads: bool,
     n_net: usize,
     n_hyp: usize,
     heads: usize,
@@ -208,8 +207,8 @@ pub(crate) struct Engine {
     adam_config: AdamConfig,
     learning_rate: f64,
     tape: Tape,
-    /// Per batch size, one marginal likelihood per output.
-    mlls: Vec<(usize, Vec<MarginalLikelihood>)>,
+    /// The fused marginal likelihood of every output.
+    mll: MarginalLikelihood,
     xb: Mat<f64>,
     yb: Vec<Mat<f64>>,
     grad_l: Vec<f64>,
@@ -273,7 +272,6 @@ impl Engine {
             policy: policy.clone(),
             weight_decay: cfg.weight_decay,
             full_batch: cfg.full_batch,
-            two_threads: cfg.two_threads,
             n_net,
             n_hyp,
             heads,
@@ -283,7 +281,7 @@ impl Engine {
             adam_config,
             learning_rate,
             tape,
-            mlls: Vec::new(),
+            mll: MarginalLikelihood::new().with_two_threads(cfg.two_threads),
             xb: Mat::zeros(max_rows, e),
             yb: (0..heads).map(|_| Mat::zeros(max_rows, 1)).collect(),
             grad_l: vec![0.0; dim],
@@ -301,20 +299,6 @@ impl Engine {
     /// Indices of the training split.
     pub(crate) fn train_indices(&self) -> &[usize] {
         &self.train_idx
-    }
-
-    fn mlls_for(&mut self, m: usize) -> usize {
-        if let Some(k) = self.mlls.iter().position(|(s, _)| *s == m) {
-            return k;
-        }
-        let two = self.two_threads;
-        self.mlls.push((
-            m,
-            (0..self.heads)
-                .map(|_| MarginalLikelihood::new().with_two_threads(two))
-                .collect(),
-        ));
-        self.mlls.len() - 1
     }
 
     /// One Adam step on the rows `rows` of the data; returns the per-point
@@ -348,7 +332,6 @@ impl Engine {
                 self.yb[a][(r, 0)] = y[(i, 0)];
             }
         }
-        let slot = self.mlls_for(m);
         let tape = &mut self.tape;
         tape.clear();
         let xv = tape.constant_ref(self.xb.as_ref().subrows(0, m));
@@ -364,7 +347,7 @@ impl Engine {
                 noise_variance: tape.param_scalar(h.noise_variance),
             };
             let yv = tape.constant_ref(self.yb[a].as_ref().subrows(0, m));
-            let nl = self.mlls[slot].1[a].neg_log_marginal_likelihood(tape, parts.base, phi, yv, &vars)?;
+            let nl = self.mll.neg_log_marginal_likelihood(tape, parts.base, phi, yv, &vars)?;
             total = Some(match total {
                 None => nl,
                 Some(t) => tape.add(t, nl)?,

@@ -208,7 +208,13 @@ const STATE: usize = 4;
 
 /// Fills `K` and `Ky` (lower triangles), factorises, solves for `alpha`,
 /// saves them (indices above) and returns the `1 x 1` value.
-fn forward<K: Kernel>(f: &mut CustomForward<'_>, kernel: &K, sf2: f64, sn2: f64, two_threads: bool) -> Result<Mat<f64>> {
+fn forward<K: Kernel>(
+    f: &mut CustomForward<'_>,
+    kernel: &K,
+    sf2: f64,
+    sn2: f64,
+    two_threads: bool,
+) -> Result<Mat<f64>> {
     let (x, y, l) = (f.input(0), f.input(1), f.input(2));
     crate::util::check_finite("training inputs", x)?;
     crate::util::check_finite("training targets", y)?;
@@ -218,7 +224,16 @@ fn forward<K: Kernel>(f: &mut CustomForward<'_>, kernel: &K, sf2: f64, sn2: f64,
     let mut kmat = f.take(n, n);
     let mut factor = f.take(n, n);
     let mut xj = f.take(d, 1);
-    fill_gram(kernel, &mut kmat, &mut factor, x, inv.col_as_slice(0), sf2, sn2, xj.col_as_slice_mut(0));
+    fill_gram(
+        kernel,
+        &mut kmat,
+        &mut factor,
+        x,
+        inv.col_as_slice(0),
+        sf2,
+        sn2,
+        xj.col_as_slice_mut(0),
+    );
     f.give(xj);
     // Rung 0 in place; the ladder rebuilds `Ky` from `K` into `spare`.
     let mut spare = f.take(n, n);
@@ -231,7 +246,14 @@ fn forward<K: Kernel>(f: &mut CustomForward<'_>, kernel: &K, sf2: f64, sn2: f64,
         }
     };
     let policy = f.jitter_policy();
-    let factored = cholesky_lower_in_place(&mut factor, &mut spare, rebuild, policy, f.scratch(), "gp marginal likelihood");
+    let factored = cholesky_lower_in_place(
+        &mut factor,
+        &mut spare,
+        rebuild,
+        policy,
+        f.scratch(),
+        "gp marginal likelihood",
+    );
     f.give(spare);
     factored?;
     let mut alpha = f.take(n, 1);
@@ -416,11 +438,11 @@ impl<K: Kernel> CustomOp for FusedNlml<K> {
     }
 
     fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
-        if ctx.inputs() != 5 || saved.len() != 5 {
+        if ctx.inputs().len() != 5 || saved.len() != 5 {
             return Err(AdError::LengthMismatch {
                 what: "gp marginal likelihood inputs and saved matrices",
                 expected: 10,
-                got: ctx.inputs() + saved.len(),
+                got: ctx.inputs().len() + saved.len(),
             });
         }
         let s = ctx.grad_output()[(0, 0)];
@@ -428,15 +450,15 @@ impl<K: Kernel> CustomOp for FusedNlml<K> {
         let (sf2, n, d) = (ctx.input(3)[(0, 0)], x.nrows(), x.ncols());
         if saved[STATE][(0, 0)] == 0.0 {
             let two_threads = saved[STATE][(0, 1)] != 0.0;
-            let mut z = ctx.temp(n, n);
+            let mut z = ctx.take(n, n);
             invert(&mut saved[FACTOR], &mut z, two_threads);
             ctx.give(z);
             saved[STATE][(0, 0)] = 1.0;
         }
         let (kmat, w) = (&saved[K], &saved[FACTOR]);
         let (alpha, inv) = (saved[ALPHA].col_as_slice(0), saved[INV].col_as_slice(0));
-        let mut gx = ctx.wants(0).then(|| ctx.temp_zeroed(n, d));
-        let mut work = ctx.temp(2 * n + 3 * d, 1);
+        let mut gx = ctx.inputs().requires_grad(0).then(|| ctx.take_zeroed(n, d));
+        let mut work = ctx.take(2 * n + 3 * d, 1);
         let c = contract(
             &self.kernel,
             w,

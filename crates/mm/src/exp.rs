@@ -34,7 +34,10 @@ mod tests {
 
     #[test]
     fn the_dispatched_loop_is_the_shared_exponential() {
-        let xs: Vec<f64> = (0..=1000).map(|i| -20.0 + 0.04 * i as f64).chain([-800.0, 800.0]).collect();
+        let xs: Vec<f64> = (0..=1000)
+            .map(|i| -20.0 + 0.04 * i as f64)
+            .chain([-800.0, 800.0])
+            .collect();
         let mut ys = xs.clone();
         exp_in_place(&mut ys);
         for (x, y) in xs.iter().zip(&ys) {

@@ -64,11 +64,14 @@ fn centred_into(out: &mut Mat<f64>, y: MatRef<'_, f64>, m: MatRef<'_, f64>, w: O
 
 /// The weights saved on a node, as a slice.
 fn weights(saved: &[Mat<f64>]) -> ad_core::Result<&[f64]> {
-    saved.first().map(|w| w.col_as_slice(0)).ok_or(ad_core::AdError::LengthMismatch {
-        what: "saved weights of a UT node",
-        expected: 1,
-        got: 0,
-    })
+    saved
+        .first()
+        .map(|w| w.col_as_slice(0))
+        .ok_or(ad_core::AdError::LengthMismatch {
+            what: "saved weights of a UT node",
+            expected: 1,
+            got: 0,
+        })
 }
 
 /// Saves the weights `w` on the node being recorded (an `n x 1` column).
@@ -208,9 +211,9 @@ impl CustomOp for WeightedCovOp {
         let (y, m, g) = (ctx.input(0), ctx.input(1), ctx.grad_output());
         let w = weights(saved)?;
         let k = y.ncols();
-        let mut c = ctx.temp(y.nrows(), k);
+        let mut c = ctx.take(y.nrows(), k);
         centred_into(&mut c, y, m, Some(w));
-        let mut gs = ctx.temp(k, k);
+        let mut gs = ctx.take(k, k);
         for j in 0..k {
             for i in 0..k {
                 gs[(i, j)] = g[(i, j)] + g[(j, i)];
@@ -221,7 +224,7 @@ impl CustomOp for WeightedCovOp {
         if let Some(gy) = ctx.grad(0) {
             matmul(gy, Accum::Add, c.as_ref(), gs.as_ref(), 1.0, Par::Seq);
         }
-        let mut sums = ctx.temp(k, 1);
+        let mut sums = ctx.take(k, 1);
         if let Some(gm) = ctx.grad(1) {
             sub_row_sums_times(gm, c.as_ref(), gs.as_ref(), sums.col_as_slice_mut(0));
         }
@@ -268,17 +271,28 @@ impl CustomOp for CrossCovOp {
         // centres get minus their row sums, (sum_rows diag(w) B) G^T and
         // (sum_rows diag(w) A) G.
         let w = weights(saved)?;
-        let (x, mu, y, m, g) = (ctx.input(0), ctx.input(1), ctx.input(2), ctx.input(3), ctx.grad_output());
-        let mut aw = ctx.temp(x.nrows(), x.ncols());
-        let mut bw = ctx.temp(y.nrows(), y.ncols());
+        let (x, mu, y, m, g) = (
+            ctx.input(0),
+            ctx.input(1),
+            ctx.input(2),
+            ctx.input(3),
+            ctx.grad_output(),
+        );
+        let mut aw = ctx.take(x.nrows(), x.ncols());
+        let mut bw = ctx.take(y.nrows(), y.ncols());
         centred_into(&mut aw, x, mu, Some(w));
         centred_into(&mut bw, y, m, Some(w));
-        let mut sums = ctx.temp(x.ncols().max(y.ncols()), 1);
+        let mut sums = ctx.take(x.ncols().max(y.ncols()), 1);
         if let Some(gx) = ctx.grad(0) {
             matmul(gx, Accum::Add, bw.as_ref(), g.transpose(), 1.0, Par::Seq);
         }
         if let Some(gmu) = ctx.grad(1) {
-            sub_row_sums_times(gmu, bw.as_ref(), g.transpose(), &mut sums.col_as_slice_mut(0)[..y.ncols()]);
+            sub_row_sums_times(
+                gmu,
+                bw.as_ref(),
+                g.transpose(),
+                &mut sums.col_as_slice_mut(0)[..y.ncols()],
+            );
         }
         if let Some(gy) = ctx.grad(2) {
             matmul(gy, Accum::Add, aw.as_ref(), g, 1.0, Par::Seq);

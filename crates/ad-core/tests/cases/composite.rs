@@ -57,7 +57,9 @@ fn tape_gradient(p: &Problem) -> (f64, Vec<f64>, f64, f64) {
     let sn2 = t.param_scalar(p.sn2);
     let kyv = ky(&mut t, x, l, sf2, sn2, n).unwrap();
     let nlml = composed_nlml(&mut t, kyv, y).unwrap();
-    let c = t.shift(nlml, -0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln()).unwrap();
+    let c = t
+        .shift(nlml, -0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln())
+        .unwrap();
     let lml = t.neg(c).unwrap();
     t.backward(lml).unwrap();
     let mut gl = vec![0.0; d];

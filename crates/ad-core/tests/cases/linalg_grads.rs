@@ -95,4 +95,3 @@ proptest! {
         assert_grad(|t, v| { let l = lower_from(t, v[0], n)?; t.logdet_chol(l) }, std::slice::from_ref(&x), seed);
     }
 }
-

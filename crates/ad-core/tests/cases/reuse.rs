@@ -57,4 +57,3 @@ fn steady_state_pass_allocates_nothing() {
         info.count_total
     );
 }
-

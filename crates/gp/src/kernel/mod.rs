@@ -157,7 +157,7 @@ pub(crate) mod fixed {
 
     macro_rules! profile_kernel {
         ($name:ident, $label:literal, $r:path, $slope:path) => {
-            #[derive(Debug, Clone, Copy)]
+            #[derive(Debug, Clone)]
             pub(crate) struct $name;
             impl Kernel for $name {
                 fn name(&self) -> &'static str {

@@ -21,22 +21,27 @@ impl<K: Kernel> CustomOp for CrossCovariance<K> {
     }
 
     fn backward(&self, ctx: &mut CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
-        let (Some(inv), 4) = (saved.first(), ctx.inputs()) else {
+        let (Some(inv), 4) = (saved.first(), ctx.inputs().len()) else {
             return Err(AdError::LengthMismatch {
                 what: "gp kernel matrix inputs",
                 expected: 4,
-                got: ctx.inputs(),
+                got: ctx.inputs().len(),
             });
         };
         let (a, b, l, g) = (ctx.input(0), ctx.input(1), ctx.input(2), ctx.grad_output());
         let (n, m, d) = (a.nrows(), b.nrows(), a.ncols());
         let sf2 = ctx.input(3)[(0, 0)];
         let inv = inv.col_as_slice(0);
-        let (want_a, want_b, want_l) = (ctx.wants(0), ctx.wants(1), ctx.wants(2));
+        let inputs = ctx.inputs();
+        let (want_a, want_b, want_l) = (
+            inputs.requires_grad(0),
+            inputs.requires_grad(1),
+            inputs.requires_grad(2),
+        );
         let mut d_sf2 = 0.0;
-        let mut ga = want_a.then(|| ctx.temp_zeroed(n, d));
+        let mut ga = want_a.then(|| ctx.take_zeroed(n, d));
         // t, tt (n each); brow, gb_row, d_inv (d each).
-        let mut work = ctx.temp(2 * n + 3 * d, 1);
+        let mut work = ctx.take(2 * n + 3 * d, 1);
         let (t, rest) = work.col_as_slice_mut(0).split_at_mut(n);
         let (tt, rest) = rest.split_at_mut(n);
         let (brow, rest) = rest.split_at_mut(d);
@@ -166,12 +171,16 @@ pub(crate) fn cross_covariance<K: Kernel>(
     }
     let sf2 = read_kernel_vars(tape, sa.1, hypers)?;
     let inputs = [a, b, hypers.lengthscales, hypers.signal_variance];
-    with_profile!(kernel, |k| tape.custom(CrossCovariance { kernel: k.clone() }, inputs, |f| {
-        let mut inv = f.take(sa.1, 1);
-        inverse_squares_into(inv.col_as_slice_mut(0), f.input(2));
-        let mut out = f.take(sa.0, sb.0);
-        cross_into(k, out.as_mut(), f.input(0), f.input(1), inv.col_as_slice(0), sf2);
-        f.save(inv);
-        Ok::<_, GpError>(out)
-    }))
+    with_profile!(kernel, |k| tape.custom(
+        CrossCovariance { kernel: k.clone() },
+        inputs,
+        |f| {
+            let mut inv = f.take(sa.1, 1);
+            inverse_squares_into(inv.col_as_slice_mut(0), f.input(2));
+            let mut out = f.take(sa.0, sb.0);
+            cross_into(k, out.as_mut(), f.input(0), f.input(1), inv.col_as_slice(0), sf2);
+            f.save(inv);
+            Ok::<_, GpError>(out)
+        }
+    ))
 }

@@ -54,7 +54,11 @@ fn a_warm_training_pass_allocates_nothing() {
     let x = random_matrix(&mut r, n, d);
     let y = random_matrix(&mut r, n, 1);
     let h = [0.8, 1.1, 0.9, 1.3, 0.05];
-    for kind in [KernelKind::SquaredExponential, KernelKind::Matern32, KernelKind::Matern52] {
+    for kind in [
+        KernelKind::SquaredExponential,
+        KernelKind::Matern32,
+        KernelKind::Matern52,
+    ] {
         for x_param in [false, true] {
             let mut grad = vec![0.0; d + 2 + if x_param { n * d } else { 0 }];
             let mut tape = Tape::new();

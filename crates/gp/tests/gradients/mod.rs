@@ -185,9 +185,9 @@ fn fused_and_composable_likelihoods_agree() {
 
 #[test]
 fn a_reused_likelihood_recomputes_when_its_buffers_were_taken() {
-    // Two nodes from one MarginalLikelihood on one tape: the first node's
-    // buffers are overwritten by the second forward pass, and its backward
-    // pass must still be right.
+    // Two nodes from one MarginalLikelihood on one tape: each keeps its own
+    // saved buffers, and the first node's backward pass must still be right
+    // after the second forward pass.
     let mut r = rng(4);
     let x = random_matrix(&mut r, 7, 2);
     let y1 = random_matrix(&mut r, 7, 1);
@@ -203,7 +203,7 @@ fn a_reused_likelihood_recomputes_when_its_buffers_were_taken() {
             noise_variance: tape.param_scalar(0.1),
         };
         let m1 = MarginalLikelihood::new();
-        let m2 = if shared { m1.clone() } else { MarginalLikelihood::new() };
+        let m2 = if shared { m1 } else { MarginalLikelihood::new() };
         let v1 = m1.neg_log_marginal_likelihood(&mut tape, &kind, xv, a, &vars).unwrap();
         let v2 = m2.neg_log_marginal_likelihood(&mut tape, &kind, xv, b, &vars).unwrap();
         let s = tape.add(v1, v2).unwrap();

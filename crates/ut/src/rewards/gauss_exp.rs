@@ -87,7 +87,7 @@ pub(crate) fn gauss_exp(
     linear: Option<(&[f64], f64)>,
 ) -> Result<Var> {
     tape.custom(GaussExpOp, [mean, cov], |f| {
-        let needs_grad = f.any_requires_grad();
+        let needs_grad = f.inputs().any_requires_grad();
         let (value, grad_m, grad_s) = evaluate(f.input(0), f.input(1), comps, linear, needs_grad, f.scratch())?;
         if needs_grad {
             f.save(grad_m);
@@ -171,7 +171,14 @@ fn evaluate(
     let stack = scratch.stack(lu_scratch(k));
     let (mut perm_fwd, stack) = stack.make_with(k, |_| 0usize);
     let (mut perm_inv, stack) = stack.make_with(k, |_| 0usize);
-    let (info, perm) = factor::lu_in_place(lu.as_mut(), &mut perm_fwd, &mut perm_inv, Par::Seq, stack, Default::default());
+    let (info, perm) = factor::lu_in_place(
+        lu.as_mut(),
+        &mut perm_fwd,
+        &mut perm_inv,
+        Par::Seq,
+        stack,
+        Default::default(),
+    );
     let sign = if info.transposition_count % 2 == 0 { 1.0 } else { -1.0 };
     let det = (0..k).fold(sign, |d, i| d * lu[(i, i)]);
     if !(det > 0.0 && det.is_finite()) {
