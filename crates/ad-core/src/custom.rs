@@ -9,7 +9,8 @@ use crate::linalg::{JitterPolicy, Scratch};
 use crate::pool::Pool;
 use crate::tape::{Node, Op, Tape, Var};
 
-/// The backward half of a user-defined operation (module docs).
+/// The backward half of a user-defined operation (crate docs, "Custom
+/// operations").
 pub trait CustomOp: Send + Sync + 'static {
     /// A short name for error messages.
     fn name(&self) -> &'static str;
@@ -310,5 +311,84 @@ impl Tape {
             par: self.par,
         };
         self.customs[op].backward(&mut ctx, &mut self.saved[saved..saved + saved_len])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `y = x ⊙ z` elementwise; saves nothing, so its backward reads the
+    /// inputs.
+    struct Product;
+
+    impl CustomOp for Product {
+        fn name(&self) -> &'static str {
+            "product"
+        }
+
+        fn backward(&self, ctx: &mut CustomBackward<'_>, _saved: &mut [Mat<f64>]) -> Result<()> {
+            let (x, z, g) = (ctx.input(0), ctx.input(1), ctx.grad_output());
+            for (k, other) in [(0, z), (1, x)] {
+                if let Some(mut gk) = ctx.grad(k) {
+                    for j in 0..g.ncols() {
+                        for i in 0..g.nrows() {
+                            gk[(i, j)] += g[(i, j)] * other[(i, j)];
+                        }
+                    }
+                }
+            }
+            Ok(())
+        }
+    }
+
+    fn product(tape: &mut Tape, x: Var, z: Var, fail: bool) -> Result<Var> {
+        tape.custom(Product, [x, z], |f| {
+            let (a, b) = (f.input(0), f.input(1));
+            let mut y = f.take(a.nrows(), a.ncols());
+            let scratch = f.take(a.nrows(), a.ncols());
+            f.save(scratch);
+            for j in 0..a.ncols() {
+                for i in 0..a.nrows() {
+                    y[(i, j)] = if fail { f64::NAN } else { a[(i, j)] * b[(i, j)] };
+                }
+            }
+            Ok(y)
+        })
+    }
+
+    #[test]
+    fn an_input_given_twice_gets_both_contributions() {
+        let mut tape = Tape::new();
+        let x = tape.param(faer::mat![[1.5, -2.0]]);
+        let y = product(&mut tape, x, x, false).unwrap();
+        let s = tape.sum(y).unwrap();
+        tape.backward(s).unwrap();
+        assert_eq!(tape.grad(x).unwrap()[(0, 0)], 3.0);
+        assert_eq!(tape.grad(x).unwrap()[(0, 1)], -4.0);
+        // A second sweep gives the same gradient (accumulators start afresh).
+        tape.backward(s).unwrap();
+        assert_eq!(tape.grad(x).unwrap()[(0, 1)], -4.0);
+    }
+
+    #[test]
+    fn a_failed_forward_pass_leaves_the_tape_as_it_was() {
+        let mut tape = Tape::new();
+        let x = tape.param(faer::mat![[1.0, 2.0]]);
+        let (len, saved, pooled) = (tape.len(), tape.saved.len(), tape.pooled_buffers());
+        assert!(matches!(product(&mut tape, x, x, true), Err(AdError::NonFinite { .. })));
+        assert_eq!((tape.len(), tape.saved.len(), tape.extra.len()), (len, saved, 0));
+        // The output and the saved matrix went back to the pool.
+        assert_eq!(tape.pooled_buffers(), pooled + 2);
+        let stale = {
+            let mut other = Tape::new();
+            other.clear();
+            other.scalar(1.0)
+        };
+        assert!(matches!(
+            product(&mut tape, x, stale, false),
+            Err(AdError::StaleVar { .. })
+        ));
+        assert_eq!(tape.extra.len(), 0);
     }
 }

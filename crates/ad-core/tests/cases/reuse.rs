@@ -57,3 +57,72 @@ fn steady_state_pass_allocates_nothing() {
         info.count_total
     );
 }
+
+/// `y = c x` with `c` saved on the node and a pooled temporary in the
+/// backward pass: the shape of every fused node of the workspace.
+struct Scaled;
+
+impl ad_core::CustomOp for Scaled {
+    fn name(&self) -> &'static str {
+        "scaled"
+    }
+
+    fn backward(&self, ctx: &mut ad_core::CustomBackward<'_>, saved: &mut [Mat<f64>]) -> ad_core::Result<()> {
+        let (c, g) = (saved[0][(0, 0)], ctx.grad_output());
+        let mut t = ctx.take(g.nrows(), g.ncols());
+        for j in 0..g.ncols() {
+            for i in 0..g.nrows() {
+                t[(i, j)] = c * g[(i, j)];
+            }
+        }
+        if let Some(mut gx) = ctx.grad(0) {
+            for j in 0..g.ncols() {
+                for i in 0..g.nrows() {
+                    gx[(i, j)] += t[(i, j)];
+                }
+            }
+        }
+        ctx.give(t);
+        Ok(())
+    }
+}
+
+fn custom_pass(t: &mut Tape, x: &Mat<f64>, grad: &mut [f64]) -> f64 {
+    t.clear();
+    let xv = t.param_ref(x.as_ref());
+    let y = t
+        .custom(Scaled, [xv], |f| {
+            let xs = f.input(0);
+            let mut y = f.take(xs.nrows(), xs.ncols());
+            for j in 0..xs.ncols() {
+                for i in 0..xs.nrows() {
+                    y[(i, j)] = 3.0 * xs[(i, j)];
+                }
+            }
+            f.save_scalars(&[3.0]);
+            Ok::<_, ad_core::AdError>(y)
+        })
+        .unwrap();
+    let s = t.sum(y).unwrap();
+    t.backward(s).unwrap();
+    t.grad_into(xv, grad).unwrap();
+    t.scalar_value(s).unwrap()
+}
+
+#[test]
+fn a_warm_custom_node_allocates_nothing() {
+    let x = random_matrix(&mut rng(5), 6, 4);
+    let mut grad = [0.0; 24];
+    let mut t = Tape::new();
+    custom_pass(&mut t, &x, &mut grad);
+    custom_pass(&mut t, &x, &mut grad);
+    let info = allocation_counter::measure(|| {
+        custom_pass(&mut t, &x, &mut grad);
+    });
+    assert!(grad.iter().all(|&g| g == 3.0));
+    assert_eq!(
+        info.count_total, 0,
+        "the warm pass allocated {} times",
+        info.count_total
+    );
+}
