@@ -3,9 +3,10 @@
 //! named failures.
 //!
 //! The interpreter is `PILCO_PYTHON`, else the venv `.ci/python-env` makes
-//! (`target/pyenv/bin/python`), else `python3`. Without it, or without
-//! `gymnasium` (or `mujoco`, for the swimmer), the tests print `SKIP` and
-//! pass.
+//! (`target/pyenv/bin/python`), else `python3`. The tests are ignored by a
+//! plain `cargo test` (they need that Python with `gymnasium` and `mujoco`);
+//! `.ci/run` sets Python up and runs them with `-- --ignored`. Run so, a
+//! missing interpreter or module is a failure, never a pass.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -41,21 +42,13 @@ fn config(id: &str) -> GymnasiumConfig {
     }
 }
 
-/// The environment, or `None` (after printing why) when Python or a
-/// package is missing.
-fn make_or_skip(config: GymnasiumConfig, test: &str) -> Option<GymnasiumEnv> {
-    match GymnasiumEnv::with_config(config) {
-        Ok(env) => Some(env),
-        Err(
-            e @ (EnvError::PythonNotFound { .. }
-            | EnvError::PythonModuleMissing { .. }
-            | EnvError::BridgeChildExited { .. }),
-        ) => {
-            eprintln!("SKIP {test}: {e} (run `bash .ci/python-env` and set PILCO_PYTHON)");
-            None
-        }
-        Err(e) => panic!("{test}: {e}"),
-    }
+/// How to get the Python these tests need.
+const NEEDS_PYTHON: &str = "run `bash .ci/python-env` and set PILCO_PYTHON to the interpreter it prints";
+
+/// The environment; any failure to start it (Python or a module missing
+/// included) fails the test.
+fn make(config: GymnasiumConfig, test: &str) -> GymnasiumEnv {
+    GymnasiumEnv::with_config(config).unwrap_or_else(|e| panic!("{test}: {e} ({NEEDS_PYTHON})"))
 }
 
 fn scripted(kwargs: Value, timeout_secs: f64) -> GymnasiumConfig {
@@ -89,10 +82,9 @@ fn assert_same(a: &[f64], b: &[f64], exact: bool, what: &str) {
 }
 
 #[test]
+#[ignore = "needs Python with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
 fn mountain_car_is_bit_identical_to_the_native_one() {
-    let Some(mut bridge) = make_or_skip(config("MountainCarContinuous-v0"), "mountain car bridge") else {
-        return;
-    };
+    let mut bridge = make(config("MountainCarContinuous-v0"), "mountain car bridge");
     let exact = bridge.versions().numpy.starts_with("1.");
     if !exact {
         eprintln!(
@@ -160,10 +152,9 @@ fn mountain_car_is_bit_identical_to_the_native_one() {
 }
 
 #[test]
+#[ignore = "needs Python with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
 fn swimmer_through_the_bridge_agrees_with_the_native_one() {
-    let Some(mut bridge) = make_or_skip(config("Swimmer-v5"), "swimmer bridge") else {
-        return;
-    };
+    let mut bridge = make(config("Swimmer-v5"), "swimmer bridge");
     assert_eq!(bridge.state_kind(), StateKind::Mujoco);
     assert_eq!((bridge.obs_dim(), bridge.action_dim(), bridge.state_dim()), (8, 2, 10));
     assert!((bridge.dt() - 0.04).abs() < 1e-15);
@@ -228,20 +219,16 @@ fn swimmer_through_the_bridge_agrees_with_the_native_one() {
 }
 
 #[test]
+#[ignore = "needs Python with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
 fn env_config_builds_the_bridge() {
     let text = serde_json::json!({
         "system": {"kind": "gymnasium", "id": "MountainCarContinuous-v0", "python": interpreter()},
         "disturbances": {"episode_length": 3}
     });
     let config: EnvConfig = serde_json::from_value(text).unwrap();
-    let mut env = match config.build() {
-        Ok(env) => env,
-        Err(e @ (EnvError::PythonNotFound { .. } | EnvError::PythonModuleMissing { .. })) => {
-            eprintln!("SKIP env config bridge: {e}");
-            return;
-        }
-        Err(e) => panic!("{e}"),
-    };
+    let mut env = config
+        .build()
+        .unwrap_or_else(|e| panic!("env config bridge: {e} ({NEEDS_PYTHON})"));
     let mut native = MountainCar::new();
     env.reset_to(&[-0.5, 0.0]).unwrap();
     native.reset_to(&[-0.5, 0.0]).unwrap();
@@ -256,6 +243,7 @@ fn env_config_builds_the_bridge() {
 }
 
 #[test]
+#[ignore = "needs Python with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
 fn unknown_ids_and_missing_modules_are_named() {
     // Start the children at once: each `make` is a Python start-up.
     let shadowed = GymnasiumConfig {
@@ -289,11 +277,8 @@ fn unknown_ids_and_missing_modules_are_named() {
             // Gymnasium's hint: pip install "gymnasium[mujoco]".
             assert!(install.starts_with("pip install") && install.contains("gymnasium[mujoco]"));
         }
-        Err(e @ (EnvError::PythonNotFound { .. } | EnvError::PythonModuleMissing { .. })) => {
-            eprintln!("SKIP bridge errors: {e}");
-            return;
-        }
-        other => panic!("{other:?}"),
+        Err(e) => panic!("bridge errors: {e} ({NEEDS_PYTHON})"),
+        Ok(_) => panic!("Swimmer-v5 started with mujoco shadowed"),
     }
     match next() {
         Err(EnvError::UnknownGymnasiumEnv { id, message }) => {
@@ -333,11 +318,10 @@ fn unknown_ids_and_missing_modules_are_named() {
 }
 
 #[test]
+#[ignore = "needs Python with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
 fn a_child_dying_mid_episode_names_the_step() {
     let config = scripted(serde_json::json!({"crash_at": 3}), 30.0);
-    let Some(mut env) = make_or_skip(config, "bridge crash") else {
-        return;
-    };
+    let mut env = make(config, "bridge crash");
     assert_eq!(env.state_kind(), StateKind::Observation);
     env.reset(0).unwrap();
     for t in 1..=2 {
@@ -370,35 +354,35 @@ fn a_child_dying_mid_episode_names_the_step() {
 }
 
 #[test]
+#[ignore = "needs Python with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
 fn a_hung_child_times_out() {
-    let config = scripted(serde_json::json!({"hang_at": 2}), 1.0);
-    let Some(mut env) = make_or_skip(config, "bridge hang") else {
-        return;
-    };
+    // The timeout bounds every read, the child's start (Python importing
+    // gymnasium) included: that takes ~2 s on a loaded 2-core machine, with
+    // the other bridge tests starting their children alongside, and a 1 s
+    // timeout made this test fail at the start.
+    let timeout = 10.0;
+    let config = scripted(serde_json::json!({"hang_at": 2}), timeout);
+    let mut env = make(config, "bridge hang");
     env.reset(0).unwrap();
     env.step(&[0.0]).unwrap();
     let started = Instant::now();
     match env.step(&[0.0]) {
         Err(EnvError::BridgeTimeout { during, seconds, .. }) => {
             assert_eq!(during, "step 2");
-            assert_eq!(seconds, 1.0);
+            assert_eq!(seconds, timeout);
         }
         other => panic!("{other:?}"),
     }
-    let waited = started.elapsed();
-    assert!(
-        waited >= Duration::from_millis(900) && waited < Duration::from_secs(10),
-        "{waited:?}"
-    );
+    let waited = started.elapsed().as_secs_f64();
+    assert!(waited >= timeout - 0.1 && waited < timeout + 10.0, "{waited} s");
     assert!(matches!(env.step(&[0.0]), Err(EnvError::BridgeTimeout { .. })));
 }
 
 #[test]
+#[ignore = "needs Python with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
 fn malformed_replies_and_exceptions_are_named() {
     let config = scripted(serde_json::json!({"bad_obs_at": 2, "raise_at": 1}), 30.0);
-    let Some(mut env) = make_or_skip(config, "bridge malformed") else {
-        return;
-    };
+    let mut env = make(config, "bridge malformed");
     // An exception in the environment is reported and leaves the bridge usable.
     env.reset(0).unwrap();
     match env.step(&[0.0]) {
@@ -423,10 +407,9 @@ fn malformed_replies_and_exceptions_are_named() {
 }
 
 #[test]
+#[ignore = "needs Python with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
 fn truncation_comes_from_the_python_side() {
-    let Some(mut env) = make_or_skip(scripted(serde_json::json!({}), 30.0), "bridge truncation") else {
-        return;
-    };
+    let mut env = make(scripted(serde_json::json!({}), 30.0), "bridge truncation");
     assert!(matches!(env.step(&[0.0]), Err(EnvError::NotReset)));
     env.reset(1).unwrap();
     assert!(matches!(env.step(&[f64::NAN]), Err(EnvError::NonFiniteAction { .. })));
