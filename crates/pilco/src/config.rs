@@ -120,9 +120,9 @@ impl Default for RunConfig {
             reward: default_reward(),
             planning: PlanningConfig {
                 // Twice the reset's position spread, and the same spread in
-                // scaled units on the velocity (docs/results.md, sessions 6,
-                // 11 and 12), for a policy that reads a noisy position and
-                // pays for the action it takes on the state itself.
+                // scaled units on the velocity (docs/results.md, mountain
+                // car), for a policy that reads a noisy position and pays
+                // for the action it takes on the state itself.
                 initial_cov: vec![vec![2.0 * 0.2 * 0.2 / 12.0, 0.0], vec![0.0, 2.4e-5]],
                 policy_observation_noise: vec![0.01, 0.0],
                 action_cost_on_state: true,
@@ -374,9 +374,9 @@ pub struct UtPropagationConfig {
     /// for the single-stage scheme; a sigma-point policy stage of the
     /// two-stage scheme is not turned. Default `false`; needs the Adam
     /// optimiser (the objective becomes random, which a line search cannot
-    /// take). Measured on mountain car (docs/results.md, session 7): the
-    /// predicted condition number before the goal 35.0 instead of 40.8,
-    /// final return 94.8 instead of 95.6.
+    /// take). On mountain car (docs/results.md) it lowers the predicted
+    /// condition number before the goal (35.0 instead of 40.8) at a final
+    /// return of 94.8 instead of 95.6.
     pub rotate_points: bool,
 }
 
