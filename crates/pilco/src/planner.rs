@@ -215,10 +215,11 @@ impl Planner<'_> {
                     ..mm::MmConfig::default()
                 };
                 let propagator = mm::MmPropagator::build(tape, self.mm_model()?, policy, vars, &mmc)?;
-                return Ok(Box::new(MomentMatchingStep {
+                return Ok(Box::new(MomentMatchingStep::new(
+                    tape,
                     propagator,
-                    scaling: self.features.state_scaling(),
-                }));
+                    self.features.state_scaling(),
+                )));
             }
             PropagationConfig::Ut(u) => u,
         };

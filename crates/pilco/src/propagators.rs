@@ -329,17 +329,66 @@ pub(crate) struct MomentMatchingStep {
     pub propagator: mm::MmPropagator,
     /// `c`, one factor per state dimension.
     pub scaling: Vec<f64>,
+    /// `x -> x'` and back as tape constants, made once per rollout (`None`
+    /// when every factor is 1).
+    maps: Option<[Scale; 2]>,
+}
+
+/// The tape constants of one change of units `y = k x`: the row `k` and
+/// the outer product `k k^T`.
+#[derive(Clone, Copy)]
+struct Scale {
+    row: Var,
+    outer: Var,
+}
+
+impl Scale {
+    fn new(tape: &mut Tape, k: &[f64]) -> Self {
+        let d = k.len();
+        Self {
+            row: tape.constant(Mat::from_fn(1, d, |_, j| k[j])),
+            outer: tape.constant(Mat::from_fn(d, d, |i, j| k[i] * k[j])),
+        }
+    }
+
+    fn apply(&self, tape: &mut Tape, b: &Belief) -> Result<Belief> {
+        Ok(Belief {
+            mean: tape.mul(b.mean, self.row)?,
+            cov: tape.mul(b.cov, self.outer)?,
+        })
+    }
+}
+
+impl MomentMatchingStep {
+    /// The step of `propagator` for beliefs over `x`, working in `x' = c x`.
+    pub(crate) fn new(tape: &mut Tape, propagator: mm::MmPropagator, scaling: Vec<f64>) -> Self {
+        let maps = (!scaling.iter().all(|&v| v == 1.0)).then(|| {
+            let back: Vec<f64> = scaling.iter().map(|c| 1.0 / c).collect();
+            [Scale::new(tape, &scaling), Scale::new(tape, &back)]
+        });
+        Self {
+            propagator,
+            scaling,
+            maps,
+        }
+    }
 }
 
 impl Propagate for MomentMatchingStep {
     type Error = ObjectiveError;
 
     fn step(&self, tape: &mut Tape, b: &Belief, _t: usize) -> Result<Step> {
-        let scaled = rescaled(tape, b, &self.scaling)?;
+        let scaled = match &self.maps {
+            Some([to, _]) => to.apply(tape, b)?,
+            None => *b,
+        };
         let step = self.propagator.step(tape, &scaled)?;
-        let back: Vec<f64> = self.scaling.iter().map(|c| 1.0 / c).collect();
+        let next = match &self.maps {
+            Some([_, back]) => back.apply(tape, &step.next)?,
+            None => step.next,
+        };
         Ok(Step {
-            next: rescaled(tape, &step.next, &back)?,
+            next,
             action: Some(Belief {
                 mean: step.action.mean,
                 cov: step.action.cov,
@@ -348,7 +397,7 @@ impl Propagate for MomentMatchingStep {
     }
 
     fn check_scaling(&self) -> Option<&[f64]> {
-        (!self.scaling.iter().all(|&v| v == 1.0)).then_some(&self.scaling[..])
+        self.maps.is_some().then_some(&self.scaling[..])
     }
 }
 
@@ -454,10 +503,5 @@ pub(crate) fn rescaled(tape: &mut Tape, b: &Belief, k: &[f64]) -> Result<Belief>
     if k.iter().all(|&v| v == 1.0) {
         return Ok(*b);
     }
-    let d = k.len();
-    let row = tape.constant(Mat::from_fn(1, d, |_, j| k[j]));
-    let outer = tape.constant(Mat::from_fn(d, d, |i, j| k[i] * k[j]));
-    let mean = tape.mul(b.mean, row)?;
-    let cov = tape.mul(b.cov, outer)?;
-    Ok(Belief { mean, cov })
+    Scale::new(tape, k).apply(tape, b)
 }

@@ -48,7 +48,7 @@ use crate::belief::{AtStep, Belief, Propagate};
 use crate::error::{Result, UtError};
 use crate::ops::symmetrize;
 use crate::rewards::Reward;
-use crate::spectrum::{check_belief, spectrum};
+use crate::spectrum::{Spectrum, check_belief, spectrum};
 
 /// Settings of a rollout.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -184,9 +184,13 @@ impl Trajectory {
         options: &RolloutOptions,
         repairs: &mut usize,
     ) -> Result<Belief> {
-        let b = checked(tape, t, b, scaling, options, repairs)?;
+        let (b, known) = checked(tape, t, b, scaling, options, repairs)?;
         let (m, s) = (tape.value(b.mean)?, tape.value(b.cov)?);
-        let condition = spectrum(s).map_or(f64::NAN, |sp| sp.condition_number);
+        // The check's own spectrum when it is that of `s`; otherwise (scaled
+        // or repaired) that of `s` itself.
+        let condition = known
+            .map(|sp| sp.condition_number)
+            .unwrap_or_else(|| spectrum(s).map_or(f64::NAN, |sp| sp.condition_number));
         self.means.push(m.to_owned());
         self.covs.push(s.to_owned());
         self.condition_numbers.push(condition);
@@ -206,7 +210,8 @@ impl Trajectory {
 /// (scaled by `scaling` when given) positive semi-definite to
 /// [`RolloutOptions::psd_tolerance`]; within
 /// [`RolloutOptions::repair_tolerance`] it comes back shifted by the
-/// minimal repair and `repairs` counts it.
+/// minimal repair and `repairs` counts it. The spectrum comes back too when
+/// it is that of the returned covariance (unscaled and unrepaired).
 fn checked(
     tape: &mut Tape,
     t: usize,
@@ -214,7 +219,7 @@ fn checked(
     scaling: Option<&[f64]>,
     options: &RolloutOptions,
     repairs: &mut usize,
-) -> Result<Belief> {
+) -> Result<(Belief, Option<Spectrum>)> {
     let tol = options.psd_tolerance;
     let (m, s) = (tape.value(b.mean)?, tape.value(b.cov)?);
     let result = match scaling {
@@ -225,7 +230,7 @@ fn checked(
         }
     };
     match (result, options.repair_tolerance) {
-        (Ok(_), _) => Ok(b),
+        (Ok(sp), _) => Ok((b, scaling.is_none().then_some(sp))),
         (
             Err(UtError::NotPsd {
                 min_eigenvalue: min,
@@ -245,10 +250,8 @@ fn checked(
             });
             let diag = tape.constant(diag);
             *repairs += 1;
-            Ok(Belief {
-                mean: b.mean,
-                cov: tape.add(b.cov, diag)?,
-            })
+            let cov = tape.add(b.cov, diag)?;
+            Ok((Belief { mean: b.mean, cov }, None))
         }
         (Err(e), _) => Err(e),
     }
