@@ -35,7 +35,8 @@ pub struct CartPoleConfig {
     /// Width `c` of the saturating reward (default 0.25 m).
     pub reward_width: f64,
     /// Episodes are truncated after this many steps (default `Some(40)`: the
-    /// 4 s horizon); `None` for no limit.
+    /// 4 s horizon); `None` (`"none"` in a config) for no limit.
+    #[serde(with = "crate::config::step_limit")]
     pub max_episode_steps: Option<usize>,
     /// Mean of the Gaussian initial state `(x, dx, dth, th)` (default 0:
     /// cart centred, pole hanging, at rest).

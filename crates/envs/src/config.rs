@@ -198,6 +198,26 @@ mod tests {
     }
 
     #[test]
+    fn no_step_limit_survives_a_round_trip() {
+        let limits = [None, Some(7)];
+        for limit in limits {
+            let system = SystemConfig::Pendulum(PendulumConfig {
+                max_episode_steps: limit,
+                ..PendulumConfig::default()
+            });
+            let config = EnvConfig {
+                system,
+                disturbances: Disturbances::default(),
+            };
+            let text = serde_json::to_string(&config).unwrap();
+            assert_eq!(parse(&text).unwrap(), config, "{text}");
+        }
+        let text = r#"{"system": {"kind": "cart_pole", "max_episode_steps": "never"}}"#;
+        let err = parse(text).unwrap_err().to_string();
+        assert!(err.contains("\"never\"") && err.contains("\"none\""), "{err}");
+    }
+
+    #[test]
     fn unknown_fields_are_rejected_at_every_level() {
         assert!(parse(r#"{"system": {"kind": "mountain_car", "rounding": false}}"#).is_err());
         assert!(parse(r#"{"system": {"kind": "cart_pole"}, "noise": 1}"#).is_err());
@@ -292,5 +312,38 @@ mod tests {
         let t = crate::random_rollout(&mut env, 100, 0).unwrap();
         assert_eq!(t.len(), 10);
         assert!(t.truncated);
+    }
+}
+
+/// Serde form of an episode's step limit (`max_episode_steps`): a count, or
+/// the string `"none"` for no limit, so that a config written out and read
+/// back keeps `None` (TOML has no null, and a left-out key takes the
+/// default limit).
+pub(crate) mod step_limit {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    #[serde(untagged)]
+    enum Limit {
+        Steps(usize),
+        Word(String),
+    }
+
+    pub(crate) fn serialize<S: Serializer>(limit: &Option<usize>, s: S) -> Result<S::Ok, S::Error> {
+        match limit {
+            Some(n) => Limit::Steps(*n),
+            None => Limit::Word("none".into()),
+        }
+        .serialize(s)
+    }
+
+    pub(crate) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<usize>, D::Error> {
+        match Limit::deserialize(d)? {
+            Limit::Steps(n) => Ok(Some(n)),
+            Limit::Word(w) if w == "none" => Ok(None),
+            Limit::Word(w) => Err(serde::de::Error::custom(format!(
+                "max_episode_steps is \"{w}\"; give a number of steps or \"none\""
+            ))),
+        }
     }
 }

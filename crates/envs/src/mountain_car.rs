@@ -32,7 +32,8 @@ pub struct MountainCarConfig {
     /// observation is the `f64` state (also at reset).
     pub round_state_to_f32: bool,
     /// Episodes are truncated after this many steps (default `Some(999)`,
-    /// Gymnasium's `max_episode_steps`); `None` for no limit.
+    /// Gymnasium's `max_episode_steps`); `None` (`"none"` in a config) for no limit.
+    #[serde(with = "crate::config::step_limit")]
     pub max_episode_steps: Option<usize>,
 }
 

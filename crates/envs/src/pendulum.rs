@@ -31,7 +31,8 @@ pub struct PendulumConfig {
     /// `float32` actions (default `true`): `u^2 = f64(f32(u) * f32(u))`.
     pub square_torque_in_f32: bool,
     /// Episodes are truncated after this many steps (default `Some(200)`);
-    /// `None` for no limit.
+    /// `None` (`"none"` in a config) for no limit.
+    #[serde(with = "crate::config::step_limit")]
     pub max_episode_steps: Option<usize>,
 }
 

@@ -55,10 +55,11 @@ impl GammaPrior {
 /// A prior on one kind of hyperparameter, as a config file writes it:
 /// `{ kind = "gamma", shape = 1.1, rate = 0.1 }` or `{ kind = "none" }`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Prior {
-    /// No prior (a flat density).
-    None,
+    /// No prior (a flat density). An empty struct variant, so that a
+    /// `{ kind = "none" }` table with other keys is refused.
+    None {},
     /// A Gamma prior.
     Gamma(GammaPrior),
 }
@@ -67,7 +68,7 @@ impl Prior {
     /// `log p(x)` (0 for [`Prior::None`]).
     pub fn log_density(&self, x: f64) -> f64 {
         match self {
-            Prior::None => 0.0,
+            Prior::None {} => 0.0,
             Prior::Gamma(g) => g.log_density(x),
         }
     }
@@ -75,14 +76,14 @@ impl Prior {
     /// `d log p(x) / dx` (0 for [`Prior::None`]).
     pub fn log_density_derivative(&self, x: f64) -> f64 {
         match self {
-            Prior::None => 0.0,
+            Prior::None {} => 0.0,
             Prior::Gamma(g) => g.log_density_derivative(x),
         }
     }
 
     fn validate(&self, field: &'static str) -> Result<()> {
         match self {
-            Prior::None => Ok(()),
+            Prior::None {} => Ok(()),
             Prior::Gamma(g) => g.validate(field),
         }
     }

@@ -1,13 +1,19 @@
 //! The run configuration, read from TOML with every unknown key rejected.
 //!
 //! Each component's own crate owns its config struct (`envs::EnvConfig`,
-//! `gp::GpConfig`, `policies::PolicyConfig`, `ut::StepConfig`,
-//! `ut::RewardConfig`, `ad_core::optim::{AdamConfig, LbfgsConfig}`); this
-//! module puts them together and checks the pairings no single crate can
-//! see (moment matching needs an SE-GP and sine squashing, dimensions must
-//! agree, ...). [`RunConfig::default`] is DKL-PILCO's mountain-car setup,
-//! the same as `configs/mountain_car_dkl.toml` (a test keeps them equal);
-//! `configs/` holds the shipped files.
+//! `gp::GpConfig`, `policies::PolicyConfig`, `ut::RewardConfig`,
+//! `ad_core::optim::{AdamConfig, LbfgsConfig}`); this module puts them
+//! together. Choices are tagged tables (`kind = ...`) whose variants carry
+//! only their own settings: the UT's policy stage is sigma points with
+//! their parameters or the exact moments, its model stage the state's
+//! points or the feature-space points with their repair tolerance. Every
+//! part has one set of defaults (its `Default`, which a left-out key or
+//! table takes; [`RunConfig::default`] is all of them) and checks its own
+//! values; [`RunConfig::validate`] then checks the pairings no single part
+//! can see (moment matching needs an SE-GP and sine squashing, a reading
+//! noise needs the exact policy stage, dimensions must agree).
+//! `configs/` holds the shipped files; [`RunConfig::mountain_car_dkl`] is
+//! the one `pilco run` runs without `--config`.
 
 use serde::{Deserialize, Serialize};
 
@@ -83,60 +89,33 @@ fn default_env() -> envs::EnvConfig {
 }
 
 impl Default for RunConfig {
+    /// Every part's own default (what a config of no keys gives): the
+    /// default system (mountain car, action repeat 5), DKL-PILCO with the
+    /// thesis's network and the two-stage UT, a 25-basis RBF policy.
     fn default() -> Self {
         Self {
             seed: 0,
             env: default_env(),
-            // Keep the policy that succeeded (the mountain-car config).
-            task: TaskConfig {
-                keep_successful_policy: true,
-                ..TaskConfig::default()
-            },
-            // RBF centres spread three scaled units (the mountain-car config).
-            features: FeatureConfig {
-                centre_spread: 3.0,
-                ..FeatureConfig::default()
-            },
-            // The thesis's deep kernel trained on the full batch (the
-            // measured mountain-car setting, docs/results.md).
-            model: ModelConfig::Dkl(DklModelConfig {
-                dkl: dkl::DklConfig {
-                    training: dkl::TrainConfig {
-                        full_batch: true,
-                        ..dkl::TrainConfig::default()
-                    },
-                    ..dkl::DklConfig::default()
-                },
-                ..DklModelConfig::default()
-            }),
-            // The UT with the policy stage by exact moments, one restart,
-            // the action cost and 300 Adam steps: the measured mountain-car
-            // setup of `configs/mountain_car_dkl.toml` (docs/results.md).
-            propagation: PropagationConfig::Ut(UtPropagationConfig {
-                policy_moments: PolicyMoments::Exact,
-                ..UtPropagationConfig::default()
-            }),
+            task: TaskConfig::default(),
+            features: FeatureConfig::default(),
+            model: ModelConfig::default(),
+            propagation: PropagationConfig::default(),
             policy: default_policy(),
             reward: default_reward(),
-            planning: PlanningConfig {
-                // Twice the reset's position spread, and the same spread in
-                // scaled units on the velocity (docs/results.md, mountain
-                // car), for a policy that reads a noisy position and pays
-                // for the action it takes on the state itself.
-                initial_cov: vec![vec![2.0 * 0.2 * 0.2 / 12.0, 0.0], vec![0.0, 2.4e-5]],
-                policy_observation_noise: vec![0.01, 0.0],
-                action_cost_on_state: true,
-                restarts: 1,
-                action_cost: 0.05,
-                solved_action_cost: Some(0.4),
-                optimiser: OptimiserConfig::Adam(ad_core::optim::AdamConfig {
-                    learning_rate: 0.05,
-                    max_iters: 300,
-                    ..ad_core::optim::AdamConfig::default()
-                }),
-                ..PlanningConfig::default()
-            },
+            planning: PlanningConfig::default(),
         }
+    }
+}
+
+/// The text of `configs/mountain_car_dkl.toml`, DKL-PILCO's mountain-car
+/// setup: what `pilco run` runs without `--config`.
+pub const MOUNTAIN_CAR_DKL: &str = include_str!("../../../configs/mountain_car_dkl.toml");
+
+impl RunConfig {
+    /// DKL-PILCO's mountain-car setup, [`MOUNTAIN_CAR_DKL`] parsed.
+    pub fn mountain_car_dkl() -> Self {
+        Self::from_toml(MOUNTAIN_CAR_DKL, "configs/mountain_car_dkl.toml")
+            .expect("the shipped mountain-car config parses (a test checks it)")
     }
 }
 
@@ -173,8 +152,51 @@ impl Default for TaskConfig {
             episode_steps: 40,
             iterations: 4,
             stop_on_success: false,
-            success: SuccessConfig::Terminated,
+            success: SuccessConfig::Terminated {},
             keep_successful_policy: false,
+        }
+    }
+}
+
+impl TaskConfig {
+    /// Checks the counts and the success test.
+    fn validate(&self) -> Result<()> {
+        if self.initial_rollouts == 0 {
+            return Err(PilcoError::value(
+                "task.initial_rollouts",
+                "must be at least 1 (the first model needs data)",
+            ));
+        }
+        if self.random_rollout_steps < 2 {
+            return Err(PilcoError::value("task.random_rollout_steps", "must be at least 2"));
+        }
+        if self.episode_steps == 0 {
+            return Err(PilcoError::value("task.episode_steps", "must be at least 1"));
+        }
+        match &self.success {
+            SuccessConfig::Terminated {} => Ok(()),
+            SuccessConfig::CartPoleUpright {
+                pole_length,
+                max_distance,
+                last_steps,
+            } => {
+                if !(*pole_length > 0.0) || !(*max_distance > 0.0) || *last_steps == 0 {
+                    return Err(PilcoError::value(
+                        "task.success",
+                        "pole_length and max_distance must be positive, last_steps at least 1",
+                    ));
+                }
+                Ok(())
+            }
+            SuccessConfig::PendulumUpright { max_angle, last_steps } => {
+                if !(*max_angle > 0.0) || *last_steps == 0 {
+                    return Err(PilcoError::value(
+                        "task.success",
+                        "max_angle must be positive, last_steps at least 1",
+                    ));
+                }
+                Ok(())
+            }
         }
     }
 }
@@ -184,7 +206,7 @@ impl Default for TaskConfig {
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SuccessConfig {
     /// The episode terminated (mountain car: the goal was reached).
-    Terminated,
+    Terminated {},
     /// Cart-pole: the pole tip stays within `max_distance` of the upright
     /// target `(0, l)` for the last `last_steps` steps. Observations are
     /// `(x, dx, dth, th)`.
@@ -215,10 +237,10 @@ pub struct FeatureConfig {
     /// the other observations. The model still predicts the difference of
     /// the raw observation. Default: none.
     pub angles: Vec<usize>,
-    /// Typical magnitude of each non-angle observation (default: all 1):
-    /// the policy and the model see `x_i / scale_i`, so that lengthscales
-    /// of order one fit every coordinate (mountain car: position ~0.5,
-    /// velocity ~0.03, the default). Empty means all ones.
+    /// Typical magnitude of each non-angle observation (default empty:
+    /// all 1): the policy and the model see `x_i / scale_i`, so that
+    /// lengthscales of order one fit every coordinate (mountain car:
+    /// position ~0.5, velocity ~0.03).
     pub scale: Vec<f64>,
     /// Spread of the RBF centres at initialisation, in scaled feature units:
     /// centres are drawn from `N(z(m0), centre_spread^2 I)` (default 1).
@@ -226,13 +248,48 @@ pub struct FeatureConfig {
 }
 
 impl Default for FeatureConfig {
-    /// Mountain car's scales: position 0.5, velocity 0.03.
+    /// No angles, every scale 1, centres spread one scaled unit.
     fn default() -> Self {
         Self {
             angles: Vec::new(),
-            scale: vec![0.5, 0.03],
+            scale: Vec::new(),
             centre_spread: 1.0,
         }
+    }
+}
+
+impl FeatureConfig {
+    /// Checks the scales and the angle indices against the state dimension
+    /// `d`.
+    fn validate(&self, d: usize) -> Result<()> {
+        if !self.scale.is_empty() && self.scale.len() != d {
+            return Err(PilcoError::value(
+                "features.scale",
+                format!(
+                    "has {} values; give one per observation ({d}) or none",
+                    self.scale.len()
+                ),
+            ));
+        }
+        if self.scale.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
+            return Err(PilcoError::value(
+                "features.scale",
+                "every scale must be positive and finite",
+            ));
+        }
+        if !(self.centre_spread > 0.0 && self.centre_spread.is_finite()) {
+            return Err(PilcoError::value(
+                "features.centre_spread",
+                "must be positive and finite",
+            ));
+        }
+        if let Some(&bad) = self.angles.iter().find(|&&a| a >= d) {
+            return Err(PilcoError::value(
+                "features.angles",
+                format!("index {bad} is outside the {d}-dimensional state"),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -263,38 +320,59 @@ impl Default for ModelConfig {
     }
 }
 
+impl ModelConfig {
+    /// Checks the model's own settings.
+    fn validate(&self) -> Result<()> {
+        let max_points = match self {
+            ModelConfig::SeGp(m) => {
+                m.gp.validate()
+                    .map_err(|e| PilcoError::value("model.gp", e.to_string()))?;
+                m.max_points
+            }
+            ModelConfig::Dkl(m) => {
+                m.dkl
+                    .validate()
+                    .map_err(|e| PilcoError::value("model.dkl", e.to_string()))?;
+                m.max_points
+            }
+        };
+        if max_points == Some(0) {
+            return Err(PilcoError::value("model.max_points", "must be at least 1 when set"));
+        }
+        Ok(())
+    }
+}
+
 /// Settings of the SE-GP dynamics model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SeGpModelConfig {
-    /// The GP settings of every output (kernel must be `se_ard` for moment
-    /// matching).
+    /// The GP settings of every output (`gp::GpConfig`'s defaults; the
+    /// kernel must be the SE kernel for moment matching). Standardise
+    /// inputs and targets (`[model.gp.standardize]`) when the coordinates
+    /// or the differences differ in magnitude.
     pub gp: gp::GpConfig,
     /// Keep at most this many of the most recent transitions (default
     /// `None`: all).
     pub max_points: Option<usize>,
 }
 
-impl Default for SeGpModelConfig {
-    fn default() -> Self {
-        let mut gp = gp::GpConfig::default();
-        // Mountain-car differences are O(1e-3) in velocity: standardise.
-        gp.standardize.inputs = true;
-        gp.standardize.targets = true;
-        Self { gp, max_points: None }
-    }
-}
-
 /// How beliefs are propagated (`kind = "ut" | "moment_matching"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum PropagationConfig {
-    /// The unscented transform (maths.md 4.1); `step.scheme` picks two-stage
-    /// (default), single-stage, or the thesis's uncorrected Algorithm 3.
+    /// The unscented transform (maths.md 4.1): a policy stage and a model
+    /// stage, each chosen by its own table.
     Ut(UtPropagationConfig),
     /// PILCO's exact moment matching (maths.md 6, crate `mm`): needs the SE-GP
     /// model and an RBF or linear policy with sine squashing or none.
     MomentMatching(MmPropagationConfig),
+}
+
+impl Default for PropagationConfig {
+    fn default() -> Self {
+        PropagationConfig::Ut(UtPropagationConfig::default())
+    }
 }
 
 /// Settings of moment-matching propagation.
@@ -325,36 +403,217 @@ impl Default for MmPropagationConfig {
     }
 }
 
-impl Default for PropagationConfig {
-    fn default() -> Self {
-        PropagationConfig::Ut(UtPropagationConfig::default())
+impl MmPropagationConfig {
+    /// Checks the tolerances.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.psd_tolerance >= 0.0 && self.psd_tolerance.is_finite()) {
+            return Err(PilcoError::value(
+                "propagation.psd_tolerance",
+                "must be finite and non-negative",
+            ));
+        }
+        check_repair_tolerance("propagation.repair_tolerance", self.repair_tolerance)
     }
 }
 
-/// Settings of UT propagation.
+/// A repair tolerance is a share of the largest eigenvalue in `[0, 1)`.
+fn check_repair_tolerance(key: &str, tol: f64) -> Result<()> {
+    if (0.0..1.0).contains(&tol) {
+        Ok(())
+    } else {
+        Err(PilcoError::value(
+            key,
+            format!("is {tol}; it must be in [0, 1) (0: no repairs)"),
+        ))
+    }
+}
+
+/// Settings of UT propagation: how the policy stage forms the joint belief
+/// over state and action, how the model stage carries it through the
+/// dynamics model, and how the reward on features is taken.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct UtPropagationConfig {
-    /// The step (scheme, UT parameters per stage, model variance).
-    pub step: ut::StepConfig,
+    /// The policy stage (`[propagation.policy_stage]`, default sigma
+    /// points with `alpha = 1, beta = 0, kappa = 0`).
+    pub policy_stage: PolicyStage,
+    /// The model stage (`[propagation.model_stage]`, default the state's
+    /// unscented points).
+    pub model_stage: ModelStage,
+    /// Add `diag(sum_i Wm_i v_i)`, the expected model variance (law of
+    /// total variance), to the predicted covariance (default `true`;
+    /// `false` with [`PolicyStage::ThesisAlgorithm3`] reproduces the
+    /// thesis's (3-25)).
+    pub model_variance: bool,
     /// How the belief over the state becomes a belief over the features
     /// (angles as `sin, cos`) when the reward acts on the features
-    /// (default [`RewardFeatures::Exact`]).
+    /// (`[propagation.reward_features]`, default [`RewardFeatures::Exact`]).
     pub reward_features: RewardFeatures,
-    /// The UT parameters for moving the belief into feature space when
-    /// `reward_features = "unscented"`.
-    pub feature_ut: ut::UtParams,
-    /// How the policy stage of the two-stage step forms the joint belief
-    /// over state and action (default [`PolicyMoments::Unscented`]).
-    pub policy_moments: PolicyMoments,
-    /// Where the model stage draws its sigma points (default
-    /// [`ModelStageSpace::State`]).
-    pub model_stage: ModelStageSpace,
-    /// With `model_stage = "features"`: the documented minimal repair of
-    /// the Gaussian over the model inputs `[z, u]` when rounding made it
-    /// slightly indefinite (smallest eigenvalue below
-    /// `-planning.rollout.psd_tolerance * largest` but not below
-    /// `-repair_tolerance * largest`): `(-smallest + psd_tolerance *
+}
+
+impl Default for UtPropagationConfig {
+    fn default() -> Self {
+        Self {
+            policy_stage: PolicyStage::default(),
+            model_stage: ModelStage::default(),
+            model_variance: true,
+            reward_features: RewardFeatures::default(),
+        }
+    }
+}
+
+impl UtPropagationConfig {
+    /// The UT with the policy stage by exact moments and the state's
+    /// unscented points in the model stage.
+    pub fn exact_policy() -> Self {
+        Self {
+            policy_stage: PolicyStage::Exact {},
+            ..Self::default()
+        }
+    }
+
+    /// The step settings crate `ut` takes (scheme, each stage's UT
+    /// parameters, the model stage's point set, the model variance).
+    pub fn step_config(&self) -> ut::StepConfig {
+        let (scheme, policy_ut) = match self.policy_stage {
+            PolicyStage::SigmaPoints(p) => (ut::Scheme::TwoStage, p),
+            PolicyStage::Exact {} => (ut::Scheme::TwoStage, ut::UtParams::default()),
+            PolicyStage::InModelStage {} => (ut::Scheme::SingleStage, ut::UtParams::default()),
+            PolicyStage::ThesisAlgorithm3(p) => (ut::Scheme::ThesisAlgorithm3, p),
+        };
+        let points = self.model_stage.points();
+        ut::StepConfig {
+            scheme,
+            policy_ut,
+            model_ut: points.ut_params(),
+            model_points: points.point_set(),
+            model_variance: self.model_variance,
+        }
+    }
+
+    /// Whether the model stage's points are drawn at random at every
+    /// evaluation of the optimisation (turned, or a random set), so that
+    /// the objective is random.
+    pub fn draws_points(&self) -> bool {
+        let points = self.model_stage.points();
+        points.rotates() || points.point_set().is_random()
+    }
+
+    /// Checks each stage and the pairing of the two (the feature-space
+    /// model stage needs the exact policy stage; the thesis's scheme is the
+    /// unscented transform as printed).
+    pub fn validate(&self) -> Result<()> {
+        let step = self.step_config();
+        step.validate()
+            .map_err(|e| PilcoError::value("propagation", e.to_string()))?;
+        if let RewardFeatures::Unscented(p) = &self.reward_features {
+            p.validate("feature")
+                .map_err(|e| PilcoError::value("propagation.reward_features", e.to_string()))?;
+        }
+        match (&self.policy_stage, &self.model_stage) {
+            (PolicyStage::Exact {}, _) | (_, ModelStage::State(_)) => {}
+            (_, ModelStage::Features(_)) => {
+                return Err(PilcoError::value(
+                    "propagation.model_stage",
+                    "is \"features\", which needs the joint over the features from propagation.policy_stage.kind = \"exact\"",
+                ));
+            }
+        }
+        if let ModelStage::Features(f) = &self.model_stage {
+            check_repair_tolerance("propagation.model_stage.repair_tolerance", f.repair_tolerance)?;
+        }
+        Ok(())
+    }
+}
+
+/// The policy stage of the UT step: how `m_u`, `S_u` and `cov(x, u)` are
+/// formed from the state belief (`kind = "sigma_points" | "exact" |
+/// "in_model_stage" | "thesis_algorithm3"`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PolicyStage {
+    /// Sigma points of the state belief through the policy, with these UT
+    /// parameters (thesis `[alpha2, beta2, kappa2]`; maths.md 4.1 step 1,
+    /// the thesis's choice). The default.
+    SigmaPoints(ut::UtParams),
+    /// The policy's exact moments under the Gaussian (maths.md 6.1-6.3,
+    /// crate `mm`: angles as `(sin, cos)`, RBF or linear policy, sine
+    /// squashing or none); the model stage stays the unscented transform,
+    /// so any model (the deep kernel included) can follow. With sigma
+    /// points the optimiser only sees the policy at `2D + 1` states per
+    /// step and the gradient reaches only the basis functions near them;
+    /// the exact moments integrate over the whole belief.
+    Exact {},
+    /// No separate policy stage: the model stage's points are drawn over
+    /// the state alone and the policy is evaluated at each (one transform
+    /// through `x + mu([x, pi(x)])`, the single-stage scheme).
+    InModelStage {},
+    /// The thesis's Algorithm 3 as printed (equations (3-24) to (3-26),
+    /// without the corrections of maths.md 4.2), for the reproduction
+    /// study only: needs `model_variance = false` and the unscented model
+    /// points.
+    ThesisAlgorithm3(ut::UtParams),
+}
+
+impl Default for PolicyStage {
+    fn default() -> Self {
+        PolicyStage::SigmaPoints(ut::UtParams::default())
+    }
+}
+
+/// The space of the UT model stage's points (`kind = "state" |
+/// "features"`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ModelStage {
+    /// The Gaussian over `(x, u)` (over `x` with
+    /// [`PolicyStage::InModelStage`]); the feature map (angles to `sin,
+    /// cos`) is applied to each point (maths.md 4.1). The default.
+    State(StateModelStage),
+    /// The Gaussian over the model's inputs `[z, u]` (the features as
+    /// PILCO approximates them, jointly Gaussian, from the exact `(sin,
+    /// cos)` moments), and `cov(x, Delta)` by linear regression through
+    /// that Gaussian, as moment matching forms it. Needs
+    /// [`PolicyStage::Exact`] (the joint over the features comes from it).
+    Features(FeatureModelStage),
+}
+
+impl Default for ModelStage {
+    fn default() -> Self {
+        ModelStage::State(StateModelStage::default())
+    }
+}
+
+impl ModelStage {
+    /// The stage's point set.
+    pub fn points(&self) -> StagePoints {
+        match self {
+            ModelStage::State(s) => s.points,
+            ModelStage::Features(f) => f.points,
+        }
+    }
+}
+
+/// The model stage on the state's points.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct StateModelStage {
+    /// The points (`[propagation.model_stage.points]`, default the
+    /// unscented set with `alpha = 1, beta = 0, kappa = 0`).
+    pub points: StagePoints,
+}
+
+/// The model stage in the model's own input space.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FeatureModelStage {
+    /// The points of the Gaussian over `[z, u]` (default the unscented
+    /// set).
+    pub points: StagePoints,
+    /// The documented minimal repair of the Gaussian over the model inputs
+    /// `[z, u]` when rounding made it slightly indefinite (smallest
+    /// eigenvalue below `-planning.rollout.psd_tolerance * largest` but not
+    /// below `-repair_tolerance * largest`): `(-smallest + psd_tolerance *
     /// largest) I` is added (no gradient flows through the shift) and the
     /// repair is counted in the plan report (`covariance_repairs` of the
     /// metrics); below that it is an error naming the step. Default
@@ -362,101 +621,137 @@ pub struct UtPropagationConfig {
     /// construction: five features `(x, dx, dth, sin th, cos th)` of four
     /// states, and an action close to a function of them.)
     pub repair_tolerance: f64,
-    /// Turn the model stage's sigma points by a fresh random rotation
-    /// (Haar-distributed, one per prediction step) at every evaluation of
-    /// the policy optimisation: the points keep the Gaussian's mean and
-    /// covariance, but the optimiser cannot fit the policy to one
-    /// orientation of the few points (a policy so fitted squeezes the
-    /// predicted belief in the directions the points miss). Predictions
-    /// outside the optimisation ([`crate::Planner::predict`]) and the
-    /// comparison of the restarts use the unturned points. The model
-    /// stage's points are those of the Gaussian over `(x, u)`, or over `x`
-    /// for the single-stage scheme; a sigma-point policy stage of the
-    /// two-stage scheme is not turned. Default `false`; needs the Adam
-    /// optimiser (the objective becomes random, which a line search cannot
-    /// take). On mountain car (docs/results.md) it lowers the predicted
-    /// condition number before the goal (35.0 instead of 40.8) at a final
-    /// return of 94.8 instead of 95.6.
-    pub rotate_points: bool,
 }
 
-impl Default for UtPropagationConfig {
+impl Default for FeatureModelStage {
     fn default() -> Self {
         Self {
-            step: ut::StepConfig::default(),
-            reward_features: RewardFeatures::default(),
-            feature_ut: ut::UtParams::default(),
-            policy_moments: PolicyMoments::default(),
-            model_stage: ModelStageSpace::default(),
+            points: StagePoints::default(),
             repair_tolerance: 1e-2,
-            rotate_points: false,
         }
     }
 }
 
-impl UtPropagationConfig {
-    /// Whether the model stage's points are drawn at random at every
-    /// evaluation of the optimisation (turned, or a random set), so that
-    /// the objective is random.
-    pub fn draws_points(&self) -> bool {
-        self.rotate_points || self.step.model_points.is_random()
+/// The model stage's points (`kind = "unscented" | "gauss_hermite" |
+/// "random_symmetric"`; crate `ut`'s [`ut::PointSet`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum StagePoints {
+    /// The scaled unscented transform's `2N + 1` sigma points (maths.md 4).
+    /// The default.
+    Unscented(UnscentedPoints),
+    /// The Gauss-Hermite product rule with `points_per_dim` (3 or 5) nodes
+    /// per dimension (exact to degree 5 or 9; all weights positive).
+    GaussHermite {
+        /// Nodes per dimension: 3 or 5.
+        points_per_dim: usize,
+        /// Turn the rule by a fresh random rotation at every evaluation of
+        /// the optimisation (see [`UnscentedPoints::rotate`]).
+        #[serde(default)]
+        rotate: bool,
+    },
+    /// `2 pairs` points from `pairs` draws of `N(0, I)` made afresh at
+    /// every evaluation of the optimisation, antithetic and whitened (the
+    /// first two moments exact at every draw; `pairs` at least the
+    /// dimension). Needs the Adam optimiser (the objective is random).
+    RandomSymmetric {
+        /// Number of draws of `N(0, I)`, each giving a pair `+-xi`.
+        pairs: usize,
+    },
+}
+
+impl Default for StagePoints {
+    fn default() -> Self {
+        StagePoints::Unscented(UnscentedPoints::default())
     }
 }
 
-/// The space of the UT model stage's sigma points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ModelStageSpace {
-    /// The Gaussian over `(x, u)`; the feature map (angles to `sin, cos`)
-    /// is applied to each sigma point (maths.md 4.1). The default.
-    #[default]
-    State,
-    /// The Gaussian over the model's inputs `[z, u]` (the features as
-    /// PILCO approximates them, jointly Gaussian, from the exact
-    /// `(sin, cos)` moments), and `cov(x, Delta)` by linear regression
-    /// through that Gaussian, as moment matching forms it. Needs
-    /// `policy_moments = "exact"` (the joint over the features comes from
-    /// it).
-    Features,
+impl StagePoints {
+    /// The UT parameters of the set (the defaults for the other rules,
+    /// which do not use them).
+    pub fn ut_params(&self) -> ut::UtParams {
+        match self {
+            StagePoints::Unscented(u) => ut::UtParams::new(u.alpha, u.beta, u.kappa),
+            _ => ut::UtParams::default(),
+        }
+    }
+
+    /// The set as crate `ut` takes it.
+    pub fn point_set(&self) -> ut::PointSet {
+        match *self {
+            StagePoints::Unscented(_) => ut::PointSet::Unscented,
+            StagePoints::GaussHermite { points_per_dim, .. } => ut::PointSet::GaussHermite { points_per_dim },
+            StagePoints::RandomSymmetric { pairs } => ut::PointSet::RandomSymmetric { pairs },
+        }
+    }
+
+    /// Whether a fixed set is turned at every evaluation.
+    pub fn rotates(&self) -> bool {
+        match self {
+            StagePoints::Unscented(u) => u.rotate,
+            StagePoints::GaussHermite { rotate, .. } => *rotate,
+            StagePoints::RandomSymmetric { .. } => false,
+        }
+    }
 }
 
-/// The policy stage of the two-stage UT step: how `m_u`, `S_u` and
-/// `cov(x, u)` are computed from the state belief.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum PolicyMoments {
-    /// Sigma points through the policy (maths.md 4.1 step 1, the thesis's
-    /// choice). The default.
-    #[default]
-    Unscented,
-    /// The policy's exact moments under the Gaussian (maths.md 6.1-6.3, crate
-    /// `mm`: angles as `(sin, cos)`, RBF or linear policy, sine squashing);
-    /// the model stage stays the unscented transform, so any model (the
-    /// deep kernel included) can follow. With sigma points the optimiser
-    /// only sees the policy at `2D + 1` states per step and the gradient
-    /// reaches only the basis functions near them; the exact moments
-    /// integrate over the whole belief (on the cart-pole swing-up the
-    /// sigma-point policy stage found no swing-up, see docs/results.md).
-    /// Needs an RBF or linear policy with sine squashing or none.
-    Exact,
+/// The unscented model-stage points: the UT parameters (thesis `[alpha1,
+/// beta1, kappa1]`) and whether the set is turned.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UnscentedPoints {
+    /// Spread of the points around the mean (default 1).
+    pub alpha: f64,
+    /// Prior knowledge of the distribution; enters only `Wc_0` (default 0).
+    pub beta: f64,
+    /// Secondary scaling; `N + kappa` must be positive (default 0).
+    pub kappa: f64,
+    /// Turn the points by a fresh random rotation (Haar-distributed, one
+    /// per prediction step) at every evaluation of the policy
+    /// optimisation: the points keep the Gaussian's mean and covariance,
+    /// but the optimiser cannot fit the policy to one orientation of the
+    /// few points (a policy so fitted squeezes the predicted belief in the
+    /// directions the points miss). Predictions outside the optimisation
+    /// ([`crate::Planner::predict`]) and the comparison of the restarts use
+    /// the unturned points; a sigma-point policy stage is not turned.
+    /// Default `false`; needs the Adam optimiser (the objective becomes
+    /// random, which a line search cannot take).
+    pub rotate: bool,
+}
+
+impl Default for UnscentedPoints {
+    fn default() -> Self {
+        let p = ut::UtParams::default();
+        Self {
+            alpha: p.alpha,
+            beta: p.beta,
+            kappa: p.kappa,
+            rotate: false,
+        }
+    }
 }
 
 /// How the expected reward on features is computed from a Gaussian belief
-/// over the state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+/// over the state (`kind = "exact" | "unscented"`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum RewardFeatures {
     /// The exact mean and covariance of `(x_others, sin th, cos th)` under
-    /// the Gaussian (maths.md 6.3, the moments moment matching uses), then the
-    /// reward's closed form on that Gaussian. The default: with a wide
+    /// the Gaussian (maths.md 6.3, the moments moment matching uses), then
+    /// the reward's closed form on that Gaussian. The default: with a wide
     /// angle belief the unscented transform puts single sigma points near
-    /// the upright angle and reports reward the belief does not hold (the
-    /// cart-pole optimiser learned to widen the belief instead of swinging
-    /// up), while the exact moments shrink `E[cos th]` by `exp(-s2 / 2)`.
-    #[default]
-    Exact,
-    /// The unscented transform with [`UtPropagationConfig::feature_ut`].
-    Unscented,
+    /// the upright angle and reports reward the belief does not hold,
+    /// while the exact moments shrink `E[cos th]` by `exp(-s2 / 2)`.
+    Exact {},
+    /// The unscented transform of the belief through the feature map, with
+    /// these UT parameters.
+    Unscented(ut::UtParams),
+}
+
+impl Default for RewardFeatures {
+    fn default() -> Self {
+        RewardFeatures::Exact {}
+    }
 }
 
 /// Policy optimisation through the predicted trajectory.
@@ -466,12 +761,13 @@ pub struct PlanningConfig {
     /// Planning horizon `T` in (outer) steps (default 40).
     pub horizon: usize,
     /// Mean of the initial-state belief, in observation coordinates
-    /// (default mountain car: `[-0.5, 0]`).
+    /// (default `[-0.5, 0]`, the default system's reset).
     pub initial_mean: Vec<f64>,
-    /// Its covariance, row by row (default `diag(0.2^2 / 12, 1e-6)`: the
-    /// spread of the uniform reset).
+    /// Its covariance, row by row (default `diag(0.2^2 / 12, 1e-6)`, the
+    /// spread of the default system's uniform reset).
     pub initial_cov: Vec<Vec<f64>>,
-    /// The optimiser of the policy parameters.
+    /// The optimiser of the policy parameters (default Adam with
+    /// `ad_core::optim::AdamConfig`'s defaults).
     pub optimiser: OptimiserConfig,
     /// Extra optimisations from random initial policies; the best is kept
     /// (default 0).
@@ -488,49 +784,74 @@ pub struct PlanningConfig {
     /// throughout). A policy that first has to find the goal learns sooner
     /// with a small charge; once one trial has reached it a larger one
     /// trades the time it takes for the energy the environment charges.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub solved_action_cost: Option<f64>,
-    /// Variances of a zero-mean Gaussian noise on the state the policy
-    /// observes in the prediction, one per state coordinate (observation
-    /// units; default none). The predicted policy acts on `y = x + e`,
-    /// `e ~ N(0, diag(r))` independent of `x`: its action moments are those
-    /// at `N(m, S + R)` and `cov(x, u) = S (S + R)^-1 cov(y, u)` (the part
-    /// of `y` that is `x`, by Gaussian conditioning). The optimiser then
-    /// prefers policies whose action does not hinge on a precise reading of
-    /// a coordinate, which is what keeps a policy's return under
-    /// observation noise. The real trials are not disturbed. Needs the UT
-    /// propagation with `policy_moments = "exact"` and the state model
-    /// stage.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub policy_observation_noise: Vec<f64>,
-    /// The reading-noise variances once a trial has succeeded (default:
-    /// [`Self::policy_observation_noise`] throughout). The policies that
-    /// are kept come from the optimisations after the first success; a
-    /// larger reading noise there hardens them against observation noise
-    /// without slowing the search for the goal before it. Same rules as
-    /// [`Self::policy_observation_noise`].
+    /// A noisy reading of the state by the predicted policy
+    /// (`[planning.reading_noise]`; default none: the policy reads the
+    /// state itself). Needs the UT propagation with the exact policy stage
+    /// and the state's model stage.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub solved_policy_observation_noise: Option<Vec<f64>>,
-    /// With a reading noise ([`Self::policy_observation_noise`] or
-    /// [`Self::solved_policy_observation_noise`]), charge the action cost on
-    /// the action the policy takes on the state itself (its moments at
-    /// `N(m, S)`) instead of on the noisy reading (default false). The
-    /// reading noise then shapes the predicted trajectory only: the
-    /// spread of the action it adds, which the real trials (read without
-    /// noise) never pay for, no longer counts as energy.
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
-    pub action_cost_on_state: bool,
-    /// With a reading noise, the share `w` of the objective predicted with
-    /// the noisy reading (default 1): `J = w J_noisy + (1 - w) J_state`,
-    /// `J_state` the prediction of the policy reading the state itself.
-    /// Below 1 the optimiser still pays for an action that hinges on a
-    /// precise reading, and also for energy the undisturbed closed loop
-    /// wastes. Each evaluation then predicts twice.
-    #[serde(skip_serializing_if = "is_one")]
-    pub noisy_reading_share: f64,
-    /// The share once a trial has succeeded (default:
-    /// [`Self::noisy_reading_share`] throughout).
+    pub reading_noise: Option<ReadingNoise>,
+}
+
+/// The predicted policy reads `y = x + e`, `e ~ N(0, diag(r))` independent
+/// of `x`: its action moments are those at `N(m, S + R)` and `cov(x, u) = S
+/// (S + R)^-1 cov(y, u)` (the part of `y` that is `x`, by Gaussian
+/// conditioning). The optimiser then prefers policies whose action does not
+/// hinge on a precise reading of a coordinate, which is what keeps a
+/// policy's return under observation noise. The real trials are not
+/// disturbed.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReadingNoise {
+    /// The variances `r`, one per state coordinate (observation units;
+    /// empty: no noise until a trial has succeeded).
+    pub variances: Vec<f64>,
+    /// The variances once a trial has succeeded (default: `variances`
+    /// throughout). The policies that are kept come from the optimisations
+    /// after the first success; a larger reading noise there hardens them
+    /// against observation noise without slowing the search for the goal
+    /// before it.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub solved_noisy_reading_share: Option<f64>,
+    pub solved_variances: Option<Vec<f64>>,
+    /// Charge the action cost on the action the policy takes on the state
+    /// itself (its moments at `N(m, S)`) instead of on the noisy reading
+    /// (default false). The reading noise then shapes the predicted
+    /// trajectory only: the spread of the action it adds, which the real
+    /// trials (read without noise) never pay for, no longer counts as
+    /// energy.
+    pub charge_on_state: bool,
+}
+
+impl ReadingNoise {
+    /// Checks the variances against the state dimension `d`.
+    fn validate(&self, d: usize) -> Result<()> {
+        let phases = [
+            ("planning.reading_noise.variances", Some(&self.variances)),
+            (
+                "planning.reading_noise.solved_variances",
+                self.solved_variances.as_ref(),
+            ),
+        ];
+        for (key, r) in phases {
+            let Some(r) = r.filter(|r| !r.is_empty()) else {
+                continue;
+            };
+            if r.len() != d || r.iter().any(|v| !(*v >= 0.0 && v.is_finite())) {
+                return Err(PilcoError::value(
+                    key,
+                    format!("is {r:?}; it must be {d} finite, non-negative variances (one per state coordinate)"),
+                ));
+            }
+        }
+        if self.variances.is_empty() && self.solved_variances.as_ref().is_none_or(|r| r.is_empty()) {
+            return Err(PilcoError::value(
+                "planning.reading_noise",
+                "gives no variances: set variances or solved_variances (or leave the table out for a policy reading the state)",
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Settings of the predicted rollout (`[planning.rollout]`).
@@ -550,11 +871,6 @@ impl Default for RolloutConfig {
     }
 }
 
-/// Whether `x` is the default share 1 (left out of the written TOML).
-fn is_one(x: &f64) -> bool {
-    *x == 1.0
-}
-
 impl PlanningConfig {
     /// The action cost of the next optimisation, given whether any trial
     /// so far succeeded.
@@ -566,32 +882,87 @@ impl PlanningConfig {
     }
 
     /// The settings of the next optimisation, given whether any trial so
-    /// far succeeded: the solved phase's action cost, reading noise and
-    /// share where they are given.
+    /// far succeeded: the solved phase's action cost and reading noise
+    /// where they are given.
     pub fn for_phase(&self, solved: bool) -> Self {
         let mut now = self.clone();
         now.action_cost = self.action_cost_now(solved);
-        if solved && let Some(r) = &self.solved_policy_observation_noise {
-            now.policy_observation_noise = r.clone();
-        }
-        if solved && let Some(w) = self.solved_noisy_reading_share {
-            now.noisy_reading_share = w;
+        if solved
+            && let Some(noise) = &mut now.reading_noise
+            && let Some(r) = &noise.solved_variances
+        {
+            noise.variances = r.clone();
         }
         now
     }
 
+    /// The reading-noise variances of this phase (empty: the policy reads
+    /// the state itself).
+    pub fn reading_variances(&self) -> &[f64] {
+        self.reading_noise.as_ref().map_or(&[], |n| &n.variances[..])
+    }
+
+    /// Whether the action is charged on the state itself rather than on a
+    /// noisy reading.
+    pub fn charge_on_state(&self) -> bool {
+        self.reading_noise.as_ref().is_some_and(|n| n.charge_on_state)
+    }
+
     /// These settings with the policy reading the state itself (no
-    /// [`Self::policy_observation_noise`] in either phase): the closed loop
-    /// as the real trials run it, for predictions set against them.
+    /// [`Self::reading_noise`] in either phase): the closed loop as the
+    /// real trials run it, for predictions set against them.
     pub fn reading_the_state(&self) -> Self {
         Self {
-            policy_observation_noise: Vec::new(),
-            solved_policy_observation_noise: None,
-            action_cost_on_state: false,
-            noisy_reading_share: 1.0,
-            solved_noisy_reading_share: None,
+            reading_noise: None,
             ..self.clone()
         }
+    }
+
+    /// Checks every value (the belief's dimension is the state's).
+    fn validate(&self) -> Result<()> {
+        if self.horizon == 0 {
+            return Err(PilcoError::value("planning.horizon", "must be at least 1"));
+        }
+        let costs = [
+            ("planning.action_cost", Some(self.action_cost)),
+            ("planning.solved_action_cost", self.solved_action_cost),
+        ];
+        for (key, c) in costs {
+            if let Some(c) = c
+                && !(c >= 0.0 && c.is_finite())
+            {
+                return Err(PilcoError::value(
+                    key,
+                    format!("is {c}; it must be finite and non-negative"),
+                ));
+            }
+        }
+        let d = self.initial_mean.len();
+        if d == 0 || self.initial_cov.len() != d || self.initial_cov.iter().any(|r| r.len() != d) {
+            return Err(PilcoError::value(
+                "planning.initial_cov",
+                format!("must be {d} rows of {d} values, matching planning.initial_mean"),
+            ));
+        }
+        if let Some(noise) = &self.reading_noise {
+            noise.validate(d)?;
+        }
+        match &self.optimiser {
+            OptimiserConfig::Adam(a) => a
+                .validate()
+                .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
+            OptimiserConfig::Lbfgs(l) => l
+                .validate()
+                .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
+        }
+        let tol = self.rollout.psd_tolerance;
+        if !(tol >= 0.0 && tol.is_finite()) {
+            return Err(PilcoError::value(
+                "planning.rollout.psd_tolerance",
+                format!("must be finite and non-negative, got {tol}"),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -606,16 +977,13 @@ impl Default for PlanningConfig {
             rollout: RolloutConfig::default(),
             action_cost: 0.0,
             solved_action_cost: None,
-            policy_observation_noise: Vec::new(),
-            solved_policy_observation_noise: None,
-            action_cost_on_state: false,
-            noisy_reading_share: 1.0,
-            solved_noisy_reading_share: None,
+            reading_noise: None,
         }
     }
 }
 
-/// The optimiser of the policy (`kind = "adam" | "lbfgs"`).
+/// The optimiser of the policy (`kind = "adam" | "lbfgs"`); each kind's
+/// missing keys take its own struct's defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum OptimiserConfig {
@@ -627,11 +995,7 @@ pub enum OptimiserConfig {
 
 impl Default for OptimiserConfig {
     fn default() -> Self {
-        OptimiserConfig::Adam(ad_core::optim::AdamConfig {
-            learning_rate: 0.05,
-            max_iters: 150,
-            ..ad_core::optim::AdamConfig::default()
-        })
+        OptimiserConfig::Adam(ad_core::optim::AdamConfig::default())
     }
 }
 
@@ -660,244 +1024,20 @@ impl RunConfig {
         toml::to_string(self).map_err(|e| PilcoError::value("<config>", e.to_string()))
     }
 
-    /// Checks every value and every pairing of components.
+    /// Checks every part (each part's own `validate`), then the pairings
+    /// between parts that no single part can see.
     pub fn validate(&self) -> Result<()> {
         self.env
             .validate()
             .map_err(|e| PilcoError::value("env", e.to_string()))?;
-        let t = &self.task;
-        if t.initial_rollouts == 0 {
-            return Err(PilcoError::value(
-                "task.initial_rollouts",
-                "must be at least 1 (the first model needs data)",
-            ));
-        }
-        if t.random_rollout_steps < 2 {
-            return Err(PilcoError::value("task.random_rollout_steps", "must be at least 2"));
-        }
-        if t.episode_steps == 0 {
-            return Err(PilcoError::value("task.episode_steps", "must be at least 1"));
-        }
-        match &t.success {
-            SuccessConfig::Terminated => {}
-            SuccessConfig::CartPoleUpright {
-                pole_length,
-                max_distance,
-                last_steps,
-            } => {
-                if !(*pole_length > 0.0) || !(*max_distance > 0.0) || *last_steps == 0 {
-                    return Err(PilcoError::value(
-                        "task.success",
-                        "pole_length and max_distance must be positive, last_steps at least 1",
-                    ));
-                }
-            }
-            SuccessConfig::PendulumUpright { max_angle, last_steps } => {
-                if !(*max_angle > 0.0) || *last_steps == 0 {
-                    return Err(PilcoError::value(
-                        "task.success",
-                        "max_angle must be positive, last_steps at least 1",
-                    ));
-                }
-            }
-        }
-        let p = &self.planning;
-        if p.horizon == 0 {
-            return Err(PilcoError::value("planning.horizon", "must be at least 1"));
-        }
-        if !(p.action_cost >= 0.0 && p.action_cost.is_finite()) {
-            return Err(PilcoError::value(
-                "planning.action_cost",
-                format!("is {}; it must be finite and non-negative", p.action_cost),
-            ));
-        }
-        if let Some(c) = p.solved_action_cost
-            && !(c >= 0.0 && c.is_finite())
-        {
-            return Err(PilcoError::value(
-                "planning.solved_action_cost",
-                format!("is {c}; it must be finite and non-negative"),
-            ));
-        }
-        let d = p.initial_mean.len();
-        if d == 0 || p.initial_cov.len() != d || p.initial_cov.iter().any(|r| r.len() != d) {
-            return Err(PilcoError::value(
-                "planning.initial_cov",
-                format!("must be {d} rows of {d} values, matching planning.initial_mean"),
-            ));
-        }
-        let exact_state_stage = matches!(&self.propagation, PropagationConfig::Ut(u)
-            if u.policy_moments == PolicyMoments::Exact && u.model_stage == ModelStageSpace::State);
-        let readings = [
-            ("planning.policy_observation_noise", Some(&p.policy_observation_noise)),
-            (
-                "planning.solved_policy_observation_noise",
-                p.solved_policy_observation_noise.as_ref(),
-            ),
-        ];
-        for (key, r) in readings {
-            let Some(r) = r.filter(|r| !r.is_empty()) else {
-                continue;
-            };
-            if r.len() != d || r.iter().any(|v| !(*v >= 0.0 && v.is_finite())) {
-                return Err(PilcoError::value(
-                    key,
-                    format!("is {r:?}; it must be {d} finite, non-negative variances (one per state coordinate)"),
-                ));
-            }
-            if !exact_state_stage {
-                return Err(PilcoError::value(
-                    key,
-                    "needs [propagation] kind = \"ut\", policy_moments = \"exact\" and model_stage = \"state\"",
-                ));
-            }
-        }
-        let any_reading_noise = readings.iter().any(|(_, r)| r.is_some_and(|r| !r.is_empty()));
-        let shares = [
-            ("planning.noisy_reading_share", Some(p.noisy_reading_share)),
-            ("planning.solved_noisy_reading_share", p.solved_noisy_reading_share),
-        ];
-        for (key, w) in shares {
-            let Some(w) = w else { continue };
-            if !(0.0..=1.0).contains(&w) {
-                return Err(PilcoError::value(key, format!("is {w}; it must be a share in [0, 1]")));
-            }
-            if w < 1.0 && !any_reading_noise {
-                return Err(PilcoError::value(
-                    key,
-                    "has no effect without planning.policy_observation_noise (the policy then reads the state itself)",
-                ));
-            }
-        }
-        if p.action_cost_on_state && !any_reading_noise {
-            return Err(PilcoError::value(
-                "planning.action_cost_on_state",
-                "has no effect without planning.policy_observation_noise (the policy then reads the state itself)",
-            ));
-        }
-        let f = &self.features;
-        if !f.scale.is_empty() && f.scale.len() != d {
-            return Err(PilcoError::value(
-                "features.scale",
-                format!("has {} values; give one per observation ({d}) or none", f.scale.len()),
-            ));
-        }
-        if f.scale.iter().any(|s| !(*s > 0.0 && s.is_finite())) {
-            return Err(PilcoError::value(
-                "features.scale",
-                "every scale must be positive and finite",
-            ));
-        }
-        if !(f.centre_spread > 0.0 && f.centre_spread.is_finite()) {
-            return Err(PilcoError::value(
-                "features.centre_spread",
-                "must be positive and finite",
-            ));
-        }
-        if let Some(&bad) = self.features.angles.iter().find(|&&a| a >= d) {
-            return Err(PilcoError::value(
-                "features.angles",
-                format!("index {bad} is outside the {d}-dimensional state"),
-            ));
-        }
-        match &p.optimiser {
-            OptimiserConfig::Adam(a) => a
-                .validate()
-                .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
-            OptimiserConfig::Lbfgs(l) => l
-                .validate()
-                .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
-        }
-        let tol = p.rollout.psd_tolerance;
-        if !(tol >= 0.0 && tol.is_finite()) {
-            return Err(PilcoError::value(
-                "planning.rollout.psd_tolerance",
-                format!("must be finite and non-negative, got {tol}"),
-            ));
-        }
-        match &self.model {
-            ModelConfig::SeGp(m) => {
-                m.gp.validate()
-                    .map_err(|e| PilcoError::value("model.gp", e.to_string()))?;
-                if m.max_points == Some(0) {
-                    return Err(PilcoError::value("model.max_points", "must be at least 1 when set"));
-                }
-            }
-            ModelConfig::Dkl(m) => {
-                m.dkl
-                    .validate()
-                    .map_err(|e| PilcoError::value("model.dkl", e.to_string()))?;
-                if m.max_points == Some(0) {
-                    return Err(PilcoError::value("model.max_points", "must be at least 1 when set"));
-                }
-            }
-        }
+        self.task.validate()?;
+        self.planning.validate()?;
+        let d = self.planning.initial_mean.len();
+        self.features.validate(d)?;
+        self.model.validate()?;
         match &self.propagation {
-            PropagationConfig::Ut(u) => {
-                u.step
-                    .validate()
-                    .map_err(|e| PilcoError::value("propagation.step", e.to_string()))?;
-                u.feature_ut
-                    .validate("feature")
-                    .map_err(|e| PilcoError::value("propagation.feature_ut", e.to_string()))?;
-                if !(0.0..1.0).contains(&u.repair_tolerance) {
-                    return Err(PilcoError::value(
-                        "propagation.repair_tolerance",
-                        "must be in [0, 1) (0: no repairs)",
-                    ));
-                }
-                if u.step.model_points.is_random() && u.rotate_points {
-                    return Err(PilcoError::value(
-                        "propagation.rotate_points",
-                        "turns a fixed point set; random_symmetric points are drawn afresh at every evaluation already: set rotate_points = false",
-                    ));
-                }
-                if u.draws_points() && !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
-                    let (key, what) = if u.rotate_points {
-                        ("propagation.rotate_points", "makes the objective random")
-                    } else {
-                        (
-                            "propagation.step.model_points",
-                            "are random (redrawn at every evaluation)",
-                        )
-                    };
-                    return Err(PilcoError::value(
-                        key,
-                        format!(
-                            "{what}, which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\""
-                        ),
-                    ));
-                }
-                if u.policy_moments == PolicyMoments::Exact {
-                    if u.step.scheme != ut::Scheme::TwoStage {
-                        return Err(PilcoError::value(
-                            "propagation.policy_moments",
-                            "is \"exact\", which replaces the policy stage of the two-stage step: needs propagation.step.scheme = \"two_stage\"",
-                        ));
-                    }
-                    self.check_policy_has_moments("propagation.policy_moments = \"exact\"")?;
-                } else if u.model_stage == ModelStageSpace::Features {
-                    return Err(PilcoError::value(
-                        "propagation.model_stage",
-                        "is \"features\", which needs the joint over the features from propagation.policy_moments = \"exact\"",
-                    ));
-                }
-            }
-            PropagationConfig::MomentMatching(m) => {
-                if !(m.psd_tolerance >= 0.0 && m.psd_tolerance.is_finite()) {
-                    return Err(PilcoError::value(
-                        "propagation.psd_tolerance",
-                        "must be finite and non-negative",
-                    ));
-                }
-                if !(0.0..1.0).contains(&m.repair_tolerance) {
-                    return Err(PilcoError::value(
-                        "propagation.repair_tolerance",
-                        "must be in [0, 1) (0: no repairs)",
-                    ));
-                }
-                self.check_moment_matching_pairing()?;
-            }
+            PropagationConfig::Ut(u) => u.validate()?,
+            PropagationConfig::MomentMatching(m) => m.validate()?,
         }
         self.policy
             .validate()
@@ -914,6 +1054,35 @@ impl RunConfig {
                     "acts on {} dimensions; the state has {d} (and {feature_dim} with the angle features)",
                     reward_dim(&reward).map_or("an unknown number of".to_string(), |k| k.to_string())
                 ),
+            ));
+        }
+        self.check_pairings()
+    }
+
+    /// The rules between parts: what each propagation needs of the model,
+    /// the policy and the optimiser, and what a reading noise needs of the
+    /// propagation.
+    fn check_pairings(&self) -> Result<()> {
+        match &self.propagation {
+            PropagationConfig::Ut(u) => {
+                if u.draws_points() && !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
+                    return Err(PilcoError::value(
+                        "propagation.model_stage.points",
+                        "are random (turned or redrawn at every evaluation), which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",
+                    ));
+                }
+                if u.policy_stage == (PolicyStage::Exact {}) {
+                    self.check_policy_has_moments("propagation.policy_stage.kind = \"exact\"")?;
+                }
+            }
+            PropagationConfig::MomentMatching(_) => self.check_moment_matching_pairing()?,
+        }
+        let exact_state_stage = matches!(&self.propagation, PropagationConfig::Ut(u)
+            if u.policy_stage == (PolicyStage::Exact {}) && matches!(u.model_stage, ModelStage::State(_)));
+        if self.planning.reading_noise.is_some() && !exact_state_stage {
+            return Err(PilcoError::value(
+                "planning.reading_noise",
+                "needs [propagation] kind = \"ut\" with policy_stage.kind = \"exact\" and model_stage.kind = \"state\"",
             ));
         }
         Ok(())
@@ -1038,24 +1207,58 @@ mod tests {
         assert!(err.contains("policy.kind"), "{err}");
     }
 
+    /// The UT with the exact policy stage, as TOML.
+    const EXACT: &str = "[propagation]\nkind = \"ut\"\npolicy_stage = { kind = \"exact\" }\n";
+
     #[test]
-    fn exact_policy_moments_need_a_policy_with_moments_and_two_stages() {
-        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
+    fn exact_policy_moments_need_a_policy_with_moments() {
         // tanh squashing: no closed form.
-        let tanh = format!("{exact}[policy]\nkind = \"rbf\"\nsquash = \"tanh\"\n");
+        let tanh = format!("{EXACT}[policy]\nkind = \"rbf\"\nsquash = \"tanh\"\n");
         let err = RunConfig::from_toml(&tanh, "x.toml").unwrap_err().to_string();
-        assert!(err.contains("policy.squash") && err.contains("policy_moments"), "{err}");
-        let ok = format!("{exact}[policy]\nkind = \"rbf\"\nsquash = \"sin\"\n");
+        assert!(err.contains("policy.squash") && err.contains("policy_stage"), "{err}");
+        let ok = format!("{EXACT}[policy]\nkind = \"rbf\"\nsquash = \"sin\"\n");
         RunConfig::from_toml(&ok, "x.toml").unwrap();
-        let single = ok.replace(
-            "kind = \"ut\"\n",
-            "kind = \"ut\"\nstep = { scheme = \"single_stage\" }\n",
-        );
-        let err = RunConfig::from_toml(&single, "x.toml").unwrap_err().to_string();
+    }
+
+    #[test]
+    fn the_feature_model_stage_needs_the_exact_policy_stage() {
+        let sigma = "[propagation]\nkind = \"ut\"\nmodel_stage = { kind = \"features\" }\n";
+        let err = RunConfig::from_toml(sigma, "x.toml").unwrap_err().to_string();
         assert!(
-            err.contains("propagation.policy_moments") && err.contains("two_stage"),
+            err.contains("propagation.model_stage") && err.contains("exact"),
             "{err}"
         );
+        let text = format!("{EXACT}model_stage = {{ kind = \"features\", repair_tolerance = 0.05 }}\n");
+        let c = RunConfig::from_toml(&text, "x.toml").unwrap();
+        let PropagationConfig::Ut(u) = &c.propagation else {
+            panic!("not ut")
+        };
+        assert_eq!(
+            u.model_stage,
+            ModelStage::Features(FeatureModelStage {
+                repair_tolerance: 0.05,
+                ..FeatureModelStage::default()
+            })
+        );
+        let bad = text.replace("0.05", "1.5");
+        let err = RunConfig::from_toml(&bad, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("propagation.model_stage.repair_tolerance"), "{err}");
+        // The repair tolerance belongs to the feature-space stage alone.
+        let state = format!("{EXACT}model_stage = {{ kind = \"state\", repair_tolerance = 0.05 }}\n");
+        let err = RunConfig::from_toml(&state, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("repair_tolerance"), "{err}");
+    }
+
+    #[test]
+    fn the_thesis_scheme_is_the_transform_as_printed() {
+        let thesis = "[propagation]\nkind = \"ut\"\npolicy_stage = { kind = \"thesis_algorithm3\" }\n";
+        let err = RunConfig::from_toml(thesis, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("model_variance"), "{err}");
+        let c = RunConfig::from_toml(&format!("{thesis}model_variance = false\n"), "x.toml").unwrap();
+        let PropagationConfig::Ut(u) = &c.propagation else {
+            panic!("not ut")
+        };
+        assert_eq!(u.step_config(), ut::StepConfig::thesis_algorithm3());
     }
 
     #[test]
@@ -1064,7 +1267,8 @@ mod tests {
         assert!(err.to_string().contains("planning.horizon"), "{err}");
         let err = RunConfig::from_toml("[task]\ninitial_rollouts = 0\n", "x.toml").unwrap_err();
         assert!(err.to_string().contains("task.initial_rollouts"), "{err}");
-        let err = RunConfig::from_toml("[propagation]\nkind = \"ut\"\nrepair_tolerance = 1.5\n", "x.toml").unwrap_err();
+        let mm = "[model]\nkind = \"se_gp\"\n[propagation]\nkind = \"moment_matching\"\nrepair_tolerance = 1.5\n[policy]\nkind = \"rbf\"\nsquash = \"sin\"\n";
+        let err = RunConfig::from_toml(mm, "x.toml").unwrap_err();
         assert!(err.to_string().contains("propagation.repair_tolerance"), "{err}");
         let err = RunConfig::from_toml("[planning]\nsolved_action_cost = -0.1\n", "x.toml").unwrap_err();
         assert!(err.to_string().contains("planning.solved_action_cost"), "{err}");
@@ -1072,136 +1276,119 @@ mod tests {
 
     #[test]
     fn a_gauss_hermite_model_stage_is_configurable() {
-        let text = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n[propagation.step]\nmodel_points = { kind = \"gauss_hermite\", points_per_dim = 3 }\n";
-        let c = RunConfig::from_toml(text, "x.toml").unwrap();
+        let text = format!(
+            "{EXACT}[propagation.model_stage]\nkind = \"state\"\npoints = {{ kind = \"gauss_hermite\", points_per_dim = 3 }}\n"
+        );
+        let c = RunConfig::from_toml(&text, "x.toml").unwrap();
         let PropagationConfig::Ut(u) = &c.propagation else {
             panic!("not ut")
         };
-        assert_eq!(u.step.model_points, ut::PointSet::GaussHermite { points_per_dim: 3 });
+        assert_eq!(
+            u.step_config().model_points,
+            ut::PointSet::GaussHermite { points_per_dim: 3 }
+        );
         let err = RunConfig::from_toml(&text.replace("= 3", "= 4"), "x.toml").unwrap_err();
-        assert!(err.to_string().contains("propagation.step"), "{err}");
+        assert!(err.to_string().contains("propagation"), "{err}");
         assert!(err.to_string().contains("3 or 5 points per dimension"), "{err}");
+        // The unscented parameters belong to the unscented set alone.
+        let mixed = text.replace("points_per_dim = 3", "points_per_dim = 3, alpha = 0.5");
+        let err = RunConfig::from_toml(&mixed, "x.toml").unwrap_err();
+        assert!(err.to_string().contains("alpha"), "{err}");
     }
 
     #[test]
     fn rotated_points_need_adam() {
-        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\nrotate_points = true\n";
-        let c = RunConfig::from_toml(exact, "x.toml").unwrap();
-        assert!(matches!(&c.propagation, PropagationConfig::Ut(u) if u.rotate_points));
-        let lbfgs = format!("{exact}[planning.optimiser]\nkind = \"lbfgs\"\n");
+        let turned = format!(
+            "{EXACT}[propagation.model_stage]\nkind = \"state\"\npoints = {{ kind = \"unscented\", rotate = true }}\n"
+        );
+        let c = RunConfig::from_toml(&turned, "x.toml").unwrap();
+        assert!(matches!(&c.propagation, PropagationConfig::Ut(u) if u.draws_points()));
+        let lbfgs = format!("{turned}[planning.optimiser]\nkind = \"lbfgs\"\n");
         let err = RunConfig::from_toml(&lbfgs, "x.toml").unwrap_err().to_string();
         assert!(
-            err.contains("propagation.rotate_points") && err.contains("adam"),
+            err.contains("propagation.model_stage.points") && err.contains("adam"),
             "{err}"
         );
     }
 
     #[test]
-    fn policy_observation_noise_is_checked() {
-        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
-        let c = RunConfig::from_toml(
-            &format!("{exact}[planning]\npolicy_observation_noise = [0.01, 0.0]\n"),
-            "x.toml",
-        )
-        .unwrap();
-        assert_eq!(c.planning.policy_observation_noise, vec![0.01, 0.0]);
-        // A config without it writes no key (run caches keyed by the TOML
-        // stay valid); both phases' keys are checked alike.
-        let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
-        for key in ["policy_observation_noise", "solved_policy_observation_noise"] {
-            assert!(!plain.contains(key), "{plain}");
-            for bad in ["[0.01]", "[-0.1, 0.0]"] {
-                assert_rejects_planning_key(&format!("{exact}[planning]\n{key} = {bad}\n"), key, "2 finite");
-            }
-            let sigma = format!(
-                "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[planning]\n{key} = [0.01, 0.0]\n"
-            );
-            assert_rejects_planning_key(&sigma, key, "policy_moments = \"exact\"");
-        }
-        assert!(!plain.contains("action_cost_on_state"), "{plain}");
-        let alone = format!("{exact}[planning]\naction_cost_on_state = true\n");
-        let err = RunConfig::from_toml(&alone, "x.toml").unwrap_err().to_string();
-        assert!(
-            err.contains("planning.action_cost_on_state") && err.contains("policy_observation_noise"),
-            "{err}"
-        );
-    }
-
-    #[test]
-    fn random_points_need_adam_and_are_not_turned() {
-        let text = "[propagation]\nkind = \"ut\"\npolicy_moments = \"unscented\"\n[propagation.step]\nscheme = \"single_stage\"\nmodel_points = { kind = \"random_symmetric\", pairs = 4 }\n";
+    fn random_points_need_adam_and_cannot_be_turned() {
+        let text = "[propagation]\nkind = \"ut\"\npolicy_stage = { kind = \"in_model_stage\" }\n[propagation.model_stage]\nkind = \"state\"\npoints = { kind = \"random_symmetric\", pairs = 4 }\n";
         let c = RunConfig::from_toml(text, "x.toml").unwrap();
-        assert!(matches!(&c.propagation, PropagationConfig::Ut(u) if u.draws_points() && !u.rotate_points));
+        assert!(matches!(&c.propagation, PropagationConfig::Ut(u) if u.draws_points()));
         let lbfgs = format!("{text}[planning.optimiser]\nkind = \"lbfgs\"\n");
         let err = RunConfig::from_toml(&lbfgs, "x.toml").unwrap_err().to_string();
         assert!(
-            err.contains("propagation.step.model_points") && err.contains("adam"),
+            err.contains("propagation.model_stage.points") && err.contains("adam"),
             "{err}"
         );
-        let turned = text.replace("policy_moments", "rotate_points = true\npolicy_moments");
+        let turned = text.replace("pairs = 4", "pairs = 4, rotate = true");
         let err = RunConfig::from_toml(&turned, "x.toml").unwrap_err().to_string();
-        assert!(
-            err.contains("propagation.rotate_points") && err.contains("drawn afresh"),
-            "{err}"
-        );
+        assert!(err.contains("rotate"), "{err}");
         let err = RunConfig::from_toml(&text.replace("pairs = 4", "pairs = 0"), "x.toml").unwrap_err();
         assert!(err.to_string().contains("need 1 to 10000 pairs"), "{err}");
     }
 
     #[test]
+    fn the_reading_noise_is_checked() {
+        let noisy = |table: &str| format!("{EXACT}[planning.reading_noise]\n{table}\n");
+        let c = RunConfig::from_toml(&noisy("variances = [0.01, 0.0]"), "x.toml").unwrap();
+        assert_eq!(c.planning.reading_variances(), &[0.01, 0.0]);
+        assert!(!c.planning.charge_on_state());
+        // A config without it writes no key (run caches keyed by the TOML
+        // stay valid); both phases' variances are checked alike.
+        let plain = RunConfig::from_toml(EXACT, "x.toml").unwrap().to_toml().unwrap();
+        assert!(!plain.contains("reading_noise"), "{plain}");
+        for key in ["variances", "solved_variances"] {
+            for bad in ["[0.01]", "[-0.1, 0.0]"] {
+                assert_rejects_planning_key(
+                    &noisy(&format!("{key} = {bad}")),
+                    &format!("reading_noise.{key}"),
+                    "2 finite",
+                );
+            }
+        }
+        let err = RunConfig::from_toml(&noisy("charge_on_state = true"), "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("planning.reading_noise") && err.contains("no variances"),
+            "{err}"
+        );
+        for propagation in [
+            "[propagation]\nkind = \"ut\"\n",
+            "[propagation]\nkind = \"ut\"\npolicy_stage = { kind = \"exact\" }\nmodel_stage = { kind = \"features\" }\n",
+        ] {
+            let text = format!("{propagation}[planning.reading_noise]\nvariances = [0.01, 0.0]\n");
+            assert_rejects_planning_key(&text, "reading_noise", "policy_stage.kind = \"exact\"");
+        }
+    }
+
+    #[test]
     fn a_reading_noise_in_the_solved_phase_alone_allows_the_state_s_charge() {
-        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
-        // A reading noise in the solved phase alone is enough for the
-        // state's charge.
-        let text =
-            format!("{exact}[planning]\nsolved_policy_observation_noise = [0.02, 0.0]\naction_cost_on_state = true\n");
+        let text = format!("{EXACT}[planning.reading_noise]\nsolved_variances = [0.02, 0.0]\ncharge_on_state = true\n");
         let c = RunConfig::from_toml(&text, "x.toml").unwrap();
-        assert_eq!(c.planning.solved_policy_observation_noise, Some(vec![0.02, 0.0]));
+        assert!(c.planning.reading_variances().is_empty());
+        assert_eq!(c.planning.for_phase(true).reading_variances(), &[0.02, 0.0]);
         assert_eq!(RunConfig::from_toml(&c.to_toml().unwrap(), "y.toml").unwrap(), c);
     }
 
     #[test]
-    fn the_noisy_reading_share_is_checked() {
-        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
-        let plain = RunConfig::from_toml(exact, "x.toml").unwrap().to_toml().unwrap();
-        let noisy = format!("{exact}[planning]\npolicy_observation_noise = [0.01, 0.0]\n");
-        for key in ["noisy_reading_share", "solved_noisy_reading_share"] {
-            assert!(!plain.contains(key), "{plain}");
-            for bad in ["-0.1", "1.5", "nan"] {
-                assert_rejects_planning_key(&format!("{noisy}{key} = {bad}\n"), key, "[0, 1]");
-            }
-            assert_rejects_planning_key(&format!("{exact}[planning]\n{key} = 0.5\n"), key, "no effect");
-        }
-        let phased = RunConfig::from_toml(&format!("{noisy}solved_noisy_reading_share = 0.5\n"), "x.toml").unwrap();
-        assert_eq!(phased.planning.for_phase(false).noisy_reading_share, 1.0);
-        assert_eq!(phased.planning.for_phase(true).noisy_reading_share, 0.5);
-        let c = RunConfig::from_toml(&format!("{noisy}noisy_reading_share = 0.5\n"), "x.toml").unwrap();
-        assert_eq!(c.planning.noisy_reading_share, 0.5);
-        let mut read = c.clone();
-        read.planning = c.planning.reading_the_state();
-        read.validate().unwrap();
-    }
-
-    #[test]
     fn each_phase_plans_with_its_own_cost_and_reading_noise() {
-        let exact = "[propagation]\nkind = \"ut\"\npolicy_moments = \"exact\"\n";
         let text = format!(
-            "{exact}[planning]\naction_cost = 0.05\nsolved_action_cost = 0.4\npolicy_observation_noise = [0.01, 0.0]\nsolved_policy_observation_noise = [0.03, 0.0]\n"
+            "{EXACT}[planning]\naction_cost = 0.05\nsolved_action_cost = 0.4\n[planning.reading_noise]\nvariances = [0.01, 0.0]\nsolved_variances = [0.03, 0.0]\n"
         );
         let p = RunConfig::from_toml(&text, "x.toml").unwrap().planning;
         let before = p.for_phase(false);
         assert_eq!(
-            (before.action_cost, before.policy_observation_noise.clone()),
-            (0.05, vec![0.01, 0.0])
+            (before.action_cost, before.reading_variances()),
+            (0.05, &[0.01, 0.0][..])
         );
         let after = p.for_phase(true);
-        assert_eq!(
-            (after.action_cost, after.policy_observation_noise.clone()),
-            (0.4, vec![0.03, 0.0])
-        );
+        assert_eq!((after.action_cost, after.reading_variances()), (0.4, &[0.03, 0.0][..]));
         // Without solved-phase settings both phases plan alike.
         let same = RunConfig::from_toml(
-            &format!("{exact}[planning]\npolicy_observation_noise = [0.01, 0.0]\n"),
+            &format!("{EXACT}[planning.reading_noise]\nvariances = [0.01, 0.0]\n"),
             "x.toml",
         )
         .unwrap()
@@ -1209,8 +1396,8 @@ mod tests {
         assert_eq!(same.for_phase(true), same.for_phase(false));
         // The closed loop reads the state in both phases.
         let read = p.reading_the_state();
-        assert!(read.for_phase(false).policy_observation_noise.is_empty());
-        assert!(read.for_phase(true).policy_observation_noise.is_empty());
+        assert!(read.for_phase(false).reading_variances().is_empty());
+        assert!(read.for_phase(true).reading_variances().is_empty());
     }
 
     #[test]
@@ -1220,6 +1407,59 @@ mod tests {
         assert_eq!(c.planning.action_cost_now(true), 0.2);
         let c = RunConfig::from_toml("[planning]\naction_cost = 0.05\n", "x.toml").unwrap();
         assert_eq!(c.planning.action_cost_now(true), 0.05);
+    }
+
+    #[test]
+    fn no_keys_give_every_part_s_default() {
+        assert_eq!(RunConfig::from_toml("", "x.toml").unwrap(), RunConfig::default());
+        // An empty table, or a table naming only its kind, is that kind's
+        // default: there is one set of defaults, not one per way of
+        // leaving a key out.
+        let same = [
+            ("[task]\n[features]\n[planning]\n[planning.rollout]\n", ""),
+            ("[model]\nkind = \"dkl\"\n[model.dkl]\n", ""),
+            ("[propagation]\nkind = \"ut\"\n", ""),
+            (
+                "[propagation]\nkind = \"ut\"\npolicy_stage = { kind = \"sigma_points\" }\nmodel_stage = { kind = \"state\", points = { kind = \"unscented\" } }\nreward_features = { kind = \"exact\" }\n",
+                "",
+            ),
+            ("[planning.optimiser]\nkind = \"adam\"\n", ""),
+            (
+                "[model]\nkind = \"se_gp\"\n[model.gp]\n[model.gp.standardize]\n",
+                "[model]\nkind = \"se_gp\"\n",
+            ),
+            (
+                "[model]\nkind = \"se_gp\"\n[propagation]\nkind = \"moment_matching\"\n[policy]\nkind = \"rbf\"\nsquash = \"sin\"\n",
+                "[model]\nkind = \"se_gp\"\n[propagation]\nkind = \"moment_matching\"\npsd_tolerance = 1e-9\nrepair_tolerance = 1e-2\n[policy]\nkind = \"rbf\"\nsquash = \"sin\"\n",
+            ),
+        ];
+        for (a, b) in same {
+            let (x, y) = (
+                RunConfig::from_toml(a, "a.toml").unwrap(),
+                RunConfig::from_toml(b, "b.toml").unwrap(),
+            );
+            assert_eq!(x, y, "{a:?} against {b:?}");
+        }
+    }
+
+    #[test]
+    fn every_tagged_table_rejects_keys_of_another_kind() {
+        let tables = [
+            "[task]\nsuccess = { kind = \"terminated\", bogus = 1 }\n",
+            "[propagation]\nkind = \"ut\"\npolicy_stage = { kind = \"exact\", bogus = 1 }\n",
+            "[propagation]\nkind = \"ut\"\npolicy_stage = { kind = \"in_model_stage\", alpha = 1.0 }\n",
+            "[propagation]\nkind = \"ut\"\npolicy_stage = { kind = \"sigma_points\", bogus = 1 }\n",
+            "[propagation]\nkind = \"ut\"\nreward_features = { kind = \"exact\", alpha = 1.0 }\n",
+            "[propagation]\nkind = \"ut\"\nmodel_stage = { kind = \"state\", points = { kind = \"unscented\", pairs = 3 } }\n",
+            "[propagation]\nkind = \"ut\"\nbogus = 1\n",
+            "[propagation]\nkind = \"moment_matching\"\nbogus = 1\n",
+            "[model]\nkind = \"dkl\"\nbogus = 1\n",
+            "[planning.optimiser]\nkind = \"adam\"\nbogus = 1\n",
+        ];
+        for text in tables {
+            let err = RunConfig::from_toml(text, "x.toml").unwrap_err().to_string();
+            assert!(err.contains("unknown field"), "{text:?}: {err}");
+        }
     }
 }
 
@@ -1252,11 +1492,11 @@ mod shipped {
         assert!(seen >= 7);
     }
 
-    /// `pilco run` without a config is the shipped mountain-car DKL config.
+    /// `pilco run` without a config runs the shipped mountain-car DKL config.
     #[test]
-    fn the_default_is_the_shipped_mountain_car_config() {
+    fn the_run_without_a_config_is_the_shipped_mountain_car_config() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/mountain_car_dkl.toml");
         let shipped = RunConfig::from_file(std::path::Path::new(path)).expect("shipped config");
-        assert_eq!(shipped, RunConfig::default());
+        assert_eq!(shipped, RunConfig::mountain_car_dkl());
     }
 }

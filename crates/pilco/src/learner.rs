@@ -389,7 +389,7 @@ impl Learner {
 
     /// The predicted trajectory of the current policy under `model`, the
     /// policy reading the state itself as in the real trials (a noisy
-    /// reading, [`PlanningConfig::policy_observation_noise`], shapes the
+    /// reading, [`PlanningConfig::reading_noise`], shapes the
     /// optimisation only; [`PlanningConfig::reading_the_state`]).
     pub fn predict(&mut self, model: &DynamicsModel) -> Result<PredictedTrajectory> {
         let mut tape = std::mem::take(&mut self.tape);
@@ -576,7 +576,7 @@ mod tests {
     fn short_trials(keep: bool) -> RunConfig {
         let mut c = RunConfig {
             seed: 3,
-            ..RunConfig::default()
+            ..RunConfig::mountain_car_dkl()
         };
         c.task.iterations = 1;
         c.task.random_rollout_steps = 20;

@@ -13,7 +13,7 @@
 //! use pilco::{Learner, RunConfig};
 //! use ad_core::optim::Control;
 //!
-//! let mut config = RunConfig::default(); // mountain car
+//! let mut config = RunConfig::mountain_car_dkl(); // configs/mountain_car_dkl.toml
 //! config.task.iterations = 1;
 //! config.task.random_rollout_steps = 20;
 //! config.task.episode_steps = 20;
@@ -32,9 +32,9 @@
 //!   (`ut` and `mm` are the two propagators a config chooses between, or
 //!   combines: `mm`'s exact policy moments before `ut`'s model stage).
 //! - `faer`: the matrices they exchange (and the QR factorisation of the
-//!   random rotations of `propagation.rotate_points`).
+//!   random rotations of the model stage's turned points).
 //! - `rand`, `rand_xoshiro`: the seeded generator of those rotations and of
-//!   the draws of random symmetric points (`propagation.step.model_points`).
+//!   the draws of random symmetric points (`propagation.model_stage.points`).
 //! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
 //! - `thiserror`: the [`PilcoError`] type.
 //! - `plotters`: the figures of a run ([`figures`]: return per iteration,
@@ -60,9 +60,10 @@ mod run_dir;
 mod success;
 
 pub use config::{
-    DklModelConfig, FeatureConfig, MmPropagationConfig, ModelConfig, ModelStageSpace, OptimiserConfig, PlanningConfig,
-    PolicyMoments, PropagationConfig, RewardFeatures, RolloutConfig, RunConfig, SeGpModelConfig, SuccessConfig,
-    TaskConfig, UtPropagationConfig,
+    DklModelConfig, FeatureConfig, FeatureModelStage, MOUNTAIN_CAR_DKL, MmPropagationConfig, ModelConfig, ModelStage,
+    OptimiserConfig, PlanningConfig, PolicyStage, PropagationConfig, ReadingNoise, RewardFeatures, RolloutConfig,
+    RunConfig, SeGpModelConfig, StagePoints, StateModelStage, SuccessConfig, TaskConfig, UnscentedPoints,
+    UtPropagationConfig,
 };
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;

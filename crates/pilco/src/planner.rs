@@ -26,9 +26,7 @@ use std::cell::{Cell, OnceCell};
 
 use ut::{Belief, Propagate, Reward, UtError};
 
-use crate::config::{
-    ModelStageSpace, OptimiserConfig, PlanningConfig, PolicyMoments, PropagationConfig, RewardFeatures,
-};
+use crate::config::{ModelStage, OptimiserConfig, PlanningConfig, PolicyStage, PropagationConfig, RewardFeatures};
 use crate::features::Features;
 use crate::model::DynamicsModel;
 use crate::propagators::{
@@ -76,7 +74,8 @@ pub struct Planner<'a> {
     mm_model: OnceCell<mm::SeGpModel>,
     /// Predicted covariances repaired so far (moment matching only).
     repairs: Cell<usize>,
-    /// Base seed of the rotations of [`crate::UtPropagationConfig::rotate_points`].
+    /// Base seed of the rotations of turned model-stage points
+    /// ([`crate::UnscentedPoints::rotate`]) and of random point sets.
     rotation_seed: u64,
 }
 
@@ -98,11 +97,11 @@ pub enum ObjectiveError {
     #[error(transparent)]
     Policy(#[from] policies::PolicyError),
     /// The Gaussian over the model inputs `[z, u]` is indefinite beyond
-    /// `propagation.repair_tolerance` (NaN eigenvalues: the eigensolver did
-    /// not converge).
+    /// `propagation.model_stage.repair_tolerance` (NaN eigenvalues: the
+    /// eigensolver did not converge).
     #[error(
         "the Gaussian over the model inputs [z, u] is not positive semi-definite beyond \
-         propagation.repair_tolerance (smallest eigenvalue {min:e}, largest {max:e})"
+         propagation.model_stage.repair_tolerance (smallest eigenvalue {min:e}, largest {max:e})"
     )]
     IndefiniteModelInputs {
         /// Smallest eigenvalue.
@@ -159,7 +158,7 @@ impl<'a> Planner<'a> {
     }
 
     /// The planner with another base seed for the random rotations of the
-    /// sigma points ([`crate::UtPropagationConfig::rotate_points`]; default 0).
+    /// model stage's points ([`crate::UnscentedPoints::rotate`]; default 0).
     pub fn with_rotation_seed(mut self, seed: u64) -> Self {
         self.rotation_seed = seed;
         self
@@ -225,59 +224,54 @@ impl Planner<'_> {
         };
         let d = self.features.state_dim();
         let f = policy.action_dim();
+        let step = u.step_config();
+        let points = u.model_stage.points();
         let draws = |dim| PointDraws {
             seed: self.rotation_seed,
             draw,
-            points: u.step.model_points,
+            points: points.point_set(),
             dim,
         };
         let costly = self.planning.action_cost > 0.0;
-        Ok(match u.policy_moments {
-            PolicyMoments::Unscented => {
-                let dim = if u.step.scheme == ut::Scheme::SingleStage {
+        Ok(match (u.policy_stage, u.model_stage) {
+            (PolicyStage::Exact {}, ModelStage::Features(stage)) => Box::new(FeatureSpaceStep {
+                step,
+                repair_tolerance: stage.repair_tolerance,
+                psd_tolerance: self.planning.rollout.psd_tolerance,
+                features: self.features,
+                model: self.model,
+                policy: mm::MmPolicy::from_any(policy, vars)?,
+                repairs: &self.repairs,
+                draws: draws(self.features.dim() + f),
+            }),
+            (PolicyStage::Exact {}, ModelStage::State(_)) => Box::new(ExactPolicyStep {
+                step,
+                features: self.features,
+                model: self.model,
+                policy: mm::MmPolicy::from_any(policy, vars)?,
+                reading_noise,
+                charge_on_state: costly.then_some(self.planning.charge_on_state()),
+                draws: draws(d + f),
+            }),
+            (stage, _) => Box::new(SigmaPointStep {
+                step,
+                features: self.features,
+                model: self.model,
+                policy,
+                vars,
+                draws: draws(if stage == (PolicyStage::InModelStage {}) {
                     d
                 } else {
                     d + f
-                };
-                Box::new(SigmaPointStep {
-                    config: &u.step,
-                    features: self.features,
-                    model: self.model,
-                    policy,
-                    vars,
-                    draws: draws(dim),
-                })
-            }
-            PolicyMoments::Exact => {
-                let exact = mm::MmPolicy::from_any(policy, vars)?;
-                match u.model_stage {
-                    ModelStageSpace::Features => Box::new(FeatureSpaceStep {
-                        config: u,
-                        planning: self.planning,
-                        features: self.features,
-                        model: self.model,
-                        policy: exact,
-                        repairs: &self.repairs,
-                        draws: draws(self.features.dim() + f),
-                    }),
-                    ModelStageSpace::State => Box::new(ExactPolicyStep {
-                        config: &u.step,
-                        features: self.features,
-                        model: self.model,
-                        policy: exact,
-                        reading_noise,
-                        charge_on_state: costly.then_some(self.planning.action_cost_on_state),
-                        draws: draws(d + f),
-                    }),
-                }
-            }
+                }),
+            }),
         })
     }
 
-    /// `R = diag(planning.policy_observation_noise)` on the tape, or `None`
+    /// `R = diag(planning.reading_noise.variances)` on the tape, or `None`
     /// when the policy reads the state itself.
     fn reading_noise(&self, tape: &mut Tape) -> Option<Var> {
-        let r = &self.planning.policy_observation_noise;
+        let r = self.planning.reading_variances();
         (!r.is_empty()).then(|| tape.constant(Mat::from_fn(r.len(), r.len(), |i, j| if i == j { r[i] } else { 0.0 })))
     }
 
@@ -286,13 +280,9 @@ impl Planner<'_> {
     /// loop ([`ut::rollout_with`]), and returns it (beliefs `x_0..x_T` in
     /// observation coordinates, `J` as its total). `draw = Some(k)` turns
     /// the model stage's points by the rotations of evaluation `k`
-    /// ([`crate::UtPropagationConfig::rotate_points`]) or draws a random point set
-    /// for it (`ut::PointSet::RandomSymmetric`; with `None` a random set
-    /// takes draw 0, the same at every call). With a reading noise and
-    /// [`PlanningConfig::noisy_reading_share`] below 1, `J` is that share
-    /// of the noisy-reading prediction's and the rest of the state-reading
-    /// one's (the same points and draws); the trajectory is the noisy
-    /// reading's.
+    /// ([`crate::UnscentedPoints::rotate`]) or draws a random point set for
+    /// it ([`crate::StagePoints::RandomSymmetric`]; with `None` a random set
+    /// takes draw 0, the same at every call).
     fn rollout(
         &self,
         tape: &mut Tape,
@@ -300,13 +290,11 @@ impl Planner<'_> {
         vars: &PolicyVars,
         draw: Option<u64>,
     ) -> Result<ut::TapeRollout, ObjectiveError> {
-        let (reward_mode, feature_ut, repair) = match self.propagation {
-            PropagationConfig::Ut(u) => (u.reward_features, u.feature_ut, None),
-            PropagationConfig::MomentMatching(m) => {
-                (RewardFeatures::Exact, ut::UtParams::default(), Some(m.repair_tolerance))
-            }
+        let (reward_mode, repair) = match self.propagation {
+            PropagationConfig::Ut(u) => (u.reward_features, None),
+            PropagationConfig::MomentMatching(m) => (RewardFeatures::Exact {}, Some(m.repair_tolerance)),
         };
-        let reward = PlanReward::new(self.reward, self.features, reward_mode, feature_ut);
+        let reward = PlanReward::new(self.reward, self.features, reward_mode);
         let options = ut::RolloutOptions {
             psd_tolerance: self.planning.rollout.psd_tolerance,
             reward_variance: false,
@@ -319,23 +307,11 @@ impl Planner<'_> {
             PropagationConfig::MomentMatching(_) => None,
         };
         let moments = |t: &mut Tape, b: &Belief| reward.moments(t, b);
-        let run = |tape: &mut Tape, noise: Option<Var>| -> Result<ut::TapeRollout, ObjectiveError> {
-            let init = self.initial_belief(tape)?;
-            let propagator = self.propagator(tape, policy, vars, draw, noise)?;
-            let out = ut::rollout_with(tape, &*propagator, &init, self.planning.horizon, moments, &options)?;
-            self.repairs.set(self.repairs.get() + out.repairs);
-            Ok(out)
-        };
-        let mut noisy = run(tape, reading_noise)?;
-        let share = self.planning.noisy_reading_share;
-        if reading_noise.is_none() || share >= 1.0 {
-            return Ok(noisy);
-        }
-        let clean = run(tape, None)?;
-        let a = tape.scale(noisy.total, share)?;
-        let b = tape.scale(clean.total, 1.0 - share)?;
-        noisy.total = tape.add(a, b)?;
-        Ok(noisy)
+        let init = self.initial_belief(tape)?;
+        let propagator = self.propagator(tape, policy, vars, draw, reading_noise)?;
+        let out = ut::rollout_with(tape, &*propagator, &init, self.planning.horizon, moments, &options)?;
+        self.repairs.set(self.repairs.get() + out.repairs);
+        Ok(out)
     }
 
     /// `J(theta)` and, when `grad` is given, `dJ/dtheta` into it (with the
@@ -353,7 +329,7 @@ impl Planner<'_> {
     /// [`objective`](Self::objective) with the model stage's points turned
     /// (or, for a random set, drawn) by evaluation `draw` (one per prediction step, from
     /// the planner's rotation seed), as [`optimise`](Self::optimise) draws
-    /// them when [`crate::UtPropagationConfig::rotate_points`] is on (evaluations
+    /// them when [`crate::UnscentedPoints::rotate`] is on (evaluations
     /// `1, 2, ...`); `None` is [`objective`](Self::objective). Moment
     /// matching has no points and ignores `draw`.
     pub fn objective_turned(
@@ -397,7 +373,7 @@ impl Planner<'_> {
     /// Maximises `J` over the policy parameters from the current policy and
     /// from each policy in `restarts`; leaves the best in `policy`.
     /// `observer(start, progress)` sees every optimiser iteration. With
-    /// [`crate::UtPropagationConfig::rotate_points`] every evaluation turns the
+    /// [`crate::UnscentedPoints::rotate`] every evaluation turns the
     /// points afresh, with a random point set it draws them afresh (Adam
     /// keeps the iterate of the best value it saw under its draw), and the
     /// starts are compared by `J` with the unturned points (a random set's

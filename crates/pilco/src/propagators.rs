@@ -26,7 +26,7 @@ use envs::derive_seed;
 use policies::{AnyPolicy, Policy, PolicyVars};
 use ut::{Belief, Propagate, Reward, RewardTerms, Step, UtError};
 
-use crate::config::{PlanningConfig, RewardFeatures, UtPropagationConfig};
+use crate::config::RewardFeatures;
 use crate::features::Features;
 use crate::model::DynamicsModel;
 use crate::planner::ObjectiveError;
@@ -41,24 +41,17 @@ pub(crate) struct PlanReward<'a> {
     reward: &'a Reward,
     features: &'a Features,
     on_features: Option<RewardFeatures>,
-    feature_ut: ut::UtParams,
 }
 
 impl<'a> PlanReward<'a> {
     /// The reward on the features when its dimension is theirs (and they
     /// differ from the state), by `mode`; otherwise on the state.
-    pub(crate) fn new(
-        reward: &'a Reward,
-        features: &'a Features,
-        mode: RewardFeatures,
-        feature_ut: ut::UtParams,
-    ) -> Self {
+    pub(crate) fn new(reward: &'a Reward, features: &'a Features, mode: RewardFeatures) -> Self {
         let on = features.dim() != features.state_dim() && crate::config::reward_dim(reward) == Some(features.dim());
         Self {
             reward,
             features,
             on_features: on.then_some(mode),
-            feature_ut,
         }
     }
 
@@ -66,16 +59,15 @@ impl<'a> PlanReward<'a> {
     pub(crate) fn moments(&self, tape: &mut Tape, b: &Belief) -> Result<RewardTerms> {
         let r = match self.on_features {
             None => self.reward.expected(tape, b)?,
-            Some(RewardFeatures::Exact) => {
+            Some(RewardFeatures::Exact {}) => {
                 let scaled = rescaled(tape, b, &self.features.state_scaling())?;
                 let (joint, idx) = feature_joint(tape, self.features, &scaled)?;
                 let (m, s) = joint.marginal(tape, &idx)?;
                 self.reward.expected(tape, &Belief::new(tape, m, s)?)?
             }
-            Some(RewardFeatures::Unscented) => {
+            Some(RewardFeatures::Unscented(params)) => {
                 let f = self.features;
-                let tr =
-                    ut::unscented_transform(tape, b.mean, b.cov, &self.feature_ut, |t, pts| Ok(f.on_tape(t, pts)?))?;
+                let tr = ut::unscented_transform(tape, b.mean, b.cov, &params, |t, pts| Ok(f.on_tape(t, pts)?))?;
                 self.reward.expected(tape, &Belief::new(tape, tr.mean, tr.cov)?)?
             }
         };
@@ -159,7 +151,7 @@ fn model_on_state(
 /// The unscented transform through the policy and the model
 /// ([`ut::ut_step_turned`]).
 pub(crate) struct SigmaPointStep<'a> {
-    pub config: &'a ut::StepConfig,
+    pub step: ut::StepConfig,
     pub features: &'a Features,
     pub model: &'a DynamicsModel,
     pub policy: &'a AnyPolicy,
@@ -181,7 +173,7 @@ impl Propagate for SigmaPointStep<'_> {
         let detail = ut::ut_step_turned(
             tape,
             b,
-            self.config,
+            &self.step,
             &policy_fn,
             &model_fn,
             r.as_ref().map(DrawnPoints::as_draw),
@@ -193,11 +185,11 @@ impl Propagate for SigmaPointStep<'_> {
 /// The policy's exact moments, then the UT model stage on the joint `(x,
 /// u)`; with `reading_noise` the policy reads `y = x + e`.
 pub(crate) struct ExactPolicyStep<'a> {
-    pub config: &'a ut::StepConfig,
+    pub step: ut::StepConfig,
     pub features: &'a Features,
     pub model: &'a DynamicsModel,
     pub policy: mm::MmPolicy,
-    /// The tape constant `R = diag(planning.policy_observation_noise)`, or
+    /// The tape constant `R = diag(planning.reading_noise.variances)`, or
     /// `None` when the policy reads the state itself.
     pub reading_noise: Option<Var>,
     /// Report the action for the objective's charge, and on which reading:
@@ -218,7 +210,7 @@ impl Propagate for ExactPolicyStep<'_> {
             tape,
             b,
             &joint,
-            self.config,
+            &self.step,
             &model_fn,
             r.as_ref().map(DrawnPoints::as_draw),
         )?
@@ -247,8 +239,11 @@ impl Propagate for ExactPolicyStep<'_> {
 /// The exact policy stage, then the UT model stage in the model's own input
 /// space.
 pub(crate) struct FeatureSpaceStep<'a> {
-    pub config: &'a UtPropagationConfig,
-    pub planning: &'a PlanningConfig,
+    pub step: ut::StepConfig,
+    /// `propagation.model_stage.repair_tolerance`.
+    pub repair_tolerance: f64,
+    /// `planning.rollout.psd_tolerance`.
+    pub psd_tolerance: f64,
     pub features: &'a Features,
     pub model: &'a DynamicsModel,
     pub policy: mm::MmPolicy,
@@ -277,7 +272,7 @@ impl Propagate for FeatureSpaceStep<'_> {
             tape,
             &Belief { mean: mz, cov: sz },
             d,
-            &self.config.step,
+            &self.step,
             &model,
             r.as_ref().map(DrawnPoints::as_draw),
         )?;
@@ -299,10 +294,10 @@ impl Propagate for FeatureSpaceStep<'_> {
 
 impl FeatureSpaceStep<'_> {
     /// `S_zu` itself, or with the documented minimal repair of
-    /// [`UtPropagationConfig::repair_tolerance`] when rounding made it
+    /// [`crate::FeatureModelStage::repair_tolerance`] when rounding made it
     /// slightly indefinite (counted).
     fn repaired_model_input_cov(&self, tape: &mut Tape, sz: Var) -> Result<Var> {
-        let tol = self.planning.rollout.psd_tolerance;
+        let tol = self.psd_tolerance;
         let s = ut::spectrum::spectrum(tape.value(sz)?).map_err(|_| ObjectiveError::IndefiniteModelInputs {
             min: f64::NAN,
             max: f64::NAN,
@@ -311,7 +306,7 @@ impl FeatureSpaceStep<'_> {
         if s.min >= tol * scale {
             return Ok(sz);
         }
-        if s.min < -self.config.repair_tolerance * scale {
+        if s.min < -self.repair_tolerance * scale {
             return Err(ObjectiveError::IndefiniteModelInputs { min: s.min, max: s.max });
         }
         let shift = tape.constant(Mat::from_fn(1, 1, |_, _| -s.min + tol * scale));

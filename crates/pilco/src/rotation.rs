@@ -1,6 +1,6 @@
 //! The random draws of the model stage's points: rotations of a fixed set
-//! ([`crate::UtPropagationConfig::rotate_points`]) and the draws of
-//! `N(0, I)` a random symmetric set is made from (`ut::PointSet::RandomSymmetric`).
+//! ([`crate::UnscentedPoints::rotate`]) and the draws of
+//! `N(0, I)` a random symmetric set is made from ([`crate::StagePoints::RandomSymmetric`]).
 
 use ad_core::Mat;
 use rand::SeedableRng;

@@ -14,7 +14,7 @@ pub fn succeeded(test: &SuccessConfig, trial: &envs::Trajectory) -> bool {
         }
     };
     match *test {
-        SuccessConfig::Terminated => trial.terminated,
+        SuccessConfig::Terminated {} => trial.terminated,
         SuccessConfig::CartPoleUpright {
             pole_length,
             max_distance,
@@ -76,11 +76,11 @@ mod tests {
     #[test]
     fn terminated_means_the_goal() {
         assert!(succeeded(
-            &SuccessConfig::Terminated,
+            &SuccessConfig::Terminated {},
             &trial(vec![vec![0.0, 0.0]; 2], true)
         ));
         assert!(!succeeded(
-            &SuccessConfig::Terminated,
+            &SuccessConfig::Terminated {},
             &trial(vec![vec![0.0, 0.0]; 2], false)
         ));
     }

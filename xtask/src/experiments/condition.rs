@@ -21,7 +21,10 @@ use ad_core::optim::{AdamConfig, AdamState, Control};
 use anyhow::{Context, Result, anyhow};
 use envs::derive_seed;
 use pilco::RunConfig;
-use pilco::{DynamicsModel, Learner, ModelConfig, OptimiserConfig, PolicyMoments, PropagationConfig};
+use pilco::{
+    DynamicsModel, Learner, ModelConfig, ModelStage, OptimiserConfig, PolicyStage, PropagationConfig, StagePoints,
+    UtPropagationConfig,
+};
 use policies::{AnyPolicy, Policy};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -295,8 +298,12 @@ fn thesis_propagation(config: &RunConfig) -> Option<RunConfig> {
     let mut c = closed_loop(config);
     match &mut c.propagation {
         PropagationConfig::Ut(u) => {
-            u.step = ut::StepConfig::thesis_algorithm3();
-            u.policy_moments = PolicyMoments::Unscented;
+            *u = UtPropagationConfig {
+                policy_stage: PolicyStage::ThesisAlgorithm3(ut::UtParams::default()),
+                model_stage: ModelStage::default(),
+                model_variance: false,
+                ..*u
+            };
             Some(c)
         }
         PropagationConfig::MomentMatching(_) => None,
@@ -309,8 +316,15 @@ fn thesis_propagation(config: &RunConfig) -> Option<RunConfig> {
 fn joint_gauss_hermite_propagation(config: &RunConfig) -> Option<RunConfig> {
     let mut c = config.clone();
     match &mut c.propagation {
-        PropagationConfig::Ut(u) if u.step.scheme == ut::Scheme::TwoStage => {
-            u.step.model_points = ut::PointSet::GaussHermite { points_per_dim: 3 };
+        PropagationConfig::Ut(u) if u.step_config().scheme == ut::Scheme::TwoStage => {
+            let points = StagePoints::GaussHermite {
+                points_per_dim: 3,
+                rotate: false,
+            };
+            match &mut u.model_stage {
+                ModelStage::State(s) => s.points = points,
+                ModelStage::Features(f) => f.points = points,
+            }
             Some(c)
         }
         _ => None,
@@ -1073,7 +1087,7 @@ mod tests {
 
     #[test]
     fn drawn_starts_have_the_belief_s_moments() {
-        let mut c = RunConfig::default();
+        let mut c = RunConfig::mountain_car_dkl();
         c.planning.initial_mean = vec![-0.5, 0.01];
         c.planning.initial_cov = vec![vec![4e-3, 1e-4], vec![1e-4, 1e-5]];
         let xs = draw_starts(&c, 40_000, 3).unwrap();
@@ -1120,24 +1134,23 @@ mod tests {
 
     #[test]
     fn the_isotropic_belief_is_the_position_spread_in_every_scaled_coordinate() {
-        let c = isotropic_config(&RunConfig::default());
+        let c = isotropic_config(&RunConfig::mountain_car_dkl());
         let scale = &c.features.scale;
         let s = Mat::from_fn(2, 2, |i, j| c.planning.initial_cov[i][j]);
         assert!((scaled_condition(&s, scale) - 1.0).abs() < 1e-12);
         assert_eq!(
             c.planning.initial_cov[0][0],
-            RunConfig::default().planning.initial_cov[0][0]
+            RunConfig::mountain_car_dkl().planning.initial_cov[0][0]
         );
     }
 
     #[test]
     fn the_thesis_propagation_of_a_noisy_reading_run_is_a_valid_config() {
-        let mut c = RunConfig::default();
-        c.planning.policy_observation_noise = vec![0.01, 0.0];
-        c.planning.action_cost_on_state = true;
+        let c = RunConfig::mountain_car_dkl();
+        assert!(c.planning.reading_noise.is_some());
         c.validate().unwrap();
         let thesis = thesis_propagation(&c).unwrap();
         thesis.validate().unwrap();
-        assert!(thesis.planning.policy_observation_noise.is_empty() && !thesis.planning.action_cost_on_state);
+        assert!(thesis.planning.reading_noise.is_none());
     }
 }

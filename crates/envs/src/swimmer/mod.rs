@@ -43,7 +43,8 @@ pub struct SwimmerConfig {
     /// Integrator steps of 0.01 s per control step (default 4: dt = 0.04 s).
     pub frame_skip: usize,
     /// Episodes are truncated after this many steps (default `Some(1000)`,
-    /// Gymnasium's `max_episode_steps`); `None` for no limit.
+    /// Gymnasium's `max_episode_steps`); `None` (`"none"` in a config) for no limit.
+    #[serde(with = "crate::config::step_limit")]
     pub max_episode_steps: Option<usize>,
 }
 

@@ -74,7 +74,7 @@ max_iters = 300
     )
     .unwrap();
     assert_eq!(c.kernel, KernelKind::Matern52);
-    assert_eq!(c.priors.unwrap().lengthscale, Prior::None);
+    assert_eq!(c.priors.unwrap().lengthscale, Prior::None {});
     assert!(matches!(c.training.optimizer, OptimizerConfig::Adam(ref a) if a.learning_rate == 0.05));
 }
 

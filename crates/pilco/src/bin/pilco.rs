@@ -161,7 +161,7 @@ fn run(config: Option<PathBuf>, seed: Option<u64>, out: Option<PathBuf>, resume:
     } else {
         let mut cfg = match &config {
             Some(path) => RunConfig::from_file(path)?,
-            None => RunConfig::default(),
+            None => RunConfig::mountain_car_dkl(),
         };
         if let Some(s) = seed {
             cfg.seed = s;

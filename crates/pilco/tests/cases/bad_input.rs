@@ -36,11 +36,14 @@ fn a_run_directory_is_not_overwritten_and_other_versions_are_refused() {
 
 #[test]
 fn mismatched_dimensions_are_config_errors() {
-    let mut c = RunConfig::default();
+    let mut c = RunConfig::mountain_car_dkl();
     c.planning.initial_mean = vec![0.0, 0.0, 0.0];
     c.features.scale = Vec::new();
     c.planning.initial_cov = vec![vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]];
-    c.planning.policy_observation_noise = vec![0.01, 0.0, 0.0];
+    c.planning.reading_noise = Some(pilco::ReadingNoise {
+        variances: vec![0.01, 0.0, 0.0],
+        ..pilco::ReadingNoise::default()
+    });
     c.reward = ut::RewardConfig::Exponential {
         target: vec![0.0; 3],
         weight: vec![vec![1.0, 0.0, 0.0], vec![0.0, 1.0, 0.0], vec![0.0, 0.0, 1.0]],

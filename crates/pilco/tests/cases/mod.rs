@@ -8,8 +8,8 @@ mod configuration_doc;
 mod filter;
 mod gymnasium;
 mod moment_matching;
-mod policy_observation_noise;
 mod reading_clip;
+mod reading_noise;
 mod resume;
 mod rotated_points;
 
@@ -38,7 +38,7 @@ fn model_after_a_random_trial(config: &RunConfig) -> (Learner, DynamicsModel) {
 fn small_mountain_car() -> RunConfig {
     let mut c = RunConfig {
         seed: 7,
-        ..RunConfig::default()
+        ..RunConfig::mountain_car_dkl()
     };
     c.task.iterations = 3;
     c.task.random_rollout_steps = 20;

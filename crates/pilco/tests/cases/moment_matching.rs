@@ -5,7 +5,7 @@ use super::{model_after_a_random_trial, shipped};
 use ad_core::Tape;
 use ad_core::optim::Control;
 use pilco::{
-    DynamicsModel, Learner, ModelStageSpace, OptimiserConfig, PolicyMoments, PropagationConfig, RewardFeatures,
+    DynamicsModel, FeatureModelStage, Learner, ModelStage, OptimiserConfig, PropagationConfig, RewardFeatures,
     RunConfig, RunDir, UtPropagationConfig,
 };
 
@@ -34,9 +34,8 @@ fn small_rbf(squash: policies::Squash) -> policies::PolicyConfig {
 /// the model's inputs.
 fn feature_stage_ut() -> PropagationConfig {
     PropagationConfig::Ut(UtPropagationConfig {
-        policy_moments: PolicyMoments::Exact,
-        model_stage: ModelStageSpace::Features,
-        ..Default::default()
+        model_stage: ModelStage::Features(FeatureModelStage::default()),
+        ..UtPropagationConfig::exact_policy()
     })
 }
 
@@ -123,10 +122,7 @@ fn planner_gradients_match_finite_differences() {
     // The policy stage by exact moments (sine squashing), the model stage
     // by the UT; and the reward's features by the UT instead of exactly.
     let mut exact_policy = shipped("cartpole_pilco.toml");
-    exact_policy.propagation = PropagationConfig::Ut(UtPropagationConfig {
-        policy_moments: PolicyMoments::Exact,
-        ..Default::default()
-    });
+    exact_policy.propagation = PropagationConfig::Ut(UtPropagationConfig::exact_policy());
     exact_policy.policy = small_rbf(policies::Squash::Sin);
     // The model stage in the features' space, and an action cost.
     let mut feature_stage = exact_policy.clone();
@@ -136,7 +132,7 @@ fn planner_gradients_match_finite_differences() {
     mm_cost.planning.action_cost = 1.0;
     let mut ut_features = ut_cartpole.clone();
     ut_features.propagation = PropagationConfig::Ut(UtPropagationConfig {
-        reward_features: RewardFeatures::Unscented,
+        reward_features: RewardFeatures::Unscented(ut::UtParams::default()),
         ..Default::default()
     });
     let mut mm_cartpole = shipped("cartpole_pilco.toml");

@@ -1,11 +1,28 @@
 //! The policy optimisation with the model stage's sigma points turned at
-//! every evaluation (`propagation.rotate_points`) or drawn afresh
-//! (`propagation.step.model_points = { kind = "random_symmetric" }`).
+//! every evaluation (`propagation.model_stage.points = { kind =
+//! "unscented", rotate = true }`) or drawn afresh (`{ kind =
+//! "random_symmetric" }`).
 
 use super::{model_after_a_random_trial, shipped};
 use ad_core::Tape;
 use ad_core::optim::Control;
-use pilco::{ModelStageSpace, OptimiserConfig, PolicyMoments, PropagationConfig, RunConfig, UtPropagationConfig};
+use pilco::{
+    FeatureModelStage, ModelStage, OptimiserConfig, PolicyStage, PropagationConfig, RunConfig, StagePoints,
+    StateModelStage, UnscentedPoints, UtPropagationConfig,
+};
+
+/// The turned unscented points.
+const TURNED: StagePoints = StagePoints::Unscented(UnscentedPoints {
+    alpha: 1.0,
+    beta: 0.0,
+    kappa: 0.0,
+    rotate: true,
+});
+
+/// The model stage over the state with `points`.
+fn on_state(points: StagePoints) -> ModelStage {
+    ModelStage::State(StateModelStage { points })
+}
 
 /// A change to the UT settings.
 type Variant = fn(&mut UtPropagationConfig);
@@ -22,7 +39,7 @@ fn small(variant: Variant) -> RunConfig {
     let PropagationConfig::Ut(u) = &mut c.propagation else {
         panic!("the shipped DKL config propagates by the UT")
     };
-    u.rotate_points = true;
+    u.model_stage = on_state(TURNED);
     variant(u);
     // The policy reads the state itself: some variants' stages cannot
     // model a noisy reading.
@@ -35,24 +52,19 @@ fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objectiv
     let variants: [(&str, Variant); 6] = [
         ("exact policy stage", |_| {}),
         ("model stage over the features", |u| {
-            u.model_stage = ModelStageSpace::Features
+            u.model_stage = ModelStage::Features(FeatureModelStage {
+                points: TURNED,
+                ..FeatureModelStage::default()
+            })
         }),
-        ("sigma-point policy stage", |u| {
-            u.policy_moments = PolicyMoments::Unscented
-        }),
-        ("single stage", |u| {
-            u.policy_moments = PolicyMoments::Unscented;
-            u.step.scheme = ut::Scheme::SingleStage;
-        }),
+        ("sigma-point policy stage", |u| u.policy_stage = PolicyStage::default()),
+        ("single stage", |u| u.policy_stage = PolicyStage::InModelStage {}),
         ("random symmetric model stage", |u| {
-            u.rotate_points = false;
-            u.step.model_points = ut::PointSet::RandomSymmetric { pairs: 4 };
+            u.model_stage = on_state(StagePoints::RandomSymmetric { pairs: 4 });
         }),
         ("random symmetric single stage", |u| {
-            u.rotate_points = false;
-            u.policy_moments = PolicyMoments::Unscented;
-            u.step.scheme = ut::Scheme::SingleStage;
-            u.step.model_points = ut::PointSet::RandomSymmetric { pairs: 3 };
+            u.policy_stage = PolicyStage::InModelStage {};
+            u.model_stage = on_state(StagePoints::RandomSymmetric { pairs: 3 });
         }),
     ];
     for (stage, variant) in variants {

@@ -1,9 +1,9 @@
 //! The prediction with a policy that reads a noisy state
-//! (`planning.policy_observation_noise`).
+//! (`[planning.reading_noise]`).
 
 use super::{model_after_a_random_trial, shipped};
 use ad_core::Tape;
-use pilco::RunConfig;
+use pilco::{ReadingNoise, RunConfig};
 use policies::Policy;
 
 /// The shipped mountain-car DKL config with a short horizon and `noise`,
@@ -12,8 +12,10 @@ fn small(noise: &[f64]) -> RunConfig {
     let mut c = shipped("mountain_car_dkl.toml");
     c.planning.horizon = 8;
     c.task.random_rollout_steps = 20;
-    c.planning.policy_observation_noise = noise.to_vec();
-    c.planning.action_cost_on_state = false;
+    c.planning.reading_noise = (!noise.is_empty()).then(|| ReadingNoise {
+        variances: noise.to_vec(),
+        ..ReadingNoise::default()
+    });
     c
 }
 
@@ -82,7 +84,9 @@ fn gradient_matches_finite_differences(config: &RunConfig) {
 /// [`small`] with the action cost charged on the state itself.
 fn charged_on_state(noise: &[f64]) -> RunConfig {
     let mut c = small(noise);
-    c.planning.action_cost_on_state = true;
+    if let Some(r) = &mut c.planning.reading_noise {
+        r.charge_on_state = true;
+    }
     c
 }
 
@@ -138,24 +142,4 @@ fn the_learner_s_prediction_reads_the_state_as_the_trials_do() {
         .predict(&mut tape, noisy.policy())
         .expect("prediction");
     assert_ne!(planned.condition_numbers, a.condition_numbers);
-}
-
-#[test]
-fn the_shared_objective_mixes_the_noisy_and_the_state_s_predictions() {
-    let noisy = small(&[0.02, 1e-5]);
-    let j_noisy = objective(&noisy);
-    let j_state = objective(&small(&[]));
-    let mut half = noisy.clone();
-    half.planning.noisy_reading_share = 0.25;
-    half.validate().unwrap();
-    let j = objective(&half);
-    let expected = 0.25 * j_noisy + 0.75 * j_state;
-    assert!(
-        (j - expected).abs() <= 1e-10 * expected.abs().max(1.0),
-        "share 0.25: {j} vs {expected}"
-    );
-    gradient_matches_finite_differences(&half);
-    let mut none = noisy;
-    none.planning.noisy_reading_share = 0.0;
-    assert!((objective(&none) - j_state).abs() <= 1e-10 * j_state.abs().max(1.0));
 }
