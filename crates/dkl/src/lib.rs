@@ -107,8 +107,9 @@
 //!   that reload bit for bit.
 //! - `thiserror`: the [`DklError`] enum.
 //! - `ad-core` feature `testing`, `proptest` (dev): gradient checks against
-//!   finite differences; `envs` (dev): the mountain-car learning test;
-//!   `criterion` (dev): the benchmarks.
+//!   finite differences; `envs` (dev): the mountain-car learning test.
+//!   The benchmarks against the data size, beside `gp`'s, are the
+//!   workspace's `models` benchmark (`cargo bench -p benches --bench models`).
 
 mod batchnorm;
 mod config;

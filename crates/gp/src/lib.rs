@@ -90,8 +90,10 @@
 //! - `serde_json` (with `float_roundtrip`): model files that reload bit for bit.
 //! - `thiserror`: the [`GpError`] enum.
 //! - `ad-core` feature `testing` (dev): gradient checks against finite
-//!   differences; `proptest` (dev): property tests of the posterior;
-//!   `criterion` (dev): the benchmarks.
+//!   differences; `proptest` (dev): property tests of the posterior. The
+//!   benchmarks (the objective and predictions against the data size, with
+//!   `dkl`'s) are the workspace's `models` benchmark
+//!   (`cargo bench -p benches --bench models`).
 
 mod chol;
 mod config;

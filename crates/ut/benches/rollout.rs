@@ -1,10 +1,12 @@
-//! UT rollouts: forward and forward + backward at `T = 25, 100` with an SE-GP
-//! model on `n = 400` points (`D = 2`, `F = 1`) and a 25-basis RBF-like
-//! policy, a DKL-like variant (an MLP [32, 64, 16] feature map in front of
-//! the kernel, as the PyTorch peer), a horizon sweep without gradients
-//! (`T = 10 .. 10000`, bounded tape) and a state-dimension sweep
-//! (`D = 2 .. 100`, `T = 25`). Models and policy are closures of plain
-//! ad-core ops, built in `tests/cases/support.rs` and below.
+//! UT rollouts on models written as closures of plain ad-core ops (built
+//! in `tests/cases/support.rs` and below), at `n = 400` points, `D = 2`,
+//! `F = 1`, with a 25-basis RBF-like policy: a DKL-like model (an MLP
+//! [32, 64, 16] feature map in front of the kernel, as the PyTorch peer),
+//! forward and forward + backward at `T = 10, 25, 100`, and a
+//! state-dimension sweep (`D = 2 .. 100`, `T = 25`) with one kernel shared
+//! by the outputs. The UT against moment matching on one SE-GP model, and
+//! its horizon sweep, are the workspace's `rollout` benchmark
+//! (`cargo bench -p benches --bench rollout`).
 //!
 //! Run: `CARGO_TARGET_DIR=/work/target-ut cargo bench -p ut --bench rollout`;
 //! results are recorded in `docs/performance.md`, section `ut`. With
@@ -21,14 +23,12 @@ use ad_core::{Mat, Tape, Var};
 use criterion::measurement::WallTime;
 use criterion::{BenchmarkGroup, BenchmarkId, Criterion, SamplingMode, criterion_group, criterion_main};
 use rand::RngExt;
-use ut::{
-    Belief, ExponentialReward, Prediction, Reward, RolloutOptions, StepConfig, UtPropagator, rollout, rollout_values,
-};
+use ut::{Belief, ExponentialReward, Prediction, Reward, RolloutOptions, StepConfig, UtPropagator, rollout};
 
 #[path = "../tests/cases/support.rs"]
 mod support;
 
-use support::{RbfPolicy, SeGp, rbf_on_tape};
+use support::{RbfPolicy, rbf_on_tape};
 
 const N_TRAIN: usize = 400;
 
@@ -92,49 +92,6 @@ fn config(model_variance: bool) -> StepConfig {
         model_variance,
         ..StepConfig::default()
     }
-}
-
-/// One pass with gradient: clear the tape, put the policy parameters and
-/// the model constants on it, roll out `horizon` steps, optionally backward.
-fn pass(tape: &mut Tape, gp: &SeGp, policy: &RbfPolicy, horizon: usize, variance: bool, backward: bool) -> f64 {
-    tape.clear();
-    let gpv = gp.vars_for(tape, variance);
-    let (vars, pol) = rbf_on_tape(tape, policy, true);
-    let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
-    let step = UtPropagator::new(config(variance), pol, model);
-    let (m0, s0) = init(2);
-    let b0 = Belief::constant(tape, m0.as_ref(), s0.as_ref()).unwrap();
-    let opts = RolloutOptions {
-        reward_variance: false,
-        ..RolloutOptions::default()
-    };
-    let out = rollout(tape, &step, &b0, horizon, &reward(2), &opts).unwrap();
-    if backward {
-        tape.backward(out.total).unwrap();
-        black_box(tape.grad(vars[1]).unwrap()[(0, 0)]);
-    }
-    tape.scalar_value(out.total).unwrap()
-}
-
-fn bench_gp(c: &mut Criterion) {
-    let gp = SeGp::random(1, N_TRAIN, 3, 2, 0.05);
-    let policy = RbfPolicy::random(2, N_BASIS, 2, 1, 1.0, 0.5, 1.0);
-    let mut g = c.benchmark_group("ut_se_gp");
-    configure(&mut g, 20, 4);
-    let mut tape = Tape::new();
-    for horizon in [25usize, 100] {
-        for (label, variance) in [("var", true), ("mean_only", false)] {
-            run(&mut g, BenchmarkId::new(format!("forward_{label}"), horizon), || {
-                pass(&mut tape, &gp, &policy, horizon, variance, false)
-            });
-            run(
-                &mut g,
-                BenchmarkId::new(format!("forward_backward_{label}"), horizon),
-                || pass(&mut tape, &gp, &policy, horizon, variance, true),
-            );
-        }
-    }
-    g.finish();
 }
 
 // ----- a DKL-like model: MLP features in front of the SE kernel ------------------
@@ -285,37 +242,6 @@ fn bench_dkl_like(c: &mut Criterion) {
     g.finish();
 }
 
-// ----- horizon sweep, no gradient ------------------------------------------------
-
-fn bench_horizon(c: &mut Criterion) {
-    let gp = SeGp::random(1, N_TRAIN, 3, 2, 0.05);
-    let policy = RbfPolicy::random(2, N_BASIS, 2, 1, 1.0, 0.5, 1.0);
-    let mut g = c.benchmark_group("ut_horizon");
-    configure(&mut g, 10, 3);
-    let mut tape = Tape::new();
-    let (m0, s0) = init(2);
-    for horizon in [10usize, 100, 1000, 10_000] {
-        for (label, variance) in [("values_var", true), ("values_mean_only", false)] {
-            run(&mut g, BenchmarkId::new(label, horizon), || {
-                let build = |t: &mut Tape| {
-                    let gpv = gp.vars_for(t, variance);
-                    let (_, pol) = rbf_on_tape(t, &policy, false);
-                    let model = move |t: &mut Tape, x: Var, w: bool| gpv.predict(t, x, w);
-                    Ok(UtPropagator::new(config(variance), pol, model))
-                };
-                let opts = RolloutOptions {
-                    reward_variance: false,
-                    ..RolloutOptions::default()
-                };
-                let traj =
-                    rollout_values(&mut tape, build, m0.as_ref(), s0.as_ref(), horizon, &reward(2), &opts).unwrap();
-                black_box(traj.total_reward())
-            });
-        }
-    }
-    g.finish();
-}
-
 // ----- state-dimension sweep -------------------------------------------------------
 
 /// One SE kernel shared by all `D` outputs (one `L`, `beta` of `n x D`), as
@@ -422,5 +348,5 @@ fn bench_dimension(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_gp, bench_dkl_like, bench_horizon, bench_dimension);
+criterion_group!(benches, bench_dkl_like, bench_dimension);
 criterion_main!(benches);
