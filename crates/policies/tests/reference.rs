@@ -56,8 +56,7 @@ fn quad(l: &Mat<f64>, v: &[f64]) -> f64 {
 
 #[test]
 fn rbf_matches_gpflow_moment_matched_mean() {
-    let path =
-        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../testdata/pilco_gpflow/mm_controller.json");
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../testdata/pilco_gpflow/mm_controller.json");
     let text = std::fs::read_to_string(&path).expect("the reference file");
     let file: Value = serde_json::from_str(&text).unwrap();
     let cases = file["cases"].as_array().unwrap();

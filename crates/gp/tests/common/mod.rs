@@ -7,10 +7,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Deserialize;
 
 /// Path of the GPyTorch reference file.
-pub const GPYTORCH: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../../testdata/gpytorch/gp_gpytorch.json"
-);
+pub const GPYTORCH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../testdata/gpytorch/gp_gpytorch.json");
 
 /// One case of the GPyTorch reference.
 #[derive(Debug, Deserialize)]
