@@ -416,6 +416,60 @@ impl MmPropagationConfig {
     }
 }
 
+/// A belief's covariance (rows of equal length, checked by the caller) must
+/// be finite, symmetric to rounding and positive semi-definite: it must
+/// factorise under the project's jitter policy
+/// ([`ad_core::linalg::JitterPolicy`]), as its sigma points and moments
+/// will need. A zero variance (a coordinate the reset fixes) passes.
+fn check_belief_covariance(key: &str, rows: &[Vec<f64>]) -> Result<()> {
+    let d = rows.len();
+    for (i, row) in rows.iter().enumerate() {
+        if let Some(j) = row.iter().position(|v| !v.is_finite()) {
+            return Err(PilcoError::value(
+                key,
+                format!("entry ({i}, {j}) is {}; it must be finite", row[j]),
+            ));
+        }
+    }
+    let scale = rows.iter().flatten().fold(0.0_f64, |m, v| m.max(v.abs()));
+    for i in 0..d {
+        for j in 0..i {
+            if (rows[i][j] - rows[j][i]).abs() > 1e-12 * scale {
+                return Err(PilcoError::value(
+                    key,
+                    format!(
+                        "is not symmetric: entry ({i}, {j}) is {} and entry ({j}, {i}) is {}",
+                        rows[i][j], rows[j][i]
+                    ),
+                ));
+            }
+        }
+    }
+    if rows.iter().enumerate().any(|(i, r)| r[i] < 0.0) || scale == 0.0 {
+        return Err(PilcoError::value(
+            key,
+            "must have non-negative variances on its diagonal, not all zero",
+        ));
+    }
+    let a = ad_core::Mat::from_fn(d, d, |i, j| rows[i][j]);
+    let mut l = ad_core::Mat::zeros(d, d);
+    ad_core::linalg::cholesky_into(
+        &mut l,
+        a.as_ref(),
+        &ad_core::linalg::JitterPolicy::default(),
+        &mut ad_core::linalg::Scratch::default(),
+        faer::Par::Seq,
+        "initial belief",
+    )
+    .map_err(|_| {
+        PilcoError::value(
+            key,
+            "is not positive semi-definite (its Cholesky factorisation fails even with the jitter policy's largest jitter)",
+        )
+    })?;
+    Ok(())
+}
+
 /// A repair tolerance is a share of the largest eigenvalue in `[0, 1)`.
 fn check_repair_tolerance(key: &str, tol: f64) -> Result<()> {
     if (0.0..1.0).contains(&tol) {
@@ -944,6 +998,16 @@ impl PlanningConfig {
                 format!("must be {d} rows of {d} values, matching planning.initial_mean"),
             ));
         }
+        if let Some(i) = self.initial_mean.iter().position(|v| !v.is_finite()) {
+            return Err(PilcoError::value(
+                "planning.initial_mean",
+                format!(
+                    "entry {i} is {}; the belief's mean must be finite",
+                    self.initial_mean[i]
+                ),
+            ));
+        }
+        check_belief_covariance("planning.initial_cov", &self.initial_cov)?;
         if let Some(noise) = &self.reading_noise {
             noise.validate(d)?;
         }
@@ -1460,6 +1524,48 @@ mod tests {
             let err = RunConfig::from_toml(text, "x.toml").unwrap_err().to_string();
             assert!(err.contains("unknown field"), "{text:?}: {err}");
         }
+    }
+    #[test]
+    fn the_initial_belief_must_be_finite_symmetric_and_positive_semi_definite() {
+        let belief = |mean: &str, cov: &str| format!("[planning]\ninitial_mean = {mean}\ninitial_cov = {cov}\n");
+        let ok = belief("[-0.5, 0.0]", "[[0.01, 0.0], [0.0, 0.0]]");
+        RunConfig::from_toml(&ok, "x.toml").expect("a zero variance is a fixed coordinate, not an error");
+        assert_rejects_planning_key(
+            &belief("[-0.5, nan]", "[[0.01, 0.0], [0.0, 1e-6]]"),
+            "initial_mean",
+            "finite",
+        );
+        assert_rejects_planning_key(
+            &belief("[-0.5, 0.0]", "[[nan, 0.0], [0.0, 1e-6]]"),
+            "initial_cov",
+            "finite",
+        );
+        assert_rejects_planning_key(
+            &belief("[-0.5, 0.0]", "[[inf, 0.0], [0.0, 1e-6]]"),
+            "initial_cov",
+            "finite",
+        );
+        assert_rejects_planning_key(
+            &belief("[-0.5, 0.0]", "[[0.01, 0.001], [0.0, 1e-6]]"),
+            "initial_cov",
+            "symmetric",
+        );
+        assert_rejects_planning_key(
+            &belief("[-0.5, 0.0]", "[[0.01, 0.0], [0.0, -1e-6]]"),
+            "initial_cov",
+            "non-negative",
+        );
+        assert_rejects_planning_key(
+            &belief("[-0.5, 0.0]", "[[0.0, 0.0], [0.0, 0.0]]"),
+            "initial_cov",
+            "not all zero",
+        );
+        // Variances 1 and 1 with covariance 2: an eigenvalue of -1.
+        assert_rejects_planning_key(
+            &belief("[-0.5, 0.0]", "[[1.0, 2.0], [2.0, 1.0]]"),
+            "initial_cov",
+            "positive semi-definite",
+        );
     }
 }
 

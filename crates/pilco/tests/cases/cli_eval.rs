@@ -1,5 +1,6 @@
 //! `pilco eval` on a run directory: the episode length it runs, its
-//! refusal of a zero length, and per-coordinate observation noise.
+//! refusal of a zero length, and per-coordinate observation noise; `pilco
+//! run`'s refusal of a bad config before it writes anything.
 
 use std::process::Command;
 
@@ -72,4 +73,32 @@ fn eval_takes_per_coordinate_observation_noise_and_names_a_bad_length() {
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("observation_noise_weights has 1 components"), "{err}");
+}
+
+/// `pilco run` on a config whose initial belief is not a covariance: one
+/// line on standard error naming the key, exit code 2, and no run
+/// directory.
+#[test]
+fn run_refuses_a_bad_initial_belief_before_writing_anything() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = dir.path().join("bad.toml");
+    std::fs::write(
+        &config,
+        "[planning]\ninitial_mean = [-0.5, 0.0]\ninitial_cov = [[nan, 0.0], [0.0, 1e-6]]\n",
+    )
+    .expect("config written");
+    let out = dir.path().join("run");
+    let result = Command::new(env!("CARGO_BIN_EXE_pilco"))
+        .arg("run")
+        .arg("--config")
+        .arg(&config)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("the pilco binary runs");
+    let stderr = String::from_utf8_lossy(&result.stderr);
+    assert_eq!(result.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("planning.initial_cov") && stderr.contains("finite"), "{stderr}");
+    assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+    assert!(!out.exists(), "the run directory was created");
 }
