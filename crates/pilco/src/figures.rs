@@ -266,6 +266,7 @@ mod tests {
             policy_stop: String::new(),
             policy_best_start: None,
             kept_previous_policy: false,
+            policy_failures: Vec::new(),
         };
         let stem = dir.path().join("returns");
         returns_figure(&stem, &[m(0, -3.0, None), m(1, 5.0, Some(4.0))]).unwrap();

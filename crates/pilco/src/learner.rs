@@ -345,7 +345,7 @@ impl Learner {
             interaction_steps: steps,
             interaction_seconds: steps as f64 * self.env.dt(),
             real_return: trial.total_reward(),
-            predicted_return: plan.as_ref().map(|p| p.predicted_return),
+            predicted_return: plan.as_ref().and_then(|p| p.predicted_return),
             success: plan.is_some() && succeeded(&self.config.task.success, &trial),
             model_seconds,
             policy_seconds,
@@ -353,8 +353,9 @@ impl Learner {
             covariance_repairs: plan.as_ref().map_or(0, |p| p.repairs),
             policy_iterations: plan.as_ref().map_or(0, |p| p.iterations),
             policy_best_start: plan.as_ref().map(|p| p.best_start),
-            policy_stop: plan.map(|p| p.stop).unwrap_or_default(),
             kept_previous_policy: tried.is_some(),
+            policy_failures: plan.as_ref().map(|p| p.failures.clone()).unwrap_or_default(),
+            policy_stop: plan.map(|p| p.stop).unwrap_or_default(),
         };
         self.metrics.push(metrics);
         self.next_iteration = k + 1;

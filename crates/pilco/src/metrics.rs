@@ -54,16 +54,22 @@ pub struct IterationMetrics {
     /// policy failed where the previous one had succeeded).
     #[serde(default)]
     pub kept_previous_policy: bool,
+    /// The starts of the policy optimisation cut short by a failed
+    /// evaluation of the objective, each as `start k: <error>`
+    /// ([`crate::PlanReport::failures`]; the run goes on with the best
+    /// iterate evaluated, or the previous policy).
+    #[serde(default)]
+    pub policy_failures: Vec<String>,
 }
 
 impl IterationMetrics {
     /// The CSV header matching [`to_csv_row`](Self::to_csv_row).
-    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start,kept_previous_policy";
+    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start,kept_previous_policy,policy_failures";
 
     /// One CSV row.
     pub fn to_csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{},{},{}",
             self.iteration,
             self.trials,
             self.random_trials,
@@ -81,7 +87,9 @@ impl IterationMetrics {
             // The stop reasons are short phrases; keep the CSV one field.
             self.policy_stop.replace(',', ";"),
             self.policy_best_start.map_or(String::new(), |s| s.to_string()),
-            self.kept_previous_policy
+            self.kept_previous_policy,
+            // The count; metrics.json holds the messages.
+            self.policy_failures.len()
         )
     }
 
@@ -120,6 +128,7 @@ mod tests {
             policy_stop: stop.into(),
             policy_best_start: best_start,
             kept_previous_policy: false,
+            policy_failures: Vec::new(),
         }
     }
 
@@ -131,8 +140,8 @@ mod tests {
             assert_eq!(row.split(',').count(), fields, "{row}");
         }
         let row = learned(Some(1), "max iterations").to_csv_row();
-        assert!(row.ends_with(",max iterations,1,false"), "{row}");
-        assert!(learned(None, "").to_csv_row().ends_with(",,,false"));
+        assert!(row.ends_with(",max iterations,1,false,0"), "{row}");
+        assert!(learned(None, "").to_csv_row().ends_with(",,,false,0"));
     }
 
     #[test]

@@ -49,8 +49,10 @@ pub struct PredictedTrajectory {
 /// What a policy optimisation reports.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanReport {
-    /// The best predicted `J`.
-    pub predicted_return: f64,
+    /// The best predicted `J` (`None` when no start evaluated it: every
+    /// start failed at its first evaluation, and the policy is the one the
+    /// optimisation started from).
+    pub predicted_return: Option<f64>,
     /// Optimiser iterations (all restarts).
     pub iterations: usize,
     /// Which start won (0: the warm start from the current policy).
@@ -61,6 +63,12 @@ pub struct PlanReport {
     /// [`crate::MmPropagationConfig::repair_tolerance`] during the optimisation
     /// (always 0 with the unscented transform).
     pub repairs: usize,
+    /// The starts cut short by a failed evaluation of the objective (a
+    /// covariance indefinite beyond its repair, a factorisation that fails
+    /// under the jitter policy, a non-finite value), each as `start k:
+    /// <error>`. A cut start offers the best iterate it evaluated; the
+    /// optimisation goes on with the other starts.
+    pub failures: Vec<String>,
 }
 
 /// Everything the predicted objective needs.
@@ -378,6 +386,14 @@ impl Planner<'_> {
     /// keeps the iterate of the best value it saw under its draw), and the
     /// starts are compared by `J` with the unturned points (a random set's
     /// draw 0).
+    ///
+    /// Numerical trouble does not end the optimisation: a start whose
+    /// objective fails to evaluate (the optimiser's own error included)
+    /// stops there, offers the best iterate it evaluated (its count of
+    /// successful evaluations stands for its iterations), and is listed in
+    /// [`PlanReport::failures`]; when no start evaluated anything the policy
+    /// is left as it was. The config was checked before the run, so what
+    /// fails here is the numerics of one prediction, not the input.
     pub fn optimise(
         &self,
         tape: &mut Tape,
@@ -392,8 +408,14 @@ impl Planner<'_> {
         let mut draws = 0u64;
         let mut best: Option<(f64, Vec<f64>, usize, String)> = None;
         let mut iterations = 0;
+        let mut failures = Vec::new();
+        // The best iterate a start has evaluated (lowest -J), kept for a
+        // start that fails later; one buffer for all starts.
+        let mut seen_x = vec![0.0; starts[0].len()];
         for (k, x0) in starts.iter().enumerate() {
             let fixed: &AnyPolicy = policy;
+            let mut seen_value = f64::INFINITY;
+            let mut evaluations = 0;
             // Minimise -J.
             let f = |theta: &[f64], g: &mut [f64]| -> Result<f64, ObjectiveError> {
                 let draw = rotate.then(|| {
@@ -402,31 +424,69 @@ impl Planner<'_> {
                 });
                 let j = self.objective_turned(tape, fixed, theta, Some(&mut *g), draw)?;
                 g.iter_mut().for_each(|v| *v = -*v);
+                evaluations += 1;
+                if -j < seen_value {
+                    seen_value = -j;
+                    seen_x.copy_from_slice(theta);
+                }
                 Ok(-j)
             };
             let obs = |p: &Progress| observer(k, &Progress { value: -p.value, ..*p });
-            let report = match &self.planning.optimiser {
-                OptimiserConfig::Adam(c) => Adam::new(c.clone()).minimize_observed(f, x0, obs)?,
-                OptimiserConfig::Lbfgs(c) => Lbfgs::new(c.clone()).minimize_observed(f, x0, obs)?,
+            let outcome = match &self.planning.optimiser {
+                OptimiserConfig::Adam(c) => Adam::new(c.clone()).minimize_observed(f, x0, obs),
+                OptimiserConfig::Lbfgs(c) => Lbfgs::new(c.clone()).minimize_observed(f, x0, obs),
             };
-            iterations += report.iterations;
+            let (x, value, stop) = match outcome {
+                Ok(report) => {
+                    iterations += report.iterations;
+                    (report.x, report.value, report.stop.to_string())
+                }
+                Err(e) => {
+                    iterations += evaluations;
+                    failures.push(format!("start {k}: {e}"));
+                    if !seen_value.is_finite() {
+                        continue;
+                    }
+                    (
+                        seen_x.clone(),
+                        seen_value,
+                        format!("objective failed after {evaluations} evaluations"),
+                    )
+                }
+            };
             let j = if rotate {
-                self.objective(tape, fixed, &report.x, None)?
+                match self.objective(tape, fixed, &x, None) {
+                    Ok(j) => j,
+                    Err(e) => {
+                        failures.push(format!("start {k}, its result without the turned points: {e}"));
+                        continue;
+                    }
+                }
             } else {
-                -report.value
+                -value
             };
             if best.as_ref().is_none_or(|(bj, ..)| j > *bj) {
-                best = Some((j, report.x, k, report.stop.to_string()));
+                best = Some((j, x, k, stop));
             }
         }
-        let (j, theta, best_start, stop) = best.expect("at least the warm start ran");
+        let Some((j, theta, best_start, stop)) = best else {
+            return Ok(PlanReport {
+                predicted_return: None,
+                iterations,
+                best_start: 0,
+                stop: "every start failed: the policy is the one the optimisation started from".into(),
+                repairs: self.repairs.get(),
+                failures,
+            });
+        };
         policy.set_params(&theta)?;
         Ok(PlanReport {
-            predicted_return: j,
+            predicted_return: Some(j),
             iterations,
             best_start,
             stop,
             repairs: self.repairs.get(),
+            failures,
         })
     }
 }

@@ -134,7 +134,7 @@ fn main() -> ExitCode {
 
 fn summary(m: &IterationMetrics) -> String {
     format!(
-        "iteration {:>2}: real return {:>9.3}  predicted {:>8}  success {:<5}  data {:>5}  {:>7.2} s{}",
+        "iteration {:>2}: real return {:>9.3}  predicted {:>8}  success {:<5}  data {:>5}  {:>7.2} s{}{}",
         m.iteration,
         m.real_return,
         m.predicted_return.map_or("-".to_string(), |p| format!("{p:.3}")),
@@ -145,6 +145,10 @@ fn summary(m: &IterationMetrics) -> String {
             "  (kept the previous policy)"
         } else {
             ""
+        },
+        match m.policy_failures.len() {
+            0 => String::new(),
+            k => format!("  ({k} optimisation start(s) failed; metrics.json says why)"),
         }
     )
 }

@@ -98,7 +98,10 @@ fn run_refuses_a_bad_initial_belief_before_writing_anything() {
         .expect("the pilco binary runs");
     let stderr = String::from_utf8_lossy(&result.stderr);
     assert_eq!(result.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("planning.initial_cov") && stderr.contains("finite"), "{stderr}");
+    assert!(
+        stderr.contains("planning.initial_cov") && stderr.contains("finite"),
+        "{stderr}"
+    );
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
     assert!(!out.exists(), "the run directory was created");
 }

@@ -8,6 +8,7 @@ mod configuration_doc;
 mod filter;
 mod gymnasium;
 mod moment_matching;
+mod numerics;
 mod reading_clip;
 mod reading_noise;
 mod resume;

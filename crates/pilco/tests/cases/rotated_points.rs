@@ -106,7 +106,8 @@ fn rotated_optimisations_repeat_from_their_seed_and_report_the_unturned_objectiv
             values_c[0]
         );
         assert_eq!(
-            a.predicted_return, unturned,
+            a.predicted_return,
+            Some(unturned),
             "{stage}: the report is the objective with the fixed points (draw 0 of a random set)"
         );
     }
