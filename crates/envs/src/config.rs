@@ -36,6 +36,44 @@ impl Default for SystemConfig {
     }
 }
 
+/// What the end of an episode by `terminated` means for a system.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Termination {
+    /// The system reached its goal (mountain car at the flag).
+    Goal,
+    /// The system failed (Gymnasium's balancing and locomotion tasks: a
+    /// pole that fell, a body that left its healthy range).
+    Failure,
+    /// The system never terminates an episode (pendulum, cart-pole and
+    /// swimmer here: only a time limit ends them).
+    Never,
+}
+
+impl SystemConfig {
+    /// What `terminated` means for this system. Gymnasium's mountain-car
+    /// tasks (ids starting `MountainCar`) terminate at the goal, its
+    /// `Pendulum` never terminates, and every other Gymnasium task here
+    /// (the balancing and MuJoCo locomotion tasks) terminates on failure;
+    /// a user's own environment with another meaning names its success
+    /// test in the config.
+    pub fn termination(&self) -> Termination {
+        match self {
+            SystemConfig::MountainCar(_) => Termination::Goal,
+            SystemConfig::Pendulum(_) | SystemConfig::CartPole(_) | SystemConfig::Swimmer(_) => Termination::Never,
+            SystemConfig::Gymnasium(g) => {
+                let name = g.id.rsplit(':').next().unwrap_or(&g.id);
+                if name.starts_with("MountainCar") {
+                    Termination::Goal
+                } else if name.starts_with("Pendulum") || name.starts_with("Swimmer") {
+                    Termination::Never
+                } else {
+                    Termination::Failure
+                }
+            }
+        }
+    }
+}
+
 /// A box `[low, high)` of internal states.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -167,6 +205,21 @@ fn check_limit(limit: Option<usize>) -> Result<(), EnvError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_system_says_what_termination_means() {
+        let gym = |id: &str| SystemConfig::Gymnasium(GymnasiumConfig::new(id));
+        assert_eq!(SystemConfig::default().termination(), Termination::Goal);
+        assert_eq!(
+            SystemConfig::CartPole(CartPoleConfig::default()).termination(),
+            Termination::Never
+        );
+        assert_eq!(gym("MountainCarContinuous-v0").termination(), Termination::Goal);
+        assert_eq!(gym("InvertedPendulum-v5").termination(), Termination::Failure);
+        assert_eq!(gym("Swimmer-v5").termination(), Termination::Never);
+        assert_eq!(gym("Pendulum-v1").termination(), Termination::Never);
+        assert_eq!(gym("my_module:MountainCarLike-v0").termination(), Termination::Goal);
+    }
 
     fn parse(text: &str) -> Result<EnvConfig, serde_json::Error> {
         serde_json::from_str(text)

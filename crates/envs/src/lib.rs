@@ -91,7 +91,7 @@ mod training;
 pub mod wrappers;
 
 pub use cartpole::{CartPole, CartPoleConfig, tip_reward};
-pub use config::{Disturbances, EnvConfig, StateRange, SystemConfig};
+pub use config::{Disturbances, EnvConfig, StateRange, SystemConfig, Termination};
 pub use env::{Bounds, Env, Step, StepOutcome};
 pub use error::EnvError;
 pub use gymnasium::{GymnasiumConfig, GymnasiumEnv, PythonVersions, StateKind};

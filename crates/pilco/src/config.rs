@@ -112,6 +112,15 @@ impl Default for RunConfig {
 pub const MOUNTAIN_CAR_DKL: &str = include_str!("../../../configs/mountain_car_dkl.toml");
 
 impl RunConfig {
+    /// The success test of the run: `task.success`, or the system's own
+    /// ([`SuccessConfig::of_system`]).
+    pub fn success_test(&self) -> SuccessConfig {
+        self.task
+            .success
+            .clone()
+            .unwrap_or_else(|| SuccessConfig::of_system(&self.env.system))
+    }
+
     /// DKL-PILCO's mountain-car setup, [`MOUNTAIN_CAR_DKL`] parsed.
     pub fn mountain_car_dkl() -> Self {
         Self::from_toml(MOUNTAIN_CAR_DKL, "configs/mountain_car_dkl.toml")
@@ -133,8 +142,13 @@ pub struct TaskConfig {
     pub iterations: usize,
     /// Stop as soon as a trial succeeds (default false: spend the budget).
     pub stop_on_success: bool,
-    /// What counts as solving the task.
-    pub success: SuccessConfig,
+    /// What counts as solving the task (`[task.success]`; left out, the
+    /// system's own test, [`RunConfig::success_test`]: reaching the goal
+    /// where termination is the goal, a trial without termination where
+    /// termination is a failure, none where the system never terminates).
+    /// A run resolves it and writes it into its `config.toml`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub success: Option<SuccessConfig>,
     /// Once a trial has succeeded, keep the policy that succeeded when a
     /// newly optimised one then fails its own trial (default false): the
     /// failed trial's data is kept, the next optimisation warm-starts from
@@ -152,15 +166,16 @@ impl Default for TaskConfig {
             episode_steps: 40,
             iterations: 4,
             stop_on_success: false,
-            success: SuccessConfig::Terminated {},
+            success: None,
             keep_successful_policy: false,
         }
     }
 }
 
 impl TaskConfig {
-    /// Checks the counts and the success test.
-    fn validate(&self) -> Result<()> {
+    /// Checks the counts and the success test (`d` observation
+    /// coordinates).
+    fn validate(&self, d: usize) -> Result<()> {
         if self.initial_rollouts == 0 {
             return Err(PilcoError::value(
                 "task.initial_rollouts",
@@ -174,39 +189,45 @@ impl TaskConfig {
             return Err(PilcoError::value("task.episode_steps", "must be at least 1"));
         }
         match &self.success {
-            SuccessConfig::Terminated {} => Ok(()),
-            SuccessConfig::CartPoleUpright {
-                pole_length,
-                max_distance,
-                last_steps,
-            } => {
-                if !(*pole_length > 0.0) || !(*max_distance > 0.0) || *last_steps == 0 {
-                    return Err(PilcoError::value(
-                        "task.success",
-                        "pole_length and max_distance must be positive, last_steps at least 1",
-                    ));
-                }
-                Ok(())
-            }
-            SuccessConfig::PendulumUpright { max_angle, last_steps } => {
-                if !(*max_angle > 0.0) || *last_steps == 0 {
-                    return Err(PilcoError::value(
-                        "task.success",
-                        "max_angle must be positive, last_steps at least 1",
-                    ));
-                }
-                Ok(())
-            }
+            Some(test) => test.validate(d),
+            None => Ok(()),
         }
     }
 }
 
-/// What counts as solving the task, per environment.
+/// What counts as solving the task (`kind = "terminated" |
+/// "not_terminated" | "return_at_least" | "in_box" | "cart_pole_upright" |
+/// "pendulum_upright" | "none"`). The observations judged are those after
+/// each step of the trial (the reset's is not judged).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SuccessConfig {
-    /// The episode terminated (mountain car: the goal was reached).
+    /// The system terminated the episode: its goal, where termination is
+    /// the goal (mountain car).
     Terminated {},
+    /// The trial ended without the system terminating it: where
+    /// termination is a failure (a pole that fell), success is a whole
+    /// trial without it.
+    NotTerminated {},
+    /// The trial's return (the environment's own reward, summed) reached
+    /// `value`.
+    ReturnAtLeast {
+        /// The least return that counts.
+        value: f64,
+    },
+    /// The observation coordinates `coordinates` stay within `[low, high]`
+    /// for the last `last_steps` steps (an end may be infinite: `inf`,
+    /// `-inf`).
+    InBox {
+        /// Observation indices, each below the observation's length.
+        coordinates: Vec<usize>,
+        /// Lower ends, one per coordinate.
+        low: Vec<f64>,
+        /// Upper ends, one per coordinate.
+        high: Vec<f64>,
+        /// How many final steps must all be inside.
+        last_steps: usize,
+    },
     /// Cart-pole: the pole tip stays within `max_distance` of the upright
     /// target `(0, l)` for the last `last_steps` steps. Observations are
     /// `(x, dx, dth, th)`.
@@ -226,6 +247,115 @@ pub enum SuccessConfig {
         /// How many final steps must all satisfy it.
         last_steps: usize,
     },
+    /// No success test: no trial counts as solved (`task.stop_on_success`
+    /// and `task.keep_successful_policy` then never act).
+    None {},
+}
+
+impl SuccessConfig {
+    /// The system's own test: [`SuccessConfig::Terminated`] where
+    /// termination is its goal, [`SuccessConfig::NotTerminated`] where it
+    /// is a failure, [`SuccessConfig::None`] where it never terminates.
+    pub fn of_system(system: &envs::SystemConfig) -> Self {
+        match system.termination() {
+            envs::Termination::Goal => SuccessConfig::Terminated {},
+            envs::Termination::Failure => SuccessConfig::NotTerminated {},
+            envs::Termination::Never => SuccessConfig::None {},
+        }
+    }
+
+    /// Checks the test's values against `d` observation coordinates.
+    fn validate(&self, d: usize) -> Result<()> {
+        const KEY: &str = "task.success";
+        match self {
+            SuccessConfig::Terminated {} | SuccessConfig::NotTerminated {} | SuccessConfig::None {} => Ok(()),
+            SuccessConfig::ReturnAtLeast { value } => {
+                if value.is_finite() {
+                    Ok(())
+                } else {
+                    Err(PilcoError::value(
+                        "task.success.value",
+                        format!("is {value}; it must be finite"),
+                    ))
+                }
+            }
+            SuccessConfig::InBox {
+                coordinates,
+                low,
+                high,
+                last_steps,
+            } => {
+                if coordinates.is_empty() || low.len() != coordinates.len() || high.len() != coordinates.len() {
+                    return Err(PilcoError::value(
+                        KEY,
+                        format!(
+                            "has {} coordinates, {} lower and {} upper ends; it needs at least one coordinate and one of each end per coordinate",
+                            coordinates.len(),
+                            low.len(),
+                            high.len()
+                        ),
+                    ));
+                }
+                if let Some(&i) = coordinates.iter().find(|&&i| i >= d) {
+                    return Err(PilcoError::value(
+                        "task.success.coordinates",
+                        format!("names coordinate {i}; the observation has {d} (indices 0 to {})", d - 1),
+                    ));
+                }
+                if let Some(k) = (0..low.len()).find(|&k| low[k].is_nan() || high[k].is_nan() || low[k] > high[k]) {
+                    return Err(PilcoError::value(
+                        KEY,
+                        format!(
+                            "coordinate {}: the box [{}, {}] is empty or not a number",
+                            coordinates[k], low[k], high[k]
+                        ),
+                    ));
+                }
+                if *last_steps == 0 {
+                    return Err(PilcoError::value("task.success.last_steps", "must be at least 1"));
+                }
+                Ok(())
+            }
+            SuccessConfig::CartPoleUpright {
+                pole_length,
+                max_distance,
+                last_steps,
+            } => {
+                if d != 4 {
+                    return Err(PilcoError::value(
+                        KEY,
+                        format!(
+                            "is \"cart_pole_upright\", which reads (x, dx, dth, th); the observation has {d} coordinates"
+                        ),
+                    ));
+                }
+                if !(*pole_length > 0.0) || !(*max_distance > 0.0) || *last_steps == 0 {
+                    return Err(PilcoError::value(
+                        KEY,
+                        "pole_length and max_distance must be positive, last_steps at least 1",
+                    ));
+                }
+                Ok(())
+            }
+            SuccessConfig::PendulumUpright { max_angle, last_steps } => {
+                if d != 3 {
+                    return Err(PilcoError::value(
+                        KEY,
+                        format!(
+                            "is \"pendulum_upright\", which reads (cos th, sin th, dth); the observation has {d} coordinates"
+                        ),
+                    ));
+                }
+                if !(*max_angle > 0.0) || *last_steps == 0 {
+                    return Err(PilcoError::value(
+                        KEY,
+                        "max_angle must be positive, last_steps at least 1",
+                    ));
+                }
+                Ok(())
+            }
+        }
+    }
 }
 
 /// How observations become the inputs of policy and model.
@@ -1094,9 +1224,9 @@ impl RunConfig {
         self.env
             .validate()
             .map_err(|e| PilcoError::value("env", e.to_string()))?;
-        self.task.validate()?;
         self.planning.validate()?;
         let d = self.planning.initial_mean.len();
+        self.task.validate(d)?;
         self.features.validate(d)?;
         self.model.validate()?;
         match &self.propagation {
@@ -1525,6 +1655,48 @@ mod tests {
             assert!(err.contains("unknown field"), "{text:?}: {err}");
         }
     }
+    #[test]
+    fn a_missing_success_test_is_the_system_s_own() {
+        let c = RunConfig::from_toml("", "x.toml").unwrap();
+        assert_eq!(c.task.success, None);
+        assert_eq!(c.success_test(), SuccessConfig::Terminated {});
+        let pendulum = "[env.system]\nkind = \"pendulum\"\n[planning]\ninitial_mean = [1.0, 0.0, 0.0]\n\
+                        initial_cov = [[0.01, 0.0, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.01]]\n\
+                        [reward]\nkind = \"exponential\"\ntarget = [1.0, 0.0, 0.0]\n\
+                        weight = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]\n";
+        let c = RunConfig::from_toml(pendulum, "x.toml").unwrap();
+        assert_eq!(c.success_test(), SuccessConfig::None {});
+        let named = RunConfig::from_toml("[task]\nsuccess = { kind = \"not_terminated\" }\n", "x.toml").unwrap();
+        assert_eq!(named.success_test(), SuccessConfig::NotTerminated {});
+    }
+
+    #[test]
+    fn a_success_test_naming_a_coordinate_the_system_lacks_is_refused() {
+        let in_box = |coords: &str| {
+            format!(
+                "[task.success]\nkind = \"in_box\"\ncoordinates = {coords}\nlow = [0.4]\nhigh = [0.6]\nlast_steps = 3\n"
+            )
+        };
+        RunConfig::from_toml(&in_box("[0]"), "x.toml").expect("the position is coordinate 0");
+        let err = RunConfig::from_toml(&in_box("[2]"), "x.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("task.success.coordinates") && err.contains("coordinate 2"),
+            "{err}"
+        );
+        let err = RunConfig::from_toml(&in_box("[0, 1]"), "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("task.success") && err.contains("one of each end"), "{err}");
+        let cart_pole =
+            "[task.success]\nkind = \"cart_pole_upright\"\npole_length = 0.5\nmax_distance = 0.1\nlast_steps = 5\n";
+        let err = RunConfig::from_toml(cart_pole, "x.toml").unwrap_err().to_string();
+        assert!(err.contains("task.success") && err.contains("2 coordinates"), "{err}");
+        let err = RunConfig::from_toml("[task.success]\nkind = \"return_at_least\"\nvalue = nan\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("task.success.value"), "{err}");
+    }
+
     #[test]
     fn the_initial_belief_must_be_finite_symmetric_and_positive_semi_definite() {
         let belief = |mean: &str, cov: &str| format!("[planning]\ninitial_mean = {mean}\ninitial_cov = {cov}\n");

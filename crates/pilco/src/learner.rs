@@ -99,9 +99,11 @@ impl std::fmt::Debug for Learner {
 
 impl Learner {
     /// A new run of `config`, writing to `run_dir` if given (the resolved
-    /// config is written there at once).
-    pub fn new(config: RunConfig, run_dir: Option<RunDir>) -> Result<Self> {
+    /// config is written there at once, with the values derived from the
+    /// system filled in: the success test).
+    pub fn new(mut config: RunConfig, run_dir: Option<RunDir>) -> Result<Self> {
         config.validate()?;
+        config.task.success = Some(config.success_test());
         let env = config.env.build()?;
         let d = env.obs_dim();
         if config.planning.initial_mean.len() != d {
@@ -346,7 +348,7 @@ impl Learner {
             interaction_seconds: steps as f64 * self.env.dt(),
             real_return: trial.total_reward(),
             predicted_return: plan.as_ref().and_then(|p| p.predicted_return),
-            success: plan.is_some() && succeeded(&self.config.task.success, &trial),
+            success: plan.is_some() && succeeded(&self.config.success_test(), &trial),
             model_seconds,
             policy_seconds,
             seconds: start.elapsed().as_secs_f64(),
@@ -447,7 +449,9 @@ impl Learner {
     /// succeeded (so the previous policy is one that did), and this one failed.
     fn keeps_previous_policy(&self, trial: &envs::Trajectory) -> bool {
         let task = &self.config.task;
-        task.keep_successful_policy && self.metrics.iter().any(|m| m.success) && !succeeded(&task.success, trial)
+        task.keep_successful_policy
+            && self.metrics.iter().any(|m| m.success)
+            && !succeeded(&self.config.success_test(), trial)
     }
 
     /// Writes iteration `k`'s files: `policy.json` is the policy the loop

@@ -324,7 +324,7 @@ fn eval(
             Some(f) => pilco::run_filtered_policy_on(env.as_mut(), learner.policy(), f, seed, steps)?,
             None => pilco::run_policy_on(env.as_mut(), learner.policy(), learner.features(), seed, steps)?,
         };
-        successes += usize::from(pilco::succeeded(&config.task.success, &trial));
+        successes += usize::from(pilco::succeeded(&config.success_test(), &trial));
         returns.push(trial.total_reward());
     }
     let n = returns.len().max(1) as f64;

@@ -51,3 +51,18 @@ fn mismatched_dimensions_are_config_errors() {
     let err = pilco::Learner::new(c, None).unwrap_err();
     assert!(err.to_string().contains("planning.initial_mean"), "{err}");
 }
+
+/// A config that leaves the success test out gets the system's own, and
+/// the run's resolved `config.toml` names it.
+#[test]
+fn the_resolved_config_names_the_system_s_success_test() {
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let mut c = pilco::RunConfig::mountain_car_dkl();
+    c.task.success = None;
+    let dir = pilco::RunDir::create(&tmp.path().join("run")).expect("run dir");
+    let learner = pilco::Learner::new(c, Some(dir)).expect("learner");
+    assert_eq!(learner.config().task.success, Some(pilco::SuccessConfig::Terminated {}));
+    let text = std::fs::read_to_string(tmp.path().join("run/config.toml")).expect("config.toml");
+    let written: pilco::RunConfig = toml::from_str(&text).expect("parses");
+    assert_eq!(written.task.success, Some(pilco::SuccessConfig::Terminated {}));
+}
