@@ -1702,42 +1702,35 @@ mod tests {
         let belief = |mean: &str, cov: &str| format!("[planning]\ninitial_mean = {mean}\ninitial_cov = {cov}\n");
         let ok = belief("[-0.5, 0.0]", "[[0.01, 0.0], [0.0, 0.0]]");
         RunConfig::from_toml(&ok, "x.toml").expect("a zero variance is a fixed coordinate, not an error");
-        assert_rejects_planning_key(
-            &belief("[-0.5, nan]", "[[0.01, 0.0], [0.0, 1e-6]]"),
-            "initial_mean",
-            "finite",
-        );
-        assert_rejects_planning_key(
-            &belief("[-0.5, 0.0]", "[[nan, 0.0], [0.0, 1e-6]]"),
-            "initial_cov",
-            "finite",
-        );
-        assert_rejects_planning_key(
-            &belief("[-0.5, 0.0]", "[[inf, 0.0], [0.0, 1e-6]]"),
-            "initial_cov",
-            "finite",
-        );
-        assert_rejects_planning_key(
-            &belief("[-0.5, 0.0]", "[[0.01, 0.001], [0.0, 1e-6]]"),
-            "initial_cov",
-            "symmetric",
-        );
-        assert_rejects_planning_key(
-            &belief("[-0.5, 0.0]", "[[0.01, 0.0], [0.0, -1e-6]]"),
-            "initial_cov",
-            "non-negative",
-        );
-        assert_rejects_planning_key(
-            &belief("[-0.5, 0.0]", "[[0.0, 0.0], [0.0, 0.0]]"),
-            "initial_cov",
-            "not all zero",
-        );
-        // Variances 1 and 1 with covariance 2: an eigenvalue of -1.
-        assert_rejects_planning_key(
-            &belief("[-0.5, 0.0]", "[[1.0, 2.0], [2.0, 1.0]]"),
-            "initial_cov",
-            "positive semi-definite",
-        );
+        // (mean, covariance, the key named, a phrase of the message); the
+        // last has variances 1 and 1 with covariance 2, an eigenvalue of -1.
+        let bad = [
+            ("[-0.5, nan]", "[[0.01, 0.0], [0.0, 1e-6]]", "initial_mean", "finite"),
+            ("[-0.5, 0.0]", "[[nan, 0.0], [0.0, 1e-6]]", "initial_cov", "finite"),
+            ("[-0.5, 0.0]", "[[inf, 0.0], [0.0, 1e-6]]", "initial_cov", "finite"),
+            (
+                "[-0.5, 0.0]",
+                "[[0.01, 0.001], [0.0, 1e-6]]",
+                "initial_cov",
+                "symmetric",
+            ),
+            (
+                "[-0.5, 0.0]",
+                "[[0.01, 0.0], [0.0, -1e-6]]",
+                "initial_cov",
+                "non-negative",
+            ),
+            ("[-0.5, 0.0]", "[[0.0, 0.0], [0.0, 0.0]]", "initial_cov", "not all zero"),
+            (
+                "[-0.5, 0.0]",
+                "[[1.0, 2.0], [2.0, 1.0]]",
+                "initial_cov",
+                "positive semi-definite",
+            ),
+        ];
+        for (mean, cov, key, phrase) in bad {
+            assert_rejects_planning_key(&belief(mean, cov), key, phrase);
+        }
     }
 }
 
