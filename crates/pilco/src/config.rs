@@ -600,6 +600,44 @@ fn check_belief_covariance(key: &str, rows: &[Vec<f64>]) -> Result<()> {
     Ok(())
 }
 
+/// How many resets [`RunConfig::resolve_belief`] samples: the sample
+/// variance of a uniform reset is then within about 15% of its own (one
+/// standard error for 100 draws).
+pub const BELIEF_RESETS: u64 = 100;
+
+/// The mean and covariance of the first observations of `n` resets of
+/// `env` (seeds `0..n`), each variance at least its floor.
+fn belief_of_resets(env: &mut dyn envs::Env, n: u64) -> Result<(Vec<f64>, Vec<Vec<f64>>)> {
+    let d = env.obs_dim();
+    let mut obs = Vec::with_capacity(n as usize);
+    for seed in 0..n {
+        obs.push(env.reset(seed)?);
+    }
+    let mean: Vec<f64> = (0..d)
+        .map(|j| obs.iter().map(|o| o[j]).sum::<f64>() / n as f64)
+        .collect();
+    let mut cov = vec![vec![0.0; d]; d];
+    for o in &obs {
+        for i in 0..d {
+            for j in 0..=i {
+                cov[i][j] += (o[i] - mean[i]) * (o[j] - mean[j]) / (n as f64 - 1.0);
+            }
+        }
+    }
+    let bounds = env.system_observation_bounds();
+    for i in 0..d {
+        let half_width = bounds
+            .map(|b| 0.5 * (b.high[i] - b.low[i]))
+            .filter(|h| h.is_finite() && *h > 0.0)
+            .unwrap_or(1.0);
+        cov[i][i] = cov[i][i].max((1e-2 * half_width).powi(2));
+        for j in 0..i {
+            cov[j][i] = cov[i][j];
+        }
+    }
+    Ok((mean, cov))
+}
+
 /// A repair tolerance is a share of the largest eigenvalue in `[0, 1)`.
 fn check_repair_tolerance(key: &str, tol: f64) -> Result<()> {
     if (0.0..1.0).contains(&tol) {
@@ -945,10 +983,12 @@ pub struct PlanningConfig {
     /// Planning horizon `T` in (outer) steps (default 40).
     pub horizon: usize,
     /// Mean of the initial-state belief, in observation coordinates
-    /// (default `[-0.5, 0]`, the default system's reset).
+    /// (default empty: the mean of the system's resets,
+    /// [`RunConfig::resolve_belief`]).
     pub initial_mean: Vec<f64>,
-    /// Its covariance, row by row (default `diag(0.2^2 / 12, 1e-6)`, the
-    /// spread of the default system's uniform reset).
+    /// Its covariance, row by row (default empty: the covariance of the
+    /// system's resets, each variance at least its floor,
+    /// [`RunConfig::resolve_belief`]).
     pub initial_cov: Vec<Vec<f64>>,
     /// The optimiser of the policy parameters (default Adam with
     /// `ad_core::optim::AdamConfig`'s defaults).
@@ -1122,7 +1162,18 @@ impl PlanningConfig {
             }
         }
         let d = self.initial_mean.len();
-        if d == 0 || self.initial_cov.len() != d || self.initial_cov.iter().any(|r| r.len() != d) {
+        if d == 0 && self.initial_cov.is_empty() {
+            // Derived from the system's resets when the run starts
+            // (`RunConfig::resolve_belief`), and checked then.
+            return self.validate_optimiser_and_rollout();
+        }
+        if d == 0 {
+            return Err(PilcoError::value(
+                "planning.initial_mean",
+                "is empty while planning.initial_cov is given: give both, or neither (the mean and covariance of the system's resets)",
+            ));
+        }
+        if self.initial_cov.len() != d || self.initial_cov.iter().any(|r| r.len() != d) {
             return Err(PilcoError::value(
                 "planning.initial_cov",
                 format!("must be {d} rows of {d} values, matching planning.initial_mean"),
@@ -1138,9 +1189,11 @@ impl PlanningConfig {
             ));
         }
         check_belief_covariance("planning.initial_cov", &self.initial_cov)?;
-        if let Some(noise) = &self.reading_noise {
-            noise.validate(d)?;
-        }
+        self.validate_optimiser_and_rollout()
+    }
+
+    /// The checks that do not need the state dimension.
+    fn validate_optimiser_and_rollout(&self) -> Result<()> {
         match &self.optimiser {
             OptimiserConfig::Adam(a) => a
                 .validate()
@@ -1164,8 +1217,8 @@ impl Default for PlanningConfig {
     fn default() -> Self {
         Self {
             horizon: 40,
-            initial_mean: vec![-0.5, 0.0],
-            initial_cov: vec![vec![0.2 * 0.2 / 12.0, 0.0], vec![0.0, 1e-6]],
+            initial_mean: Vec::new(),
+            initial_cov: Vec::new(),
             optimiser: OptimiserConfig::default(),
             restarts: 0,
             rollout: RolloutConfig::default(),
@@ -1221,11 +1274,22 @@ impl RunConfig {
     /// Checks every part (each part's own `validate`), then the pairings
     /// between parts that no single part can see.
     pub fn validate(&self) -> Result<()> {
-        self.env
-            .validate()
-            .map_err(|e| PilcoError::value("env", e.to_string()))?;
+        // Built to be checked (for a Gymnasium system this starts Python);
+        // its observation length is the state dimension the other parts
+        // are checked against.
+        let d = self
+            .env
+            .build()
+            .map_err(|e| PilcoError::value("env", e.to_string()))?
+            .obs_dim();
         self.planning.validate()?;
-        let d = self.planning.initial_mean.len();
+        let given = self.planning.initial_mean.len();
+        if given != 0 && given != d {
+            return Err(PilcoError::value(
+                "planning.initial_mean",
+                format!("has {given} values; the environment's observations have {d}"),
+            ));
+        }
         self.task.validate(d)?;
         self.features.validate(d)?;
         self.model.validate()?;
@@ -1240,6 +1304,10 @@ impl RunConfig {
             .reward
             .build()
             .map_err(|e| PilcoError::value("reward", e.to_string()))?;
+        self.check_pairings()?;
+        if let Some(noise) = &self.planning.reading_noise {
+            noise.validate(d)?;
+        }
         let feature_dim = d + self.features.angles.len();
         if reward_dim(&reward) != Some(feature_dim) && reward_dim(&reward) != Some(d) {
             return Err(PilcoError::value(
@@ -1250,7 +1318,38 @@ impl RunConfig {
                 ),
             ));
         }
-        self.check_pairings()
+        Ok(())
+    }
+
+    /// Fills a belief left out (`planning.initial_mean` and
+    /// `planning.initial_cov` empty) from the system's own resets, then
+    /// checks the whole config again.
+    ///
+    /// The belief is the sample mean and covariance of the first
+    /// observations of [`BELIEF_RESETS`] resets of `env` (reset seeds `0,
+    /// 1, ...`, the same for every run seed: a property of the system), with
+    /// each variance raised to at least its floor, `(1e-2 h_i)^2` for a
+    /// coordinate whose observation box has half-width `h_i`, `1e-4` where
+    /// the box is unbounded: a reset that fixes a coordinate (mountain car
+    /// starts at rest) then still gives a positive definite belief, a
+    /// hundredth of the coordinate's range wide.
+    pub fn resolve_belief(&mut self, env: &mut dyn envs::Env) -> Result<()> {
+        let d = env.obs_dim();
+        if self.planning.initial_mean.is_empty() && self.planning.initial_cov.is_empty() {
+            let (mean, cov) = belief_of_resets(env, BELIEF_RESETS)?;
+            self.planning.initial_mean = mean;
+            self.planning.initial_cov = cov;
+        }
+        if self.planning.initial_mean.len() != d {
+            return Err(PilcoError::value(
+                "planning.initial_mean",
+                format!(
+                    "has {} values; the environment's observations have {d}",
+                    self.planning.initial_mean.len()
+                ),
+            ));
+        }
+        self.planning.validate()
     }
 
     /// The rules between parts: what each propagation needs of the model,
@@ -1695,6 +1794,42 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("task.success.value"), "{err}");
+    }
+
+    #[test]
+    fn a_belief_left_out_is_the_mean_and_covariance_of_the_system_s_resets() {
+        let mut c = RunConfig::from_toml("", "x.toml").unwrap();
+        assert!(c.planning.initial_mean.is_empty() && c.planning.initial_cov.is_empty());
+        let mut env = c.env.build().unwrap();
+        c.resolve_belief(env.as_mut()).unwrap();
+        let (m, s) = (&c.planning.initial_mean, &c.planning.initial_cov);
+        // Mountain car's reset: position uniform on [-0.6, -0.4], at rest.
+        assert!((m[0] + 0.5).abs() < 0.02 && m[1] == 0.0, "{m:?}");
+        let uniform = 0.2_f64.powi(2) / 12.0;
+        assert!((s[0][0] / uniform - 1.0).abs() < 0.3, "{s:?}");
+        // The velocity is fixed: its variance is the floor, a hundredth of
+        // the half-width 0.07 of its box, squared.
+        assert_eq!(s[1][1], (1e-2 * 0.07_f64).powi(2));
+        assert_eq!((s[0][1], s[1][0]), (0.0, 0.0));
+        // A belief given is kept.
+        let before = c.clone();
+        c.resolve_belief(env.as_mut()).unwrap();
+        assert_eq!(c, before);
+    }
+
+    #[test]
+    fn a_belief_is_given_whole_or_not_at_all() {
+        let err = RunConfig::from_toml("[planning]\ninitial_cov = [[0.01, 0.0], [0.0, 0.01]]\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("planning.initial_mean") && err.contains("both"), "{err}");
+        let err = RunConfig::from_toml("[planning]\ninitial_mean = [0.0, 0.0, 0.0]\ninitial_cov = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("planning.initial_mean") && err.contains("observations have 2"),
+            "{err}"
+        );
     }
 
     #[test]

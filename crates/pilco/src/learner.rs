@@ -100,21 +100,14 @@ impl std::fmt::Debug for Learner {
 impl Learner {
     /// A new run of `config`, writing to `run_dir` if given (the resolved
     /// config is written there at once, with the values derived from the
-    /// system filled in: the success test).
+    /// system filled in: the success test and, when left out, the planning
+    /// belief, [`RunConfig::resolve_belief`]).
     pub fn new(mut config: RunConfig, run_dir: Option<RunDir>) -> Result<Self> {
         config.validate()?;
         config.task.success = Some(config.success_test());
-        let env = config.env.build()?;
+        let mut env = config.env.build()?;
+        config.resolve_belief(env.as_mut())?;
         let d = env.obs_dim();
-        if config.planning.initial_mean.len() != d {
-            return Err(PilcoError::value(
-                "planning.initial_mean",
-                format!(
-                    "has {} values; the environment's observations have {d}",
-                    config.planning.initial_mean.len()
-                ),
-            ));
-        }
         let features = Features::new(d, &config.features.angles, &config.features.scale);
         let reward = config.reward.build()?;
         let policy = initial_policy(
@@ -123,10 +116,7 @@ impl Learner {
             env.as_ref(),
             derive_seed(config.seed, stream::POLICY_INIT),
         )?;
-        if let Some(dir) = &run_dir {
-            dir.write_atomic("config.toml", config.to_toml()?.as_bytes())?;
-        }
-        Ok(Self {
+        let learner = Self {
             config,
             env,
             features,
@@ -136,10 +126,23 @@ impl Learner {
             metrics: Vec::new(),
             model: None,
             next_iteration: 0,
-            run_dir,
+            run_dir: None,
             tape: Tape::new(),
             model_observer: None,
-        })
+        };
+        match run_dir {
+            Some(dir) => learner.with_run_dir(dir),
+            None => Ok(learner),
+        }
+    }
+
+    /// This run, writing to `dir` from now on: its resolved config is
+    /// written there at once. A program that makes the learner first and
+    /// the directory after it writes nothing for a config that cannot run.
+    pub fn with_run_dir(mut self, dir: RunDir) -> Result<Self> {
+        dir.write_atomic("config.toml", self.config.to_toml()?.as_bytes())?;
+        self.run_dir = Some(dir);
+        Ok(self)
     }
 
     /// Continues the run in `dir` from its last completed iteration.

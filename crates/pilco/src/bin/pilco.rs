@@ -171,9 +171,12 @@ fn run(config: Option<PathBuf>, seed: Option<u64>, out: Option<PathBuf>, resume:
             cfg.seed = s;
         }
         let out = out.unwrap_or_else(|| PathBuf::from(format!("runs/{name}-{}", cfg.seed)));
+        // The learner first: a config that cannot run (a dimension the
+        // system does not have) writes nothing.
+        let learner = Learner::new(cfg, None)?;
         let dir = RunDir::create(&out)?;
         eprintln!("pilco: writing to {}", dir.path().display());
-        Learner::new(cfg, Some(dir))?
+        learner.with_run_dir(dir)?
     };
     let bar = ProgressBar::hidden();
     let style =

@@ -66,3 +66,47 @@ fn the_resolved_config_names_the_system_s_success_test() {
     let written: pilco::RunConfig = toml::from_str(&text).expect("parses");
     assert_eq!(written.task.success, Some(pilco::SuccessConfig::Terminated {}));
 }
+
+/// A config that names only the system and the reward (and a small budget)
+/// runs: the belief comes from the system's resets and the success test is
+/// the system's, both written into the resolved config.
+#[test]
+fn a_config_of_the_system_and_the_reward_runs() {
+    let text = r#"
+[env.system]
+kind = "pendulum"
+
+[reward]
+kind = "exponential"
+target = [1.0, 0.0, 0.0]
+weight = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
+
+# The budget, small for a test.
+[task]
+iterations = 1
+random_rollout_steps = 10
+episode_steps = 10
+[planning]
+horizon = 5
+[planning.optimiser]
+kind = "adam"
+max_iters = 3
+[model]
+kind = "dkl"
+[model.dkl.training]
+epochs = 5
+"#;
+    let config = pilco::RunConfig::from_toml(text, "short.toml").expect("a short config is complete");
+    let tmp = tempfile::tempdir().expect("temp dir");
+    let dir = pilco::RunDir::create(&tmp.path().join("run")).expect("run dir");
+    let mut learner = pilco::Learner::new(config, Some(dir)).expect("learner");
+    learner
+        .run(None, &mut |_| ad_core::optim::Control::Continue)
+        .expect("run");
+    assert_eq!(learner.metrics().len(), 2);
+    let text = std::fs::read_to_string(tmp.path().join("run/config.toml")).expect("config.toml");
+    let written: pilco::RunConfig = toml::from_str(&text).expect("parses");
+    assert_eq!(written.planning.initial_mean.len(), 3);
+    assert_eq!(written.planning.initial_cov.len(), 3);
+    assert_eq!(written.task.success, Some(pilco::SuccessConfig::None {}));
+}
