@@ -112,6 +112,11 @@ impl Default for RunConfig {
 pub const MOUNTAIN_CAR_DKL: &str = include_str!("../../../configs/mountain_car_dkl.toml");
 
 impl RunConfig {
+    /// The planning horizon: `planning.horizon`, or the trial's length.
+    pub fn horizon(&self) -> usize {
+        self.planning.horizon.unwrap_or(self.task.episode_steps)
+    }
+
     /// The success test of the run: `task.success`, or the system's own
     /// ([`SuccessConfig::of_system`]).
     pub fn success_test(&self) -> SuccessConfig {
@@ -600,7 +605,7 @@ fn check_belief_covariance(key: &str, rows: &[Vec<f64>]) -> Result<()> {
     Ok(())
 }
 
-/// How many resets [`RunConfig::resolve_belief`] samples: the sample
+/// How many resets [`RunConfig::resolve`] samples: the sample
 /// variance of a uniform reset is then within about 15% of its own (one
 /// standard error for 100 draws).
 pub const BELIEF_RESETS: u64 = 100;
@@ -980,15 +985,19 @@ impl Default for RewardFeatures {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlanningConfig {
-    /// Planning horizon `T` in (outer) steps (default 40).
-    pub horizon: usize,
+    /// Planning horizon `T` in decisions (default: the trial's length,
+    /// `task.episode_steps`, filled in by [`RunConfig::resolve`] and
+    /// written into the run's `config.toml`): the policy is planned over
+    /// the trial it will run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<usize>,
     /// Mean of the initial-state belief, in observation coordinates
     /// (default empty: the mean of the system's resets,
-    /// [`RunConfig::resolve_belief`]).
+    /// [`RunConfig::resolve`]).
     pub initial_mean: Vec<f64>,
     /// Its covariance, row by row (default empty: the covariance of the
     /// system's resets, each variance at least its floor,
-    /// [`RunConfig::resolve_belief`]).
+    /// [`RunConfig::resolve`]).
     pub initial_cov: Vec<Vec<f64>>,
     /// The optimiser of the policy parameters (default Adam with
     /// `ad_core::optim::AdamConfig`'s defaults).
@@ -1144,7 +1153,7 @@ impl PlanningConfig {
 
     /// Checks every value (the belief's dimension is the state's).
     fn validate(&self) -> Result<()> {
-        if self.horizon == 0 {
+        if self.horizon == Some(0) {
             return Err(PilcoError::value("planning.horizon", "must be at least 1"));
         }
         let costs = [
@@ -1164,7 +1173,7 @@ impl PlanningConfig {
         let d = self.initial_mean.len();
         if d == 0 && self.initial_cov.is_empty() {
             // Derived from the system's resets when the run starts
-            // (`RunConfig::resolve_belief`), and checked then.
+            // (`RunConfig::resolve`), and checked then.
             return self.validate_optimiser_and_rollout();
         }
         if d == 0 {
@@ -1216,7 +1225,7 @@ impl PlanningConfig {
 impl Default for PlanningConfig {
     fn default() -> Self {
         Self {
-            horizon: 40,
+            horizon: None,
             initial_mean: Vec::new(),
             initial_cov: Vec::new(),
             optimiser: OptimiserConfig::default(),
@@ -1321,9 +1330,10 @@ impl RunConfig {
         Ok(())
     }
 
-    /// Fills a belief left out (`planning.initial_mean` and
-    /// `planning.initial_cov` empty) from the system's own resets, then
-    /// checks the whole config again.
+    /// Fills what the config left to the system: a planning horizon left
+    /// out is the trial's length (`task.episode_steps`); a belief left out
+    /// (`planning.initial_mean` and `planning.initial_cov` empty) comes
+    /// from the system's own resets. Then checks the belief again.
     ///
     /// The belief is the sample mean and covariance of the first
     /// observations of [`BELIEF_RESETS`] resets of `env` (reset seeds `0,
@@ -1333,8 +1343,11 @@ impl RunConfig {
     /// the box is unbounded: a reset that fixes a coordinate (mountain car
     /// starts at rest) then still gives a positive definite belief, a
     /// hundredth of the coordinate's range wide.
-    pub fn resolve_belief(&mut self, env: &mut dyn envs::Env) -> Result<()> {
+    pub fn resolve(&mut self, env: &mut dyn envs::Env) -> Result<()> {
         let d = env.obs_dim();
+        if self.planning.horizon.is_none() {
+            self.planning.horizon = Some(self.task.episode_steps);
+        }
         if self.planning.initial_mean.is_empty() && self.planning.initial_cov.is_empty() {
             let (mean, cov) = belief_of_resets(env, BELIEF_RESETS)?;
             self.planning.initial_mean = mean;
@@ -1797,11 +1810,11 @@ mod tests {
     }
 
     #[test]
-    fn a_belief_left_out_is_the_mean_and_covariance_of_the_system_s_resets() {
+    fn a_belief_and_horizon_left_out_are_the_system_s_resets_and_the_trial_length() {
         let mut c = RunConfig::from_toml("", "x.toml").unwrap();
         assert!(c.planning.initial_mean.is_empty() && c.planning.initial_cov.is_empty());
         let mut env = c.env.build().unwrap();
-        c.resolve_belief(env.as_mut()).unwrap();
+        c.resolve(env.as_mut()).unwrap();
         let (m, s) = (&c.planning.initial_mean, &c.planning.initial_cov);
         // Mountain car's reset: position uniform on [-0.6, -0.4], at rest.
         assert!((m[0] + 0.5).abs() < 0.02 && m[1] == 0.0, "{m:?}");
@@ -1811,9 +1824,11 @@ mod tests {
         // the half-width 0.07 of its box, squared.
         assert_eq!(s[1][1], (1e-2 * 0.07_f64).powi(2));
         assert_eq!((s[0][1], s[1][0]), (0.0, 0.0));
+        // The horizon left out is the trial's length.
+        assert_eq!(c.planning.horizon, Some(c.task.episode_steps));
         // A belief given is kept.
         let before = c.clone();
-        c.resolve_belief(env.as_mut()).unwrap();
+        c.resolve(env.as_mut()).unwrap();
         assert_eq!(c, before);
     }
 

@@ -101,12 +101,12 @@ impl Learner {
     /// A new run of `config`, writing to `run_dir` if given (the resolved
     /// config is written there at once, with the values derived from the
     /// system filled in: the success test and, when left out, the planning
-    /// belief, [`RunConfig::resolve_belief`]).
+    /// belief, [`RunConfig::resolve`]).
     pub fn new(mut config: RunConfig, run_dir: Option<RunDir>) -> Result<Self> {
         config.validate()?;
         config.task.success = Some(config.success_test());
         let mut env = config.env.build()?;
-        config.resolve_belief(env.as_mut())?;
+        config.resolve(env.as_mut())?;
         let d = env.obs_dim();
         let features = Features::new(d, &config.features.angles, &config.features.scale);
         let reward = config.reward.build()?;
@@ -590,7 +590,7 @@ mod tests {
         c.task.random_rollout_steps = 20;
         c.task.episode_steps = 3;
         c.task.keep_successful_policy = keep;
-        c.planning.horizon = 4;
+        c.planning.horizon = Some(4);
         if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
             a.max_iters = 5;
         }

@@ -117,6 +117,11 @@ pub enum ObjectiveError {
         /// Largest eigenvalue.
         max: f64,
     },
+    /// `planning.horizon` is not set: the planner was given a config that
+    /// [`crate::RunConfig::resolve`] has not filled in (a learner's config
+    /// always has it).
+    #[error("planning.horizon is not set: RunConfig::resolve fills it in from task.episode_steps")]
+    UnresolvedHorizon,
     /// Any error raised while computing step `step` of the predicted
     /// trajectory.
     #[error("step {step}: {source}")]
@@ -317,7 +322,8 @@ impl Planner<'_> {
         let moments = |t: &mut Tape, b: &Belief| reward.moments(t, b);
         let init = self.initial_belief(tape)?;
         let propagator = self.propagator(tape, policy, vars, draw, reading_noise)?;
-        let out = ut::rollout_with(tape, &*propagator, &init, self.planning.horizon, moments, &options)?;
+        let horizon = self.planning.horizon.ok_or(ObjectiveError::UnresolvedHorizon)?;
+        let out = ut::rollout_with(tape, &*propagator, &init, horizon, moments, &options)?;
         self.repairs.set(self.repairs.get() + out.repairs);
         Ok(out)
     }

@@ -87,7 +87,7 @@ impl Learner {
     pub fn compare_prediction(&mut self, episodes: usize, seed: u64) -> Result<PredictionComparison> {
         let model = self.trained_model()?.clone();
         let predicted = self.predict(&model)?;
-        let horizon = self.config().planning.horizon;
+        let horizon = self.config().horizon();
         let mut env = self.config().env.build()?;
         let dt = env.dt();
         let mut real = Vec::with_capacity(episodes);

@@ -478,7 +478,7 @@ fn gaussian_closure_covariances(
     let mut mean = p.initial_mean.clone();
     let mut cov = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
     let mut covs = vec![cov.clone()];
-    for t in 0..p.horizon {
+    for t in 0..config.horizon() {
         let mut xs =
             draw_gaussian(&mean, &cov, samples, &mut rng).with_context(|| format!("the belief at decision {t}"))?;
         closed_loop_step(&features, model, policy, &mut xs, t)?;
@@ -495,7 +495,7 @@ fn gaussian_closure_covariances(
 /// has reached the goal: the episode ends there, the model's prediction
 /// does not.
 fn system_covariances(config: &RunConfig, policy: &AnyPolicy, starts: &[Vec<f64>]) -> Result<Vec<Mat<f64>>> {
-    let horizon = config.planning.horizon;
+    let horizon = config.horizon();
     let mut env = config.env.build().context("building the system")?;
     let features = features_of(config);
     let (mut z, mut u, mut obs) = (Vec::new(), vec![0.0; env.action_dim()], vec![0.0; env.obs_dim()]);
@@ -531,7 +531,7 @@ fn model_covariances(
 ) -> Result<Vec<Mat<f64>>> {
     let features = features_of(config);
     let mut covs = vec![sample_covariance(&xs)];
-    for t in 0..config.planning.horizon {
+    for t in 0..config.horizon() {
         closed_loop_step(&features, model, policy, &mut xs, t)?;
         covs.push(sample_covariance(&xs));
     }
@@ -590,7 +590,7 @@ fn gauss_hermite_covariances(
     let mut cov = Mat::from_fn(d, d, |i, j| p.initial_cov[i][j]);
     let mut covs = vec![cov.clone()];
     let (mut l, mut scratch) = (Mat::zeros(d, d), ad_core::linalg::Scratch::default());
-    for t in 0..p.horizon {
+    for t in 0..config.horizon() {
         ad_core::linalg::cholesky_into(
             &mut l,
             cov.as_ref(),

@@ -85,7 +85,7 @@ fn config(ctx: &Ctx, seed: u64) -> Result<RunConfig> {
         c.task.iterations = 1;
         c.task.random_rollout_steps = 30;
         c.task.episode_steps = 30;
-        c.planning.horizon = 8;
+        c.planning.horizon = Some(8);
         if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
             a.max_iters = a.max_iters.min(10);
         }
@@ -375,7 +375,7 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
         &first.policy,
         &features,
         eval_episodes.max(10),
-        base.planning.horizon,
+        base.horizon(),
         |k| derive_seed(99, k as u64),
         "a rollout of the final policy",
     )?;
@@ -500,7 +500,8 @@ pub fn run(ctx: &Ctx, out: &OutDir) -> Result<Section> {
          horizon {}), the final policy run {eval_episodes} times from the reset per length; hinge \
          limits +-100 degrees, 'at the limit' within {LIMIT_MARGIN} rad. The travelling wave is the \
          fastest of a small grid of open-loop sine gaits (`swimmer-prediction` clones it).\n",
-        base.task.iterations, base.planning.horizon
+        base.task.iterations,
+        base.horizon()
     ));
     Ok(Section {
         id: "swimmer-policy".into(),

@@ -73,7 +73,7 @@ fn swimmer_config(mut c: RunConfig, s: &Sizes) -> RunConfig {
     c.reward = ut::RewardConfig::Linear { weights: w };
     // The cloned gait reads the swimmer's state itself.
     c.planning = c.planning.reading_the_state();
-    c.planning.horizon = s.horizon;
+    c.planning.horizon = Some(s.horizon);
     c.planning.initial_mean = vec![0.0; 8];
     // The reset: U[-0.1, 0.1] on every coordinate (variance 0.2^2 / 12).
     c.planning.initial_cov = (0..8)

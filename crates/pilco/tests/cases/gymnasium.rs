@@ -21,7 +21,7 @@ fn the_loop_runs_on_gymnasium_swimmer() {
     config.task.iterations = 1;
     config.task.random_rollout_steps = 20;
     config.task.episode_steps = 20;
-    config.planning.horizon = 5;
+    config.planning.horizon = Some(5);
     if let OptimiserConfig::Adam(a) = &mut config.planning.optimiser {
         a.max_iters = 5;
     }

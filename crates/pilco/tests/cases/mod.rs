@@ -44,7 +44,7 @@ fn small_mountain_car() -> RunConfig {
     c.task.iterations = 3;
     c.task.random_rollout_steps = 20;
     c.task.episode_steps = 20;
-    c.planning.horizon = 8;
+    c.planning.horizon = Some(8);
     if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
         a.max_iters = 10;
     }

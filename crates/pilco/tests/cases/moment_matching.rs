@@ -14,7 +14,7 @@ fn small_pilco() -> RunConfig {
     let mut c = shipped("mountain_car_pilco.toml");
     c.seed = 3;
     c.task.iterations = 2;
-    c.planning.horizon = 10;
+    c.planning.horizon = Some(10);
     if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
         a.max_iters = 15;
     }
@@ -154,7 +154,7 @@ fn planner_gradients_match_finite_differences() {
         ),
         ("mountain car, moment matching, action cost", mm_cost, 1e-3),
     ] {
-        config.planning.horizon = 5;
+        config.planning.horizon = Some(5);
         config.task.random_rollout_steps = 20;
         let (learner, model) = model_after_a_random_trial(&config);
         let planner = learner.planner(&model);
@@ -194,7 +194,7 @@ fn the_feature_space_model_inputs_are_repaired_and_counted() {
     let mut config = shipped("cartpole_pilco.toml");
     config.propagation = feature_stage_ut();
     config.policy = small_rbf(policies::Squash::Sin);
-    config.planning.horizon = 5;
+    config.planning.horizon = Some(5);
     config.task.random_rollout_steps = 20;
     let run = |psd_tolerance: f64| {
         let mut c = config.clone();

@@ -10,7 +10,7 @@ use policies::Policy;
 /// the action charged on the reading.
 fn small(noise: &[f64]) -> RunConfig {
     let mut c = shipped("mountain_car_dkl.toml");
-    c.planning.horizon = 8;
+    c.planning.horizon = Some(8);
     c.task.random_rollout_steps = 20;
     c.planning.reading_noise = (!noise.is_empty()).then(|| ReadingNoise {
         variances: noise.to_vec(),

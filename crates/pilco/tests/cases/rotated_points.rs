@@ -31,7 +31,7 @@ type Variant = fn(&mut UtPropagationConfig);
 /// and `variant` applied to its propagation.
 fn small(variant: Variant) -> RunConfig {
     let mut c = shipped("mountain_car_dkl.toml");
-    c.planning.horizon = 8;
+    c.planning.horizon = Some(8);
     c.task.random_rollout_steps = 20;
     if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
         a.max_iters = 6;
