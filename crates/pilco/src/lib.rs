@@ -17,7 +17,7 @@
 //! config.task.iterations = 1;
 //! config.task.random_rollout_steps = 20;
 //! config.task.episode_steps = 20;
-//! config.planning.horizon = 5;
+//! config.planning.horizon = Some(5);
 //! if let pilco::OptimiserConfig::Adam(a) = &mut config.planning.optimiser {
 //!     a.max_iters = 3;
 //! }
