@@ -394,11 +394,10 @@ impl Planner<'_> {
     /// draw 0).
     ///
     /// Numerical trouble does not end the optimisation: a start whose
-    /// objective fails to evaluate (the optimiser's own error included)
-    /// stops there, offers the best iterate it evaluated (its count of
-    /// successful evaluations stands for its iterations), and is listed in
-    /// [`PlanReport::failures`]; when no start evaluated anything the policy
-    /// is left as it was. The config was checked before the run, so what
+    /// objective fails to evaluate stops there as at a non-finite value
+    /// (the optimiser keeps the best point it saw), the failure is listed
+    /// in [`PlanReport::failures`], and the other starts go on; when no
+    /// start evaluated anything the policy is left as it was. The config was checked before the run, so what
     /// fails here is the numerics of one prediction, not the input.
     pub fn optimise(
         &self,
@@ -415,53 +414,54 @@ impl Planner<'_> {
         let mut best: Option<(f64, Vec<f64>, usize, String)> = None;
         let mut iterations = 0;
         let mut failures = Vec::new();
-        // The best iterate a start has evaluated (lowest -J), kept for a
-        // start that fails later; one buffer for all starts.
-        let mut seen_x = vec![0.0; starts[0].len()];
         for (k, x0) in starts.iter().enumerate() {
             let fixed: &AnyPolicy = policy;
-            let mut seen_value = f64::INFINITY;
-            let mut evaluations = 0;
+            // The first failed evaluation of this start. The optimiser sees
+            // it as a non-finite value, which both optimisers already take
+            // as the end of the start with the best point kept (at the
+            // first evaluation: an error, and the start has nothing).
+            let mut failure: Option<ObjectiveError> = None;
             // Minimise -J.
             let f = |theta: &[f64], g: &mut [f64]| -> Result<f64, ObjectiveError> {
                 let draw = rotate.then(|| {
                     draws += 1;
                     draws
                 });
-                let j = self.objective_turned(tape, fixed, theta, Some(&mut *g), draw)?;
-                g.iter_mut().for_each(|v| *v = -*v);
-                evaluations += 1;
-                if -j < seen_value {
-                    seen_value = -j;
-                    seen_x.copy_from_slice(theta);
+                match self.objective_turned(tape, fixed, theta, Some(&mut *g), draw) {
+                    Ok(j) => {
+                        g.iter_mut().for_each(|v| *v = -*v);
+                        Ok(-j)
+                    }
+                    Err(e) => {
+                        failure.get_or_insert(e);
+                        Ok(f64::NAN)
+                    }
                 }
-                Ok(-j)
             };
             let obs = |p: &Progress| observer(k, &Progress { value: -p.value, ..*p });
             let outcome = match &self.planning.optimiser {
                 OptimiserConfig::Adam(c) => Adam::new(c.clone()).minimize_observed(f, x0, obs),
                 OptimiserConfig::Lbfgs(c) => Lbfgs::new(c.clone()).minimize_observed(f, x0, obs),
             };
-            let (x, value, stop) = match outcome {
-                Ok(report) => {
-                    iterations += report.iterations;
-                    (report.x, report.value, report.stop.to_string())
-                }
-                Err(e) => {
-                    iterations += evaluations;
+            let report = match (outcome, failure) {
+                (Ok(report), None) => report,
+                (Ok(report), Some(e)) => {
                     failures.push(format!("start {k}: {e}"));
-                    if !seen_value.is_finite() {
-                        continue;
-                    }
-                    (
-                        seen_x.clone(),
-                        seen_value,
-                        format!("objective failed after {evaluations} evaluations"),
-                    )
+                    report
+                }
+                // Failed at its first evaluation (the objective's error is
+                // the cause), or the optimiser's own error.
+                (Err(e), first) => {
+                    failures.push(format!(
+                        "start {k}: {}",
+                        first.map_or_else(|| e.to_string(), |f| f.to_string())
+                    ));
+                    continue;
                 }
             };
+            iterations += report.iterations;
             let j = if rotate {
-                match self.objective(tape, fixed, &x, None) {
+                match self.objective(tape, fixed, &report.x, None) {
                     Ok(j) => j,
                     Err(e) => {
                         failures.push(format!("start {k}, its result without the turned points: {e}"));
@@ -469,10 +469,10 @@ impl Planner<'_> {
                     }
                 }
             } else {
-                -value
+                -report.value
             };
             if best.as_ref().is_none_or(|(bj, ..)| j > *bj) {
-                best = Some((j, x, k, stop));
+                best = Some((j, report.x, k, report.stop.to_string()));
             }
         }
         let Some((j, theta, best_start, stop)) = best else {
