@@ -8,7 +8,7 @@
 //! A point where even the jitter ladder cannot factorise `Ky` is reported
 //! to the optimiser as `+inf`, so a line search backs off from it.
 
-use ad_core::optim::{Adam, AdamConfig, Control, Lbfgs, LbfgsConfig, OptimReport, Progress};
+use ad_core::optim::{Control, LbfgsConfig, OptimReport, Progress};
 use ad_core::{JitterPolicy, Tape};
 use faer::MatRef;
 use rand::{RngExt, SeedableRng};
@@ -22,22 +22,14 @@ use crate::nlml::{GpVars, MarginalLikelihood};
 use crate::prior::HyperPriors;
 use crate::util::derive_seed;
 
-/// The optimiser, chosen by `kind` in a config file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum OptimizerConfig {
-    /// L-BFGS with a More-Thuente line search (ad-core's defaults: memory
-    /// 10, 200 iterations, gradient tolerance 1e-8).
-    Lbfgs(LbfgsConfig),
-    /// Adam (ad-core's defaults: learning rate 1e-3, 1000 iterations; GP
-    /// hyperparameters usually want 1e-2 to 1e-1).
-    Adam(AdamConfig),
-}
+/// The optimiser, chosen by `kind` in a config file (ad-core's, re-exported
+/// here; GP hyperparameters with Adam usually want a learning rate of 1e-2
+/// to 1e-1).
+pub use ad_core::optim::OptimizerConfig;
 
-impl Default for OptimizerConfig {
-    fn default() -> Self {
-        OptimizerConfig::Lbfgs(LbfgsConfig::default())
-    }
+/// The GP's default optimiser: L-BFGS with ad-core's defaults.
+fn default_optimizer() -> OptimizerConfig {
+    OptimizerConfig::Lbfgs(LbfgsConfig::default())
 }
 
 /// How a GP is trained.
@@ -61,7 +53,7 @@ pub struct TrainingConfig {
 impl Default for TrainingConfig {
     fn default() -> Self {
         Self {
-            optimizer: OptimizerConfig::default(),
+            optimizer: default_optimizer(),
             restarts: 0,
             restart_spread: 1.0,
             seed: 0,
@@ -78,11 +70,7 @@ impl TrainingConfig {
                 reason: format!("must be non-negative and finite, got {}", self.restart_spread),
             });
         }
-        match &self.optimizer {
-            OptimizerConfig::Lbfgs(c) => c.validate()?,
-            OptimizerConfig::Adam(c) => c.validate()?,
-        }
-        Ok(())
+        Ok(self.optimizer.validate()?)
     }
 }
 
@@ -456,10 +444,7 @@ fn run_start(
         }
         Ok(value)
     };
-    let result = match &setup.training.optimizer {
-        OptimizerConfig::Lbfgs(c) => Lbfgs::new(c.clone()).minimize_observed(f, &u0, obs),
-        OptimizerConfig::Adam(c) => Adam::new(c.clone()).minimize_observed(f, &u0, obs),
-    };
+    let result = setup.training.optimizer.minimize_observed(f, &u0, obs);
     match result {
         Ok(report) => {
             let grad_norm = if report.value <= best.0 { best.1 } else { f64::NAN };

@@ -17,6 +17,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use ad_core::optim::OptimizerConfig;
+
 use crate::error::{PilcoError, Result};
 
 /// Everything a run needs.
@@ -1001,7 +1003,7 @@ pub struct PlanningConfig {
     pub initial_cov: Vec<Vec<f64>>,
     /// The optimiser of the policy parameters (default Adam with
     /// `ad_core::optim::AdamConfig`'s defaults).
-    pub optimiser: OptimiserConfig,
+    pub optimiser: OptimizerConfig,
     /// Extra optimisations from random initial policies; the best is kept
     /// (default 0).
     pub restarts: usize,
@@ -1203,14 +1205,9 @@ impl PlanningConfig {
 
     /// The checks that do not need the state dimension.
     fn validate_optimiser_and_rollout(&self) -> Result<()> {
-        match &self.optimiser {
-            OptimiserConfig::Adam(a) => a
-                .validate()
-                .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
-            OptimiserConfig::Lbfgs(l) => l
-                .validate()
-                .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?,
-        }
+        self.optimiser
+            .validate()
+            .map_err(|e| PilcoError::value("planning.optimiser", e.to_string()))?;
         let tol = self.rollout.psd_tolerance;
         if !(tol >= 0.0 && tol.is_finite()) {
             return Err(PilcoError::value(
@@ -1228,30 +1225,13 @@ impl Default for PlanningConfig {
             horizon: None,
             initial_mean: Vec::new(),
             initial_cov: Vec::new(),
-            optimiser: OptimiserConfig::default(),
+            optimiser: OptimizerConfig::Adam(ad_core::optim::AdamConfig::default()),
             restarts: 0,
             rollout: RolloutConfig::default(),
             action_cost: 0.0,
             solved_action_cost: None,
             reading_noise: None,
         }
-    }
-}
-
-/// The optimiser of the policy (`kind = "adam" | "lbfgs"`); each kind's
-/// missing keys take its own struct's defaults.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum OptimiserConfig {
-    /// Adam (the thesis's choice).
-    Adam(ad_core::optim::AdamConfig),
-    /// L-BFGS (PILCO's choice).
-    Lbfgs(ad_core::optim::LbfgsConfig),
-}
-
-impl Default for OptimiserConfig {
-    fn default() -> Self {
-        OptimiserConfig::Adam(ad_core::optim::AdamConfig::default())
     }
 }
 
@@ -1371,7 +1351,7 @@ impl RunConfig {
     fn check_pairings(&self) -> Result<()> {
         match &self.propagation {
             PropagationConfig::Ut(u) => {
-                if u.draws_points() && !matches!(self.planning.optimiser, OptimiserConfig::Adam(_)) {
+                if u.draws_points() && !matches!(self.planning.optimiser, OptimizerConfig::Adam(_)) {
                     return Err(PilcoError::value(
                         "propagation.model_stage.points",
                         "are random (turned or redrawn at every evaluation), which L-BFGS's line search cannot take: needs planning.optimiser.kind = \"adam\"",

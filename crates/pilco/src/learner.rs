@@ -577,7 +577,7 @@ fn feature_belief(config: &RunConfig, features: &Features) -> Result<(Vec<f64>, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::OptimiserConfig;
+    use ad_core::optim::OptimizerConfig;
 
     /// A small mountain-car run whose learned trials (3 decisions, 15
     /// system steps from the valley) cannot reach the goal.
@@ -591,7 +591,7 @@ mod tests {
         c.task.episode_steps = 3;
         c.task.keep_successful_policy = keep;
         c.planning.horizon = Some(4);
-        if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+        if let OptimizerConfig::Adam(a) = &mut c.planning.optimiser {
             a.max_iters = 5;
         }
         c

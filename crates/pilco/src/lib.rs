@@ -18,7 +18,7 @@
 //! config.task.random_rollout_steps = 20;
 //! config.task.episode_steps = 20;
 //! config.planning.horizon = Some(5);
-//! if let pilco::OptimiserConfig::Adam(a) = &mut config.planning.optimiser {
+//! if let pilco::OptimizerConfig::Adam(a) = &mut config.planning.optimiser {
 //!     a.max_iters = 3;
 //! }
 //! let mut learner = Learner::new(config, None)?;
@@ -59,11 +59,12 @@ mod rotation;
 mod run_dir;
 mod success;
 
+/// The optimiser of the policy (`planning.optimiser`), ad-core's.
+pub use ad_core::optim::OptimizerConfig;
 pub use config::{
     DklModelConfig, FeatureConfig, FeatureModelStage, MOUNTAIN_CAR_DKL, MmPropagationConfig, ModelConfig, ModelStage,
-    OptimiserConfig, PlanningConfig, PolicyStage, PropagationConfig, ReadingNoise, RewardFeatures, RolloutConfig,
-    RunConfig, SeGpModelConfig, StagePoints, StateModelStage, SuccessConfig, TaskConfig, UnscentedPoints,
-    UtPropagationConfig,
+    PlanningConfig, PolicyStage, PropagationConfig, ReadingNoise, RewardFeatures, RolloutConfig, RunConfig,
+    SeGpModelConfig, StagePoints, StateModelStage, SuccessConfig, TaskConfig, UnscentedPoints, UtPropagationConfig,
 };
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;

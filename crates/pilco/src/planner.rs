@@ -19,14 +19,14 @@
 //! belief is mapped back to `x` (`m / c`, `S / (c c^T)`) for the reward and
 //! the reported trajectory.
 
-use ad_core::optim::{Adam, Control, Lbfgs, Progress};
+use ad_core::optim::{Control, Progress};
 use ad_core::{AdError, Mat, Tape, Var};
 use policies::{AnyPolicy, Leaf, Policy, PolicyVars};
 use std::cell::{Cell, OnceCell};
 
 use ut::{Belief, Propagate, Reward, UtError};
 
-use crate::config::{ModelStage, OptimiserConfig, PlanningConfig, PolicyStage, PropagationConfig, RewardFeatures};
+use crate::config::{ModelStage, PlanningConfig, PolicyStage, PropagationConfig, RewardFeatures};
 use crate::features::Features;
 use crate::model::DynamicsModel;
 use crate::propagators::{
@@ -439,10 +439,7 @@ impl Planner<'_> {
                 }
             };
             let obs = |p: &Progress| observer(k, &Progress { value: -p.value, ..*p });
-            let outcome = match &self.planning.optimiser {
-                OptimiserConfig::Adam(c) => Adam::new(c.clone()).minimize_observed(f, x0, obs),
-                OptimiserConfig::Lbfgs(c) => Lbfgs::new(c.clone()).minimize_observed(f, x0, obs),
-            };
+            let outcome = self.planning.optimiser.minimize_observed(f, x0, obs);
             let report = match (outcome, failure) {
                 (Ok(report), None) => report,
                 (Ok(report), Some(e)) => {

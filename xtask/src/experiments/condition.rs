@@ -22,7 +22,7 @@ use anyhow::{Context, Result, anyhow};
 use envs::derive_seed;
 use pilco::RunConfig;
 use pilco::{
-    DynamicsModel, Learner, ModelConfig, ModelStage, OptimiserConfig, PolicyStage, PropagationConfig, StagePoints,
+    DynamicsModel, Learner, ModelConfig, ModelStage, OptimizerConfig, PolicyStage, PropagationConfig, StagePoints,
     UtPropagationConfig,
 };
 use policies::{AnyPolicy, Policy};
@@ -68,8 +68,8 @@ fn during_optimisation(ctx: &Ctx, method: Method) -> Result<OptimisationTrace> {
         Err(why) => return Ok(Err(why)),
     };
     let adam = match &config.planning.optimiser {
-        OptimiserConfig::Adam(a) => a.clone(),
-        OptimiserConfig::Lbfgs(_) => AdamConfig {
+        OptimizerConfig::Adam(a) => a.clone(),
+        OptimizerConfig::Lbfgs(_) => AdamConfig {
             learning_rate: 0.05,
             max_iters: if ctx.quick { 40 } else { 150 },
             ..AdamConfig::default()

@@ -20,7 +20,7 @@ use anyhow::{Context, Result, anyhow};
 use envs::{StateRange, derive_seed};
 use indicatif::{ProgressBar, ProgressStyle};
 use pilco::{
-    DynamicsModel, Features, IterationMetrics, Learner, ModelConfig, OptimiserConfig, PredictedTrajectory, RunConfig,
+    DynamicsModel, Features, IterationMetrics, Learner, ModelConfig, OptimizerConfig, PredictedTrajectory, RunConfig,
 };
 use policies::AnyPolicy;
 use rayon::prelude::*;
@@ -207,8 +207,8 @@ pub fn run_config(ctx: &Ctx, method: Method, start: Start, seed: u64) -> std::re
 pub fn shrink(c: &mut RunConfig) {
     c.task.iterations = c.task.iterations.min(2);
     match &mut c.planning.optimiser {
-        OptimiserConfig::Adam(a) => a.max_iters = a.max_iters.min(40),
-        OptimiserConfig::Lbfgs(l) => l.max_iters = l.max_iters.min(15),
+        OptimizerConfig::Adam(a) => a.max_iters = a.max_iters.min(40),
+        OptimizerConfig::Lbfgs(l) => l.max_iters = l.max_iters.min(15),
     }
     match &mut c.model {
         ModelConfig::Dkl(d) => d.dkl.training.epochs = d.dkl.training.epochs.min(150),

@@ -24,7 +24,7 @@ use ad_core::optim::Control;
 use anyhow::{Context, Result, anyhow};
 use envs::derive_seed;
 use envs::swimmer::model::HINGE_RANGE;
-use pilco::{IterationMetrics, Learner, OptimiserConfig, PredictedTrajectory, RunConfig};
+use pilco::{IterationMetrics, Learner, OptimizerConfig, PredictedTrajectory, RunConfig};
 use policies::AnyPolicy;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -86,7 +86,7 @@ fn config(ctx: &Ctx, seed: u64) -> Result<RunConfig> {
         c.task.random_rollout_steps = 30;
         c.task.episode_steps = 30;
         c.planning.horizon = Some(8);
-        if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+        if let OptimizerConfig::Adam(a) = &mut c.planning.optimiser {
             a.max_iters = a.max_iters.min(10);
         }
     }

@@ -7,11 +7,52 @@
 //!
 //! Progress is reported to an observer closure, never printed.
 
+use crate::AdError;
+
 mod adam;
 mod lbfgs;
 
 pub use adam::{Adam, AdamConfig, AdamState};
 pub use lbfgs::{Lbfgs, LbfgsConfig};
+
+/// One of the two optimisers with its settings, chosen by `kind` in a
+/// config file (`{ kind = "lbfgs", ... }` or `{ kind = "adam", ... }`;
+/// keys left out take that optimiser's defaults). The GP's training and the
+/// policy's optimisation both choose by it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum OptimizerConfig {
+    /// L-BFGS with a More-Thuente line search (defaults: memory 10, 200
+    /// iterations, gradient tolerance 1e-8); it needs a deterministic
+    /// objective.
+    Lbfgs(LbfgsConfig),
+    /// Adam (defaults: learning rate 1e-3, 1000 iterations).
+    Adam(AdamConfig),
+}
+
+impl OptimizerConfig {
+    /// Checks the chosen optimiser's settings.
+    pub fn validate(&self) -> crate::Result<()> {
+        match self {
+            OptimizerConfig::Lbfgs(c) => c.validate(),
+            OptimizerConfig::Adam(c) => c.validate(),
+        }
+    }
+
+    /// Minimises `f` from `x0` with the chosen optimiser
+    /// ([`Lbfgs::minimize_observed`], [`Adam::minimize_observed`]).
+    pub fn minimize_observed<E, F, O>(&self, f: F, x0: &[f64], observer: O) -> Result<OptimReport, E>
+    where
+        E: From<AdError>,
+        F: FnMut(&[f64], &mut [f64]) -> Result<f64, E>,
+        O: FnMut(&Progress) -> Control,
+    {
+        match self {
+            OptimizerConfig::Lbfgs(c) => Lbfgs::new(c.clone()).minimize_observed(f, x0, observer),
+            OptimizerConfig::Adam(c) => Adam::new(c.clone()).minimize_observed(f, x0, observer),
+        }
+    }
+}
 
 /// Why an optimiser stopped.
 #[derive(Debug, Clone, PartialEq)]

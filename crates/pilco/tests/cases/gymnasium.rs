@@ -5,7 +5,7 @@
 //! it with `-- --ignored`. Run so, a missing `PILCO_PYTHON` (or module) fails.
 
 use ad_core::optim::Control;
-use pilco::{Learner, OptimiserConfig, RunConfig};
+use pilco::{Learner, OptimizerConfig, RunConfig};
 
 #[test]
 #[ignore = "needs PILCO_PYTHON with gymnasium and mujoco: .ci/run runs it with -- --ignored"]
@@ -22,7 +22,7 @@ fn the_loop_runs_on_gymnasium_swimmer() {
     config.task.random_rollout_steps = 20;
     config.task.episode_steps = 20;
     config.planning.horizon = Some(5);
-    if let OptimiserConfig::Adam(a) = &mut config.planning.optimiser {
+    if let OptimizerConfig::Adam(a) = &mut config.planning.optimiser {
         a.max_iters = 5;
     }
     if let pilco::ModelConfig::Dkl(d) = &mut config.model {

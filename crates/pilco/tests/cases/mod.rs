@@ -15,7 +15,7 @@ mod resume;
 mod rotated_points;
 
 use ad_core::optim::Control;
-use pilco::{DynamicsModel, Learner, OptimiserConfig, RunConfig};
+use pilco::{DynamicsModel, Learner, OptimizerConfig, RunConfig};
 
 /// A config of `configs/`.
 fn shipped(name: &str) -> RunConfig {
@@ -45,7 +45,7 @@ fn small_mountain_car() -> RunConfig {
     c.task.random_rollout_steps = 20;
     c.task.episode_steps = 20;
     c.planning.horizon = Some(8);
-    if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+    if let OptimizerConfig::Adam(a) = &mut c.planning.optimiser {
         a.max_iters = 10;
     }
     c

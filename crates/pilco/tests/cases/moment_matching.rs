@@ -5,7 +5,7 @@ use super::{model_after_a_random_trial, shipped};
 use ad_core::Tape;
 use ad_core::optim::Control;
 use pilco::{
-    DynamicsModel, FeatureModelStage, Learner, ModelStage, OptimiserConfig, PropagationConfig, RewardFeatures,
+    DynamicsModel, FeatureModelStage, Learner, ModelStage, OptimizerConfig, PropagationConfig, RewardFeatures,
     RunConfig, RunDir, UtPropagationConfig,
 };
 
@@ -15,7 +15,7 @@ fn small_pilco() -> RunConfig {
     c.seed = 3;
     c.task.iterations = 2;
     c.planning.horizon = Some(10);
-    if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+    if let OptimizerConfig::Adam(a) = &mut c.planning.optimiser {
         a.max_iters = 15;
     }
     c
@@ -206,7 +206,7 @@ fn the_feature_space_model_inputs_are_repaired_and_counted() {
         let mut tape = Tape::new();
         let j = planner.objective(&mut tape, &policy, &theta, None).expect("objective");
         let mut single = c.planning.clone();
-        single.optimiser = OptimiserConfig::Lbfgs(ad_core::optim::LbfgsConfig {
+        single.optimiser = OptimizerConfig::Lbfgs(ad_core::optim::LbfgsConfig {
             max_iters: 1,
             ..Default::default()
         });

@@ -7,7 +7,7 @@ use super::{model_after_a_random_trial, shipped};
 use ad_core::Tape;
 use ad_core::optim::Control;
 use pilco::{
-    FeatureModelStage, ModelStage, OptimiserConfig, PolicyStage, PropagationConfig, RunConfig, StagePoints,
+    FeatureModelStage, ModelStage, OptimizerConfig, PolicyStage, PropagationConfig, RunConfig, StagePoints,
     StateModelStage, UnscentedPoints, UtPropagationConfig,
 };
 
@@ -33,7 +33,7 @@ fn small(variant: Variant) -> RunConfig {
     let mut c = shipped("mountain_car_dkl.toml");
     c.planning.horizon = Some(8);
     c.task.random_rollout_steps = 20;
-    if let OptimiserConfig::Adam(a) = &mut c.planning.optimiser {
+    if let OptimizerConfig::Adam(a) = &mut c.planning.optimiser {
         a.max_iters = 6;
     }
     let PropagationConfig::Ut(u) = &mut c.propagation else {
