@@ -91,18 +91,11 @@ impl Section {
     }
 }
 
-/// Mean and sample standard deviation (0 for fewer than two values).
+/// Mean and sample standard deviation (0 for one value, NaN for none):
+/// the aggregation of `pilco summary` ([`pilco::summary::Stat`]).
 pub fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len();
-    if n == 0 {
-        return (f64::NAN, f64::NAN);
-    }
-    let m = v.iter().sum::<f64>() / n as f64;
-    if n < 2 {
-        return (m, 0.0);
-    }
-    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1) as f64;
-    (m, var.sqrt())
+    let s = pilco::summary::Stat::of(v);
+    (s.mean, s.sd)
 }
 
 /// A number in short scientific notation (`2.19e-3`).

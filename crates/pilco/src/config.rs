@@ -53,6 +53,32 @@ pub struct RunConfig {
     /// Policy optimisation.
     #[serde(default)]
     pub planning: PlanningConfig,
+    /// What the run logs besides its run-directory files.
+    #[serde(default)]
+    pub logging: LoggingConfig,
+}
+
+/// What a run logs besides its run-directory files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoggingConfig {
+    /// TensorBoard event files in the run directory
+    /// ([`crate::tensorboard`]): per iteration the real and predicted
+    /// return, the model objective, the data size, the predicted
+    /// covariance's largest condition number and the repairs; per policy
+    /// optimiser step its objective.
+    #[serde(default = "yes")]
+    pub tensorboard: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl Default for LoggingConfig {
+    fn default() -> Self {
+        Self { tensorboard: true }
+    }
 }
 
 /// A 25-basis RBF policy, sine-squashed (so that the policy's moments have
@@ -105,6 +131,7 @@ impl Default for RunConfig {
             policy: default_policy(),
             reward: default_reward(),
             planning: PlanningConfig::default(),
+            logging: LoggingConfig::default(),
         }
     }
 }

@@ -71,6 +71,14 @@ pub enum PilcoError {
         /// Why.
         message: String,
     },
+    /// A sweep that cannot be laid out or run as asked.
+    #[error("sweep {}: {message}", path.display())]
+    Sweep {
+        /// The sweep file or directory.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
     /// A figure that could not be drawn or written.
     #[error("figure {}: {message}", path.display())]
     Figure {

@@ -1,6 +1,7 @@
 //! The figures of a run (plotters; each written as PNG and SVG): the
 //! return per iteration, and a predicted trajectory with its 95% band
-//! beside real rollouts of the same policy.
+//! beside real rollouts of the same policy; and of many runs, the learning
+//! curves of each setting with their spread over seeds.
 //!
 //! Each figure is drawn once per backend by a function generic over
 //! plotters' `DrawingBackend`, into a temporary file that is then renamed,
@@ -129,6 +130,77 @@ pub fn returns_figure(stem: &Path, metrics: &[IterationMetrics]) -> Result<()> {
         (PANEL.0, PANEL.1 + 100),
         |r| draw(r, &real, &predicted, b).map_err(|e| e.to_string()),
         |r| draw(r, &real, &predicted, b).map_err(|e| e.to_string()),
+    )
+}
+
+/// Colours of the settings in [`learning_curves_figure`].
+const PALETTE: [RGBColor; 6] = [
+    PREDICTED,
+    REAL,
+    RGBColor(40, 150, 60),
+    RGBColor(140, 60, 170),
+    RGBColor(120, 120, 120),
+    RGBColor(200, 160, 0),
+];
+
+/// `stem.{png,svg}`: the real return per iteration of each setting, its
+/// mean over the setting's runs as a line and their min-max spread as a
+/// band (settings in the palette's colours, cycled).
+pub fn learning_curves_figure(stem: &Path, settings: &[crate::summary::SettingSummary]) -> Result<()> {
+    let (ylo, yhi) = range(
+        settings
+            .iter()
+            .flat_map(|s| s.curve.iter().flat_map(|&(_, lo, hi)| [lo, hi])),
+    );
+    let xhi = settings.iter().map(|s| s.curve.len()).max().unwrap_or(0).max(2) as f64 - 1.0;
+    fn draw<DB: DrawingBackend>(
+        root: &DrawingArea<DB, Shift>,
+        settings: &[crate::summary::SettingSummary],
+        (xhi, ylo, yhi): (f64, f64, f64),
+    ) -> DrawResult<DB> {
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(root)
+            .caption("Return per iteration (mean, min-max band)", ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-0.2..xhi + 0.2, ylo..yhi)?;
+        chart
+            .configure_mesh()
+            .x_desc("iteration (0: random trials)")
+            .y_desc("real return")
+            .draw()?;
+        for (k, s) in settings.iter().enumerate() {
+            let colour = PALETTE[k % PALETTE.len()];
+            let band: Vec<(f64, f64)> = s
+                .curve
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (i as f64, c.2))
+                .chain(s.curve.iter().enumerate().rev().map(|(i, c)| (i as f64, c.1)))
+                .collect();
+            chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15).filled())))?;
+            let mean: Vec<(f64, f64)> = s.curve.iter().enumerate().map(|(i, c)| (i as f64, c.0)).collect();
+            chart
+                .draw_series(LineSeries::new(mean.iter().copied(), colour.stroke_width(2)))?
+                .label(format!("{} ({} runs)", s.label, s.runs()))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+            chart.draw_series(mean.iter().map(|&p| Circle::new(p, 3, colour.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+        Ok(())
+    }
+    let b = (xhi, ylo, yhi);
+    write_both(
+        stem,
+        (PANEL.0, PANEL.1 + 200),
+        |r| draw(r, settings, b).map_err(|e| e.to_string()),
+        |r| draw(r, settings, b).map_err(|e| e.to_string()),
     )
 }
 
@@ -267,6 +339,8 @@ mod tests {
             policy_best_start: None,
             kept_previous_policy: false,
             policy_failures: Vec::new(),
+            model_objective: None,
+            condition_number: None,
         };
         let stem = dir.path().join("returns");
         returns_figure(&stem, &[m(0, -3.0, None), m(1, 5.0, Some(4.0))]).unwrap();

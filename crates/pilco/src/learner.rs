@@ -28,6 +28,7 @@ use crate::model::{DynamicsModel, ModelProgress};
 use crate::planner::{PlanReport, Planner, PredictedTrajectory};
 use crate::run_dir::RunDir;
 use crate::success::succeeded;
+use crate::tensorboard::EventWriter;
 
 /// Seed streams, so that no two uses of the base seed collide.
 mod stream {
@@ -86,6 +87,8 @@ pub struct Learner {
     run_dir: Option<RunDir>,
     tape: Tape,
     model_observer: Option<SharedModelObserver>,
+    /// The TensorBoard event file (`logging.tensorboard`, with a run directory).
+    events: Option<EventWriter>,
 }
 
 impl std::fmt::Debug for Learner {
@@ -129,6 +132,7 @@ impl Learner {
             run_dir: None,
             tape: Tape::new(),
             model_observer: None,
+            events: None,
         };
         match run_dir {
             Some(dir) => learner.with_run_dir(dir),
@@ -141,8 +145,18 @@ impl Learner {
     /// the directory after it writes nothing for a config that cannot run.
     pub fn with_run_dir(mut self, dir: RunDir) -> Result<Self> {
         dir.write_atomic("config.toml", self.config.to_toml()?.as_bytes())?;
-        self.run_dir = Some(dir);
+        self.attach(dir)?;
         Ok(self)
+    }
+
+    /// Writes to `dir` from now on, with a new event file when the config
+    /// logs to TensorBoard.
+    fn attach(&mut self, dir: RunDir) -> Result<()> {
+        if self.config.logging.tensorboard {
+            self.events = Some(EventWriter::create(dir.path())?);
+        }
+        self.run_dir = Some(dir);
+        Ok(())
     }
 
     /// Continues the run in `dir` from its last completed iteration.
@@ -182,7 +196,7 @@ impl Learner {
                 learner.model = Some(model);
             }
         }
-        learner.run_dir = Some(dir);
+        learner.attach(dir)?;
         Ok(learner)
     }
 
@@ -270,6 +284,8 @@ impl Learner {
         let seed = self.config.seed;
         let mut model_seconds = 0.0;
         let mut policy_seconds = 0.0;
+        let mut model_objective = None;
+        let mut condition_number = None;
         // The policy this iteration's trial ran, when the loop went back to
         // the previous one after it.
         let mut tried = None;
@@ -306,7 +322,7 @@ impl Learner {
                 Some(o) => o.as_ref(),
                 None => &silent,
             };
-            let (model, _) = DynamicsModel::train_observed(
+            let (model, model_report) = DynamicsModel::train_observed(
                 &self.config.model,
                 &x,
                 &y,
@@ -324,6 +340,16 @@ impl Learner {
             let previous = self.config.task.keep_successful_policy.then(|| self.policy.clone());
             let report = self.optimise_policy(&model, k, observer)?;
             policy_seconds = t1.elapsed().as_secs_f64();
+            model_objective = Some(model_report.objectives.iter().sum());
+            // The prediction of the policy about to run, for its conditioning
+            // (a failed prediction is no reason to stop: the metric is left out).
+            condition_number = self.predict(&model).ok().and_then(|p| {
+                p.condition_numbers
+                    .iter()
+                    .copied()
+                    .filter(|c| c.is_finite())
+                    .fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.max(c))))
+            });
             self.model = Some(model);
             observer(Event::Stage {
                 iteration: k,
@@ -361,7 +387,10 @@ impl Learner {
             kept_previous_policy: tried.is_some(),
             policy_failures: plan.as_ref().map(|p| p.failures.clone()).unwrap_or_default(),
             policy_stop: plan.map(|p| p.stop).unwrap_or_default(),
+            model_objective,
+            condition_number,
         };
+        self.log_iteration(&metrics)?;
         self.metrics.push(metrics);
         self.next_iteration = k + 1;
         self.save(k, tried.as_ref())?;
@@ -371,6 +400,29 @@ impl Learner {
             .ok_or_else(|| PilcoError::at(k, Stage::Interaction, "no metrics"))?;
         observer(Event::Iteration(last));
         Ok(last)
+    }
+
+    /// An iteration's scalars in the event file, if there is one.
+    fn log_iteration(&mut self, m: &IterationMetrics) -> Result<()> {
+        let Some(w) = self.events.as_mut() else { return Ok(()) };
+        let step = m.iteration as i64;
+        let optional = [
+            ("return/predicted", m.predicted_return),
+            ("model/objective", m.model_objective),
+            ("covariance/condition_number", m.condition_number),
+        ];
+        w.scalar("return/real", step, m.real_return)?;
+        for (tag, v) in optional {
+            if let Some(v) = v {
+                w.scalar(tag, step, v)?;
+            }
+        }
+        w.scalar("success", step, f64::from(u8::from(m.success)))?;
+        w.scalar("data/size", step, m.data_size as f64)?;
+        w.scalar("covariance/repairs", step, m.covariance_repairs as f64)?;
+        w.scalar("policy/iterations", step, m.policy_iterations as f64)?;
+        w.scalar("time/iteration_seconds", step, m.seconds)?;
+        w.flush()
     }
 
     /// Model inputs `[z(x), u]` and targets `Delta` from every trial.
@@ -426,17 +478,33 @@ impl Learner {
         let mut policy = self.policy.clone();
         let solved = self.metrics.iter().any(|m| m.success);
         let planning = self.config.planning.for_phase(solved);
+        // Every optimiser step's objective, one series per iteration (the
+        // starts one after another).
+        let mut events = self.events.take();
+        let tag = format!("policy/objective_iteration_{k:03}");
+        let mut step = 0i64;
+        let mut log_error = None;
         let result = self
             .planner_with(&planning, model)
             .with_rotation_seed(derive_seed(self.config.seed, stream::ROTATION + k as u64))
             .optimise(&mut tape, &mut policy, &restarts, |start, progress| {
+                if let Some(w) = events.as_mut()
+                    && let Err(e) = w.scalar(&tag, step, progress.value)
+                {
+                    log_error.get_or_insert(e);
+                }
+                step += 1;
                 observer(Event::PolicyProgress {
                     iteration: k,
                     start,
                     progress,
                 })
             });
+        self.events = events;
         self.tape = tape;
+        if let Some(e) = log_error {
+            return Err(e);
+        }
         let report = result.map_err(|e| PilcoError::at(k, Stage::PolicyOptimisation, e))?;
         self.policy = policy;
         Ok(report)

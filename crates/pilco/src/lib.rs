@@ -38,7 +38,13 @@
 //! - `serde`, `serde_json`, `toml`: configs, run directories, metrics.
 //! - `thiserror`: the [`PilcoError`] type.
 //! - `plotters`: the figures of a run ([`figures`]: return per iteration,
-//!   predicted against real trajectories with the 95% band).
+//!   predicted against real trajectories with the 95% band) and of a
+//!   summary of many (learning curves with their spread over seeds).
+//! - `rayon`: a thread pool per sweep cell ([`sweep`]), so that cells run
+//!   side by side share the cores instead of each claiming all of them
+//!   for its model training (`gp` and `dkl` train outputs on rayon).
+//! - `crc`: the masked CRC-32C checksums of TensorBoard's event-file
+//!   records ([`tensorboard`]).
 //! - `clap`, `indicatif`, `anyhow` (optional, the `cli` feature, on by
 //!   default): the `pilco` program's command line, progress bars and
 //!   top-level error plumbing. The library uses none of them; build it with
@@ -58,13 +64,17 @@ mod propagators;
 mod rotation;
 mod run_dir;
 mod success;
+pub mod summary;
+pub mod sweep;
+pub mod tensorboard;
 
 /// The optimiser of the policy (`planning.optimiser`), ad-core's.
 pub use ad_core::optim::OptimizerConfig;
 pub use config::{
-    DklModelConfig, FeatureConfig, FeatureModelStage, MOUNTAIN_CAR_DKL, MmPropagationConfig, ModelConfig, ModelStage,
-    PlanningConfig, PolicyStage, PropagationConfig, ReadingNoise, RewardFeatures, RolloutConfig, RunConfig,
-    SeGpModelConfig, StagePoints, StateModelStage, SuccessConfig, TaskConfig, UnscentedPoints, UtPropagationConfig,
+    DklModelConfig, FeatureConfig, FeatureModelStage, LoggingConfig, MOUNTAIN_CAR_DKL, MmPropagationConfig,
+    ModelConfig, ModelStage, PlanningConfig, PolicyStage, PropagationConfig, ReadingNoise, RewardFeatures,
+    RolloutConfig, RunConfig, SeGpModelConfig, StagePoints, StateModelStage, SuccessConfig, TaskConfig,
+    UnscentedPoints, UtPropagationConfig,
 };
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;

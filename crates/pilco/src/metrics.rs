@@ -60,16 +60,26 @@ pub struct IterationMetrics {
     /// iterate evaluated, or the previous policy).
     #[serde(default)]
     pub policy_failures: Vec<String>,
+    /// The model's final training objective, summed over its outputs (the
+    /// negative log marginal likelihood, or its penalised form; `None` for
+    /// the random trials).
+    #[serde(default)]
+    pub model_objective: Option<f64>,
+    /// The largest condition number of the predicted state covariance over
+    /// the horizon, for the policy that was run reading the state itself
+    /// (`None` for the random trials, or when that prediction failed).
+    #[serde(default)]
+    pub condition_number: Option<f64>,
 }
 
 impl IterationMetrics {
     /// The CSV header matching [`to_csv_row`](Self::to_csv_row).
-    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start,kept_previous_policy,policy_failures";
+    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start,kept_previous_policy,policy_failures,model_objective,condition_number";
 
     /// One CSV row.
     pub fn to_csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{},{},{},{},{}",
             self.iteration,
             self.trials,
             self.random_trials,
@@ -89,7 +99,9 @@ impl IterationMetrics {
             self.policy_best_start.map_or(String::new(), |s| s.to_string()),
             self.kept_previous_policy,
             // The count; metrics.json holds the messages.
-            self.policy_failures.len()
+            self.policy_failures.len(),
+            self.model_objective.map_or(String::new(), |v| v.to_string()),
+            self.condition_number.map_or(String::new(), |v| v.to_string())
         )
     }
 
@@ -129,6 +141,8 @@ mod tests {
             policy_best_start: best_start,
             kept_previous_policy: false,
             policy_failures: Vec::new(),
+            model_objective: Some(-120.5),
+            condition_number: None,
         }
     }
 
@@ -140,8 +154,8 @@ mod tests {
             assert_eq!(row.split(',').count(), fields, "{row}");
         }
         let row = learned(Some(1), "max iterations").to_csv_row();
-        assert!(row.ends_with(",max iterations,1,false,0"), "{row}");
-        assert!(learned(None, "").to_csv_row().ends_with(",,,false,0"));
+        assert!(row.ends_with(",max iterations,1,false,0,-120.5,"), "{row}");
+        assert!(learned(None, "").to_csv_row().ends_with(",,,false,0,-120.5,"));
     }
 
     #[test]

@@ -147,17 +147,22 @@ impl RunOutcome {
         self.policies.last().expect("a run keeps its initial policy")
     }
 
+    /// What the run achieved, as `pilco summary` reads it from the
+    /// metrics.
+    pub fn summary(&self) -> pilco::summary::RunSummary {
+        pilco::summary::RunSummary::from_metrics(&self.metrics)
+    }
+
     /// The first learned trial (1-based count of all trials, the random
     /// ones included) that succeeded, if any.
     pub fn first_success(&self) -> Option<usize> {
-        self.metrics.iter().find(|m| m.success).map(|m| m.trials)
+        self.summary().trials_to_success
     }
 
-    /// System steps (5 per decision) up to and including the first
+    /// System steps (`repeat` per decision) up to and including the first
     /// successful trial.
     pub fn steps_to_success(&self, repeat: usize) -> Option<usize> {
-        let k = self.first_success()?;
-        Some(self.trials[..k].iter().map(|t| t.len()).sum::<usize>() * repeat)
+        self.summary().steps_to_success.map(|s| s * repeat)
     }
 }
 

@@ -1,14 +1,16 @@
 //! The `pilco` program: `pilco run` (also draws `returns.{png,svg}` in the
-//! run directory), `pilco eval`, `pilco predict`.
+//! run directory), `pilco eval`, `pilco predict`, `pilco sweep`, `pilco
+//! summary`.
 //!
-//! Any error is one line on standard error and exit code 2.
+//! Any error is one line on standard error and exit code 2; a sweep whose
+//! every cell ran but some failed ends with exit code 1.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use ad_core::optim::Control;
-use clap::{Parser, Subcommand};
+use clap::{Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use pilco::{Event, IterationMetrics, Learner, PilcoError, RunConfig, RunDir, Stage};
 
@@ -21,6 +23,13 @@ use pilco::{Event, IterationMetrics, Learner, PilcoError, RunConfig, RunDir, Sta
 struct Cli {
     #[command(subcommand)]
     command: Command,
+}
+
+/// A cluster script `pilco sweep --emit` writes.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Emit {
+    /// A Slurm job array (`slurm.sh`), one array task per cell.
+    Slurm,
 }
 
 #[derive(Subcommand, Debug)]
@@ -75,6 +84,34 @@ enum Command {
         #[arg(long)]
         filter: bool,
     },
+    /// Every cell of a sweep file (base configs x a grid of overrides x
+    /// seeds), each an ordinary run directory under one sweep directory;
+    /// rerun, it skips finished cells and resumes interrupted ones. Ends
+    /// with the sweep's summary (`summary.{csv,md}`, `learning_curves.*`).
+    Sweep {
+        /// The sweep file (TOML; docs/sweeps.md).
+        file: PathBuf,
+        /// The sweep directory (default `sweeps/<file name>`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Cells run side by side, each in its share of the cores.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+        jobs: u64,
+        /// Write a cluster script over the cells instead of running them.
+        #[arg(long, value_enum)]
+        emit: Option<Emit>,
+    },
+    /// Aggregates run and sweep directories: one row per setting (runs
+    /// whose configs differ only by the seed) in `summary.csv` and
+    /// `summary.md`, and `learning_curves.{png,svg}`.
+    Summary {
+        /// Run directories, or directories holding them (searched below).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where the files go (default: the one directory given).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Multi-step prediction of a run's model and policy against fresh real
     /// rollouts: writes `prediction.csv` and `prediction.{png,svg}` into the
     /// run directory.
@@ -99,7 +136,7 @@ fn main() -> ExitCode {
             seed,
             out,
             resume,
-        } => run(config, seed, out, resume),
+        } => run(config, seed, out, resume).map(|()| Outcome::Complete),
         Command::Eval {
             run,
             episodes,
@@ -120,16 +157,114 @@ fn main() -> ExitCode {
                 init_range,
             },
             filter,
-        ),
-        Command::Predict { run, episodes, seed } => predict(run, episodes, seed),
+        )
+        .map(|()| Outcome::Complete),
+        Command::Predict { run, episodes, seed } => predict(run, episodes, seed).map(|()| Outcome::Complete),
+        Command::Sweep { file, out, jobs, emit } => sweep(file, out, jobs, emit),
+        Command::Summary { dirs, out } => summarise(dirs, out).map(|()| Outcome::Complete),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(Outcome::Complete) => ExitCode::SUCCESS,
+        Ok(Outcome::CellsFailed) => ExitCode::from(1),
         Err(e) => {
             eprintln!("pilco: {e}");
             ExitCode::from(2)
         }
     }
+}
+
+/// How a command that did not fail ended.
+enum Outcome {
+    /// Everything asked was done.
+    Complete,
+    /// A sweep ran every cell, and some failed.
+    CellsFailed,
+}
+
+fn sweep(file: PathBuf, out: Option<PathBuf>, jobs: u64, emit: Option<Emit>) -> Result<Outcome, PilcoError> {
+    let name = file
+        .file_stem()
+        .map_or("sweep".to_string(), |s| s.to_string_lossy().into_owned());
+    let dir = out.unwrap_or_else(|| PathBuf::from("sweeps").join(name));
+    let sweep = pilco::sweep::Sweep::from_file(&file, &dir)?;
+    if let Some(Emit::Slurm) = emit {
+        let program = std::env::current_exe().map_err(|source| PilcoError::Io {
+            path: PathBuf::from("<the pilco program>"),
+            source,
+        })?;
+        let script = sweep.emit_slurm(&program)?;
+        println!(
+            "wrote {} ({} cells, cells.txt and their configs beside it); submit with:\n{}",
+            script.display(),
+            sweep.cells().len(),
+            sweep.sbatch_line()
+        );
+        return Ok(Outcome::Complete);
+    }
+    let jobs = usize::try_from(jobs).unwrap_or(usize::MAX);
+    let total = sweep.cells().len();
+    eprintln!(
+        "pilco: sweep of {total} cells in {}, {jobs} side by side",
+        sweep.dir().display()
+    );
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let report = sweep.run(jobs, &|cell, status| {
+        let k = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+        let what = match status {
+            pilco::sweep::CellStatus::Skipped => "finished earlier, skipped".to_string(),
+            pilco::sweep::CellStatus::Done { seconds, resumed } => {
+                format!(
+                    "{} in {seconds:.1} s",
+                    if *resumed { "resumed and done" } else { "done" }
+                )
+            }
+            pilco::sweep::CellStatus::Failed { message } => format!("FAILED: {message}"),
+        };
+        println!("[{k}/{total}] {}: {what}", cell.name);
+    })?;
+    let runs = pilco::summary::read_runs(&[sweep.dir().to_path_buf()])?;
+    let settings = pilco::summary::settings(&runs);
+    pilco::summary::write(sweep.dir(), &settings)?;
+    print!("{}", pilco::summary::to_markdown(&settings));
+    println!(
+        "sweep done in {:.1} s; summary in {}",
+        report.seconds,
+        sweep.dir().join("summary.{csv,md}").display()
+    );
+    match report.failed() {
+        0 => Ok(Outcome::Complete),
+        n => {
+            eprintln!(
+                "pilco: {n} of {total} cells failed (each says why in <cell>.failed); rerun the sweep to retry them"
+            );
+            Ok(Outcome::CellsFailed)
+        }
+    }
+}
+
+fn summarise(dirs: Vec<PathBuf>, out: Option<PathBuf>) -> Result<(), PilcoError> {
+    let out = match (out, dirs.as_slice()) {
+        (Some(o), _) => o,
+        (None, [one]) => one.clone(),
+        (None, _) => return Err(PilcoError::value("--out", "is needed with more than one directory")),
+    };
+    let runs = pilco::summary::read_runs(&dirs)?;
+    if runs.is_empty() {
+        return Err(PilcoError::RunDir {
+            path: dirs[0].clone(),
+            message: "holds no run directory (none below it has a run.json)".into(),
+        });
+    }
+    let settings = pilco::summary::settings(&runs);
+    pilco::summary::write(&out, &settings)?;
+    print!("{}", pilco::summary::to_markdown(&settings));
+    println!(
+        "{} runs in {} settings; wrote {}",
+        runs.len(),
+        settings.len(),
+        out.join("summary.{csv,md}, learning_curves.{png,svg}").display()
+    );
+    Ok(())
 }
 
 fn summary(m: &IterationMetrics) -> String {

@@ -13,6 +13,10 @@ mod reading_clip;
 mod reading_noise;
 mod resume;
 mod rotated_points;
+// Runs the `pilco` program, which only the `cli` feature builds.
+#[cfg(feature = "cli")]
+mod sweep;
+mod tensorboard;
 
 use ad_core::optim::Control;
 use pilco::{DynamicsModel, Learner, OptimizerConfig, RunConfig};
