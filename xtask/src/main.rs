@@ -11,6 +11,11 @@
 //!   `all` of them, writing data, figures and a markdown section under
 //!   `target/experiments/<id>/`; `all` without `--quick` also writes
 //!   `docs/experiments.md`.
+//! - `cargo xtask tasks [--first-seed F] [--seeds N] [--tasks a,b]
+//!   [--methods m] [--jobs J] [--out DIR] [--quick] [--docs]`: the
+//!   benchmark of tasks (module [`tasks`]), each a short config of
+//!   `configs/tasks/` run by each method's defaults, as one sweep; writes
+//!   `<out>/tasks.md` (and with `--docs`, `docs/tasks.md`).
 //!
 //! Dependencies: `anyhow` for the error plumbing of a binary; `clap` for the
 //! command line; `rayon` and `indicatif` to run seeds in parallel behind a
@@ -33,6 +38,7 @@ use clap::{Parser, Subcommand};
 mod experiments;
 mod output;
 mod plot;
+mod tasks;
 
 #[derive(Parser)]
 #[command(name = "cargo xtask", about = "Project automation: CI and the thesis experiments")]
@@ -69,6 +75,35 @@ enum Task {
         /// The PILCO config instead of `configs/mountain_car_pilco.toml`.
         #[arg(long)]
         pilco_config: Option<PathBuf>,
+    },
+    /// The benchmark of tasks: every task of `configs/tasks/` by every
+    /// method of `configs/methods/`, over seeds, as one sweep.
+    Tasks {
+        /// The first seed.
+        #[arg(long, default_value_t = 0)]
+        first_seed: u64,
+        /// How many seeds (default 10, quick 1).
+        #[arg(long)]
+        seeds: Option<u64>,
+        /// Only these tasks (comma-separated ids: mountain_car, pendulum,
+        /// cartpole, inverted_pendulum, swimmer).
+        #[arg(long, value_delimiter = ',')]
+        tasks: Vec<String>,
+        /// Only these methods (dkl_pilco, pilco).
+        #[arg(long, value_delimiter = ',')]
+        methods: Vec<String>,
+        /// Cells side by side.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Output directory (default `target/tasks`, quick `target/tasks-quick`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Budgets cut to a check of the tool (no result).
+        #[arg(long)]
+        quick: bool,
+        /// Also write `docs/tasks.md`.
+        #[arg(long)]
+        docs: bool,
     },
 }
 
@@ -114,5 +149,31 @@ fn main() -> Result<()> {
                 pilco: pilco_config,
             },
         ),
+        Task::Tasks {
+            first_seed,
+            seeds,
+            tasks,
+            methods,
+            jobs,
+            out,
+            quick,
+            docs,
+        } => {
+            let root = experiments::workspace_root();
+            let n = seeds.unwrap_or(if quick { 1 } else { 10 });
+            let out = out.unwrap_or_else(|| root.join(if quick { "target/tasks-quick" } else { "target/tasks" }));
+            tasks::run(
+                &root,
+                &tasks::Args {
+                    seeds: (first_seed..first_seed + n).collect(),
+                    tasks,
+                    methods,
+                    jobs,
+                    out,
+                    quick,
+                    docs,
+                },
+            )
+        }
     }
 }

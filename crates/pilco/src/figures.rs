@@ -341,6 +341,7 @@ mod tests {
             policy_failures: Vec::new(),
             model_objective: None,
             condition_number: None,
+            model_failure: None,
         };
         let stem = dir.path().join("returns");
         returns_figure(&stem, &[m(0, -3.0, None), m(1, 5.0, Some(4.0))]).unwrap();

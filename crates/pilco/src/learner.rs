@@ -285,6 +285,7 @@ impl Learner {
         let mut model_seconds = 0.0;
         let mut policy_seconds = 0.0;
         let mut model_objective = None;
+        let mut model_failure = None;
         let mut condition_number = None;
         // The policy this iteration's trial ran, when the loop went back to
         // the previous one after it.
@@ -322,35 +323,55 @@ impl Learner {
                 Some(o) => o.as_ref(),
                 None => &silent,
             };
-            let (model, model_report) = DynamicsModel::train_observed(
+            let trained = DynamicsModel::train_observed(
                 &self.config.model,
                 &x,
                 &y,
                 derive_seed(seed, stream::MODEL + k as u64),
                 observe,
-            )
-            .map_err(|e| PilcoError::at(k, Stage::ModelTraining, e))?;
+            );
             model_seconds = t0.elapsed().as_secs_f64();
-            observer(Event::Stage {
-                iteration: k,
-                stage: Stage::PolicyOptimisation,
-            });
-            let t1 = Instant::now();
+            // The config was checked before the run began, so a training
+            // that fails is numerical trouble (a factorisation beyond the
+            // jitter policy, a non-finite objective): the run goes on with
+            // the previous model, or without optimising the policy when
+            // there is none yet, and the metrics say why.
+            let model = match trained {
+                Ok((model, report)) => {
+                    model_objective = Some(report.objectives.iter().sum());
+                    Some(model)
+                }
+                Err(e) => {
+                    model_failure = Some(e.to_string());
+                    self.model.take()
+                }
+            };
             // Kept only when the loop may go back to it.
             let previous = self.config.task.keep_successful_policy.then(|| self.policy.clone());
-            let report = self.optimise_policy(&model, k, observer)?;
-            policy_seconds = t1.elapsed().as_secs_f64();
-            model_objective = Some(model_report.objectives.iter().sum());
-            // The prediction of the policy about to run, for its conditioning
-            // (a failed prediction is no reason to stop: the metric is left out).
-            condition_number = self.predict(&model).ok().and_then(|p| {
-                p.condition_numbers
-                    .iter()
-                    .copied()
-                    .filter(|c| c.is_finite())
-                    .fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.max(c))))
-            });
-            self.model = Some(model);
+            let report = match model {
+                Some(model) => {
+                    observer(Event::Stage {
+                        iteration: k,
+                        stage: Stage::PolicyOptimisation,
+                    });
+                    let t1 = Instant::now();
+                    let report = self.optimise_policy(&model, k, observer)?;
+                    policy_seconds = t1.elapsed().as_secs_f64();
+                    // The prediction of the policy about to run, for its
+                    // conditioning (a failed prediction is no reason to
+                    // stop: the metric is left out).
+                    condition_number = self.predict(&model).ok().and_then(|p| {
+                        p.condition_numbers
+                            .iter()
+                            .copied()
+                            .filter(|c| c.is_finite())
+                            .fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.max(c))))
+                    });
+                    self.model = Some(model);
+                    Some(report)
+                }
+                None => None,
+            };
             observer(Event::Stage {
                 iteration: k,
                 stage: Stage::Interaction,
@@ -365,7 +386,7 @@ impl Learner {
             if let Some(previous) = previous.filter(|_| self.keeps_previous_policy(&trial)) {
                 tried = Some(std::mem::replace(&mut self.policy, previous));
             }
-            (trial, Some(report))
+            (trial, report)
         };
         let steps: usize = self.trials.iter().map(|t| t.len()).sum();
         let metrics = IterationMetrics {
@@ -377,7 +398,7 @@ impl Learner {
             interaction_seconds: steps as f64 * self.env.dt(),
             real_return: trial.total_reward(),
             predicted_return: plan.as_ref().and_then(|p| p.predicted_return),
-            success: plan.is_some() && succeeded(&self.config.success_test(), &trial),
+            success: k > 0 && succeeded(&self.config.success_test(), &trial),
             model_seconds,
             policy_seconds,
             seconds: start.elapsed().as_secs_f64(),
@@ -389,6 +410,7 @@ impl Learner {
             policy_stop: plan.map(|p| p.stop).unwrap_or_default(),
             model_objective,
             condition_number,
+            model_failure,
         };
         self.log_iteration(&metrics)?;
         self.metrics.push(metrics);
@@ -691,6 +713,47 @@ mod tests {
         assert_ne!(file("policy_001.json"), before);
         let resumed = Learner::resume(RunDir::open(dir.path()).unwrap()).unwrap();
         assert_eq!(resumed.policy(), &before);
+    }
+
+    #[test]
+    fn a_model_training_that_fails_keeps_the_previous_model_and_the_run_goes_on() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = short_trials(false);
+        c.task.iterations = 3;
+        let mut learner = Learner::new(c, Some(RunDir::create(dir.path()).unwrap())).unwrap();
+        learner.iteration(&mut |_| Control::Continue).expect("random trial");
+        learner
+            .iteration(&mut |_| Control::Continue)
+            .expect("first learned iteration");
+        let trained = learner.model().expect("a model").to_json().unwrap();
+        // A non-finite value in the data: every later training fails.
+        learner.trials[0].actions[0][0] = f64::NAN;
+        let m = learner
+            .iteration(&mut |_| Control::Continue)
+            .expect("the run goes on")
+            .clone();
+        let why = m.model_failure.as_deref().expect("the failure is recorded");
+        assert!(!why.is_empty());
+        assert_eq!(m.model_objective, None);
+        assert!(
+            m.predicted_return.is_some(),
+            "the policy was optimised with the previous model"
+        );
+        assert_eq!(learner.model().expect("a model").to_json().unwrap(), trained);
+        assert_eq!(learner.trials().len(), 3, "the trial ran");
+        // With no previous model, the current policy runs again unchanged.
+        let mut fresh = Learner::new(short_trials(false), None).unwrap();
+        fresh.iteration(&mut |_| Control::Continue).expect("random trial");
+        fresh.trials[0].actions[0][0] = f64::NAN;
+        let before = fresh.policy().clone();
+        let m = fresh
+            .iteration(&mut |_| Control::Continue)
+            .expect("the run goes on")
+            .clone();
+        assert!(m.model_failure.is_some());
+        assert_eq!((m.predicted_return, m.policy_best_start), (None, None));
+        assert_eq!(fresh.policy(), &before);
+        assert!(fresh.model().is_none());
     }
 
     #[test]

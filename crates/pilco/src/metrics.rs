@@ -70,16 +70,22 @@ pub struct IterationMetrics {
     /// (`None` for the random trials, or when that prediction failed).
     #[serde(default)]
     pub condition_number: Option<f64>,
+    /// Why the model training failed, when it did (numerical trouble
+    /// beyond the jitter policy's repair): the iteration optimised the
+    /// policy with the previous model, or, with none yet, ran the current
+    /// policy again; the run went on.
+    #[serde(default)]
+    pub model_failure: Option<String>,
 }
 
 impl IterationMetrics {
     /// The CSV header matching [`to_csv_row`](Self::to_csv_row).
-    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start,kept_previous_policy,policy_failures,model_objective,condition_number";
+    pub const CSV_HEADER: &'static str = "iteration,trials,random_trials,data_size,interaction_steps,interaction_seconds,real_return,predicted_return,success,model_seconds,policy_seconds,seconds,covariance_repairs,policy_iterations,policy_stop,policy_best_start,kept_previous_policy,policy_failures,model_objective,condition_number,model_failed";
 
     /// One CSV row.
     pub fn to_csv_row(&self) -> String {
         format!(
-            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.3},{},{},{},{},{},{},{},{},{}",
             self.iteration,
             self.trials,
             self.random_trials,
@@ -101,7 +107,9 @@ impl IterationMetrics {
             // The count; metrics.json holds the messages.
             self.policy_failures.len(),
             self.model_objective.map_or(String::new(), |v| v.to_string()),
-            self.condition_number.map_or(String::new(), |v| v.to_string())
+            self.condition_number.map_or(String::new(), |v| v.to_string()),
+            // Whether; metrics.json holds the message.
+            self.model_failure.is_some()
         )
     }
 
@@ -143,6 +151,7 @@ mod tests {
             policy_failures: Vec::new(),
             model_objective: Some(-120.5),
             condition_number: None,
+            model_failure: None,
         }
     }
 
@@ -154,8 +163,8 @@ mod tests {
             assert_eq!(row.split(',').count(), fields, "{row}");
         }
         let row = learned(Some(1), "max iterations").to_csv_row();
-        assert!(row.ends_with(",max iterations,1,false,0,-120.5,"), "{row}");
-        assert!(learned(None, "").to_csv_row().ends_with(",,,false,0,-120.5,"));
+        assert!(row.ends_with(",max iterations,1,false,0,-120.5,,false"), "{row}");
+        assert!(learned(None, "").to_csv_row().ends_with(",,,false,0,-120.5,,false"));
     }
 
     #[test]

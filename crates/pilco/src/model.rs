@@ -106,13 +106,20 @@ impl DynamicsModel {
 
     /// Predictive means and latent variances of `Delta` at the rows of `x`.
     pub fn predict(&self, x: &Mat<f64>) -> Result<(Mat<f64>, Mat<f64>)> {
+        self.predict_with(x, VarianceKind::Latent)
+    }
+
+    /// Predictive means and variances of the kind asked (latent, or of a
+    /// noisy observation: what a predictive density of observed
+    /// transitions needs) at the rows of `x`.
+    pub fn predict_with(&self, x: &Mat<f64>, kind: VarianceKind) -> Result<(Mat<f64>, Mat<f64>)> {
         match self {
             DynamicsModel::SeGp(m) => {
-                let p = m.predict(x.as_ref(), VarianceKind::Latent)?;
+                let p = m.predict(x.as_ref(), kind)?;
                 Ok((p.mean, p.variance))
             }
             DynamicsModel::Dkl(m) => {
-                let p = m.predict(x.as_ref(), VarianceKind::Latent)?;
+                let p = m.predict(x.as_ref(), kind)?;
                 Ok((p.mean, p.variance))
             }
         }

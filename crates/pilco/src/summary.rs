@@ -102,6 +102,8 @@ pub struct RunSummary {
     pub kept_policies: usize,
     /// Policy-optimisation starts cut short by a failed evaluation.
     pub policy_failures: usize,
+    /// Iterations whose model training failed (the previous model kept).
+    pub model_failures: usize,
 }
 
 impl RunSummary {
@@ -120,6 +122,7 @@ impl RunSummary {
             repairs: metrics.iter().map(|m| m.covariance_repairs).sum(),
             kept_policies: metrics.iter().filter(|m| m.kept_previous_policy).count(),
             policy_failures: metrics.iter().map(|m| m.policy_failures.len()).sum(),
+            model_failures: metrics.iter().filter(|m| m.model_failure.is_some()).count(),
         }
     }
 
@@ -230,6 +233,8 @@ pub struct SettingSummary {
     pub kept_policies: usize,
     /// Failed optimisation starts, all runs.
     pub policy_failures: usize,
+    /// Failed model trainings, all runs.
+    pub model_failures: usize,
     /// Mean, min and max of the real return at each iteration, over the
     /// runs that reached it.
     pub curve: Vec<(f64, f64, f64)>,
@@ -264,6 +269,7 @@ impl SettingSummary {
             repairs: sums.iter().map(|s| s.repairs).sum(),
             kept_policies: sums.iter().map(|s| s.kept_policies).sum(),
             policy_failures: sums.iter().map(|s| s.policy_failures).sum(),
+            model_failures: sums.iter().map(|s| s.model_failures).sum(),
             curve,
         }
     }
@@ -272,6 +278,89 @@ impl SettingSummary {
     pub fn runs(&self) -> usize {
         self.seeds.len()
     }
+}
+
+/// How well one iteration's model predicted the trial that followed it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ModelAccuracy {
+    /// The iteration whose model it is (trained on every trial before
+    /// that iteration's own).
+    pub iteration: usize,
+    /// Transitions it was trained on.
+    pub train_points: usize,
+    /// Transitions of the unseen trial it was tested on.
+    pub test_points: usize,
+    /// Negative log predictive density per transition and output, under
+    /// the predictive variance of a noisy observation.
+    pub nlpd: f64,
+    /// Mean squared error over the test targets' variance, averaged over
+    /// the outputs.
+    pub smse: f64,
+}
+
+/// The one-step accuracy of every model a run saved (`model_<k>.json`,
+/// trained before trial `k`) on the transitions of trial `k`, which it had
+/// not seen: the measure of a model where the loop uses it. Read from the
+/// run directory alone (its config, data and models).
+pub fn one_step_accuracy(path: &Path) -> Result<Vec<ModelAccuracy>> {
+    let record = RunRecord::read(path)?;
+    let dir = RunDir::open(path)?;
+    let trials: Vec<envs::Trajectory> = dir.read_json("data.json")?;
+    let Some(d) = trials.first().and_then(|t| t.observations.first()).map(Vec::len) else {
+        return Ok(Vec::new());
+    };
+    let features = crate::Features::new(d, &record.config.features.angles, &record.config.features.scale);
+    let set = envs::training_pairs(&trials)?;
+    let x = features.model_inputs(&set.inputs);
+    let y = ad_core::Mat::from_fn(set.targets.rows, set.targets.cols, |i, j| {
+        set.targets.data[i * set.targets.cols + j]
+    });
+    let lengths: Vec<usize> = trials.iter().map(|t| t.len()).collect();
+    let random = record.config.task.initial_rollouts;
+    let mut out = Vec::new();
+    for k in 1..record.metrics.len() {
+        let name = format!("model_{k:03}.json");
+        let test = random + k - 1;
+        if !dir.file(&name).exists() || test >= lengths.len() {
+            continue;
+        }
+        let model = crate::DynamicsModel::from_json(&record.config.model, &dir.read_text(&name)?).map_err(|e| {
+            PilcoError::CorruptFile {
+                path: dir.file(&name),
+                message: e.to_string(),
+            }
+        })?;
+        let ntr: usize = lengths[..test].iter().sum();
+        let nte = lengths[test];
+        if nte == 0 {
+            continue;
+        }
+        let xte = x.subrows(ntr, nte).to_owned();
+        let (mu, var) = model.predict_with(&xte, gp::VarianceKind::Noisy)?;
+        let outputs = y.ncols();
+        let (mut nlpd, mut smse) = (0.0, 0.0);
+        for j in 0..outputs {
+            let targets: Vec<f64> = (0..nte).map(|i| y[(ntr + i, j)]).collect();
+            let spread = Stat::of(&targets).sd.powi(2);
+            let mut se = 0.0;
+            for (i, t) in targets.iter().enumerate() {
+                let v = var[(i, j)].max(f64::MIN_POSITIVE);
+                let e = t - mu[(i, j)];
+                se += e * e;
+                nlpd += 0.5 * ((2.0 * std::f64::consts::PI * v).ln() + e * e / v);
+            }
+            // A target the trial never moved (variance 0) is scaled by 1.
+            smse += se / nte as f64 / if spread > 0.0 { spread } else { 1.0 };
+        }
+        out.push(ModelAccuracy {
+            iteration: k,
+            train_points: ntr,
+            test_points: nte,
+            nlpd: nlpd / (nte * outputs) as f64,
+            smse: smse / outputs as f64,
+        });
+    }
+    Ok(out)
 }
 
 /// Every run directory at or below `path` (a run directory holds
@@ -368,7 +457,7 @@ pub fn write(dir: &Path, settings: &[SettingSummary]) -> Result<()> {
 }
 
 /// The header of [`to_csv`]'s table.
-pub const CSV_HEADER: &str = "setting,runs,finished,solved,trials_mean,trials_sd,trials_min,trials_max,seconds_mean,seconds_sd,seconds_min,seconds_max,final_return_mean,final_return_sd,final_return_min,final_return_max,wall_mean,wall_sd,wall_min,wall_max,repairs,kept_policies,policy_failures,seeds";
+pub const CSV_HEADER: &str = "setting,runs,finished,solved,trials_mean,trials_sd,trials_min,trials_max,seconds_mean,seconds_sd,seconds_min,seconds_max,final_return_mean,final_return_sd,final_return_min,final_return_max,wall_mean,wall_sd,wall_min,wall_max,repairs,kept_policies,policy_failures,model_failures,seeds";
 
 /// One row per setting (empty fields where no run solved).
 pub fn to_csv(settings: &[SettingSummary]) -> String {
@@ -385,7 +474,7 @@ pub fn to_csv(settings: &[SettingSummary]) -> String {
         let seeds: Vec<String> = g.seeds.iter().map(u64::to_string).collect();
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
             g.label.replace(',', ";"),
             g.runs(),
             g.finished,
@@ -397,6 +486,7 @@ pub fn to_csv(settings: &[SettingSummary]) -> String {
             g.repairs,
             g.kept_policies,
             g.policy_failures,
+            g.model_failures,
             seeds.join(" ")
         );
     }
@@ -406,7 +496,7 @@ pub fn to_csv(settings: &[SettingSummary]) -> String {
 /// A markdown table, one row per setting.
 pub fn to_markdown(settings: &[SettingSummary]) -> String {
     let mut s = String::from(
-        "| setting | solved | trials to first success | interaction s to first success | final return | wall s per run | repairs / kept / failed starts |\n\
+        "| setting | solved | trials to first success | interaction s to first success | final return | wall s per run | repairs / kept / failed starts / failed models |\n\
          | --- | --- | --- | --- | --- | --- | --- |\n",
     );
     let cell = |st: &Stat, digits: usize| {
@@ -420,7 +510,7 @@ pub fn to_markdown(settings: &[SettingSummary]) -> String {
         let unfinished = g.runs() - g.finished;
         let _ = writeln!(
             s,
-            "| {} | {} of {}{} | {} | {} | {} | {} | {} / {} / {} |",
+            "| {} | {} of {}{} | {} | {} | {} | {} | {} / {} / {} / {} |",
             g.label,
             g.solved,
             g.runs(),
@@ -435,7 +525,8 @@ pub fn to_markdown(settings: &[SettingSummary]) -> String {
             cell(&g.wall_seconds, 1),
             g.repairs,
             g.kept_policies,
-            g.policy_failures
+            g.policy_failures,
+            g.model_failures
         );
     }
     s.push_str("\nEach cell: mean +- sd (sample) [min, max] over the setting's runs; trials count the random ones; trials and seconds over the solved runs only.\n");
@@ -469,6 +560,7 @@ mod tests {
             policy_failures: Vec::new(),
             model_objective: None,
             condition_number: None,
+            model_failure: None,
         }
     }
 

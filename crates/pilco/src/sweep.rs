@@ -88,6 +88,17 @@ pub struct SweepFile {
     pub grid: BTreeMap<String, Vec<toml::Value>>,
 }
 
+/// A setting of a sweep: a name (its directory) and a config table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Setting {
+    /// The setting's name, its directory under the sweep's.
+    pub name: String,
+    /// Where its config came from, for error messages.
+    pub origin: String,
+    /// The config, as a TOML table (the seed is set per cell).
+    pub config: toml::Table,
+}
+
 /// One cell: a setting and a seed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Cell {
@@ -252,16 +263,6 @@ impl Sweep {
                 .collect::<Result<_>>()?
         };
         let seeds = spec.seeds.values();
-        if seeds.is_empty() {
-            return Err(PilcoError::value("seeds", format!("{}: names no seed", file.display())));
-        }
-        let mut seen = std::collections::BTreeSet::new();
-        if let Some(s) = seeds.iter().find(|s| !seen.insert(**s)) {
-            return Err(PilcoError::value(
-                "seeds",
-                format!("{}: seed {s} is listed twice", file.display()),
-            ));
-        }
         if let Some((key, _)) = spec.grid.iter().find(|(_, v)| v.is_empty()) {
             return Err(PilcoError::value(
                 format!("grid.\"{key}\""),
@@ -274,8 +275,7 @@ impl Sweep {
                 format!("{}: the seeds are the `seeds` key", file.display()),
             ));
         }
-        let mut cells = Vec::new();
-        let mut settings = std::collections::BTreeSet::new();
+        let mut settings = Vec::new();
         for (stem, table, origin) in &bases {
             for combo in combinations(&spec.grid) {
                 let mut setting = stem.clone();
@@ -285,36 +285,70 @@ impl Sweep {
                         .map_err(|why| PilcoError::value(format!("grid.\"{key}\""), format!("{origin}: {why}")))?;
                     let _ = write!(setting, "+{key}={}", value_label(value));
                 }
-                if !settings.insert(setting.clone()) {
-                    return Err(sweep_error(
-                        file,
-                        format!(
-                            "two settings are both named `{setting}` (two base configs with one file name, or values that read alike); rename one"
-                        ),
-                    ));
-                }
-                for (i, &seed) in seeds.iter().enumerate() {
-                    let mut t = t.clone();
-                    t.insert("seed".into(), toml::Value::Integer(seed as i64));
-                    let config_toml =
-                        toml::to_string(&t).map_err(|e| sweep_error(file, format!("setting `{setting}`: {e}")))?;
-                    if i == 0 {
-                        RunConfig::from_toml(&config_toml, &format!("{origin} (sweep setting `{setting}`)"))?;
-                    }
-                    cells.push(Cell {
-                        name: format!("{setting}/seed-{seed}"),
-                        setting: setting.clone(),
-                        seed,
-                        config_toml,
-                    });
-                }
+                settings.push(Setting {
+                    name: setting,
+                    origin: origin.clone(),
+                    config: t,
+                });
             }
         }
-        if cells.iter().any(|c| i64::try_from(c.seed).is_err()) {
+        Self::from_settings(dir, settings, &seeds).map_err(|e| match e {
+            PilcoError::Sweep { message, .. } => sweep_error(file, message),
+            PilcoError::ConfigValue { key, message } if key == "seeds" => {
+                PilcoError::value(key, format!("{}: {message}", file.display()))
+            }
+            other => other,
+        })
+    }
+
+    /// A sweep of `settings`, each run for every one of `seeds`, under
+    /// `dir` (nothing is written yet). Each setting's config is checked
+    /// (with one seed: the seed changes no dimension); setting names must
+    /// differ and be usable as directory names.
+    pub fn from_settings(dir: &Path, settings: Vec<Setting>, seeds: &[u64]) -> Result<Self> {
+        if seeds.is_empty() {
+            return Err(PilcoError::value("seeds", "names no seed"));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        if let Some(s) = seeds.iter().find(|s| !seen.insert(**s)) {
+            return Err(PilcoError::value("seeds", format!("seed {s} is listed twice")));
+        }
+        if let Some(s) = seeds.iter().find(|s| i64::try_from(**s).is_err()) {
             return Err(PilcoError::value(
                 "seeds",
-                "a seed beyond 2^63 - 1 cannot be written in TOML",
+                format!("seed {s} is beyond 2^63 - 1, which TOML cannot write"),
             ));
+        }
+        let mut names = std::collections::BTreeSet::new();
+        let mut cells = Vec::new();
+        for setting in settings {
+            let Setting { name, origin, config } = setting;
+            if name.is_empty() || name.contains(['/', '\\']) || name.starts_with('.') {
+                return Err(sweep_error(dir, format!("`{name}` cannot name a setting's directory")));
+            }
+            if !names.insert(name.clone()) {
+                return Err(sweep_error(
+                    dir,
+                    format!(
+                        "two settings are both named `{name}` (two base configs with one file name, or values that read alike); rename one"
+                    ),
+                ));
+            }
+            for (i, &seed) in seeds.iter().enumerate() {
+                let mut t = config.clone();
+                t.insert("seed".into(), toml::Value::Integer(seed as i64));
+                let config_toml =
+                    toml::to_string(&t).map_err(|e| sweep_error(dir, format!("setting `{name}`: {e}")))?;
+                if i == 0 {
+                    RunConfig::from_toml(&config_toml, &format!("{origin} (sweep setting `{name}`)"))?;
+                }
+                cells.push(Cell {
+                    name: format!("{name}/seed-{seed}"),
+                    setting: name.clone(),
+                    seed,
+                    config_toml,
+                });
+            }
         }
         Ok(Self {
             dir: dir.to_path_buf(),

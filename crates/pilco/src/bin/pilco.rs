@@ -269,7 +269,7 @@ fn summarise(dirs: Vec<PathBuf>, out: Option<PathBuf>) -> Result<(), PilcoError>
 
 fn summary(m: &IterationMetrics) -> String {
     format!(
-        "iteration {:>2}: real return {:>9.3}  predicted {:>8}  success {:<5}  data {:>5}  {:>7.2} s{}{}",
+        "iteration {:>2}: real return {:>9.3}  predicted {:>8}  success {:<5}  data {:>5}  {:>7.2} s{}{}{}",
         m.iteration,
         m.real_return,
         m.predicted_return.map_or("-".to_string(), |p| format!("{p:.3}")),
@@ -284,6 +284,11 @@ fn summary(m: &IterationMetrics) -> String {
         match m.policy_failures.len() {
             0 => String::new(),
             k => format!("  ({k} optimisation start(s) failed; metrics.json says why)"),
+        },
+        if m.model_failure.is_some() {
+            "  (the model training failed: the previous model was used; metrics.json says why)"
+        } else {
+            ""
         }
     )
 }
