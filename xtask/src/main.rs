@@ -78,33 +78,7 @@ enum Task {
     },
     /// The benchmark of tasks: every task of `configs/tasks/` by every
     /// method of `configs/methods/`, over seeds, as one sweep.
-    Tasks {
-        /// The first seed.
-        #[arg(long, default_value_t = 0)]
-        first_seed: u64,
-        /// How many seeds (default 10, quick 1).
-        #[arg(long)]
-        seeds: Option<u64>,
-        /// Only these tasks (comma-separated ids: mountain_car, pendulum,
-        /// cartpole, inverted_pendulum, swimmer).
-        #[arg(long, value_delimiter = ',')]
-        tasks: Vec<String>,
-        /// Only these methods (dkl_pilco, pilco).
-        #[arg(long, value_delimiter = ',')]
-        methods: Vec<String>,
-        /// Cells side by side.
-        #[arg(long, default_value_t = 2)]
-        jobs: usize,
-        /// Output directory (default `target/tasks`, quick `target/tasks-quick`).
-        #[arg(long)]
-        out: Option<PathBuf>,
-        /// Budgets cut to a check of the tool (no result).
-        #[arg(long)]
-        quick: bool,
-        /// Also write `docs/tasks.md`.
-        #[arg(long)]
-        docs: bool,
-    },
+    Tasks(tasks::Cli),
 }
 
 fn cargo(args: &[&str]) -> Result<()> {
@@ -149,31 +123,9 @@ fn main() -> Result<()> {
                 pilco: pilco_config,
             },
         ),
-        Task::Tasks {
-            first_seed,
-            seeds,
-            tasks,
-            methods,
-            jobs,
-            out,
-            quick,
-            docs,
-        } => {
+        Task::Tasks(cli) => {
             let root = experiments::workspace_root();
-            let n = seeds.unwrap_or(if quick { 1 } else { 10 });
-            let out = out.unwrap_or_else(|| root.join(if quick { "target/tasks-quick" } else { "target/tasks" }));
-            tasks::run(
-                &root,
-                &tasks::Args {
-                    seeds: (first_seed..first_seed + n).collect(),
-                    tasks,
-                    methods,
-                    jobs,
-                    out,
-                    quick,
-                    docs,
-                },
-            )
+            tasks::run(&root, &cli.args(&root))
         }
     }
 }

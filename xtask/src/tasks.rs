@@ -70,6 +70,58 @@ const METHODS: [(&str, &str); 2] = [("dkl_pilco", "DKL-PILCO"), ("pilco", "PILCO
 /// Episodes of the final policy's evaluation.
 const EVAL_EPISODES: usize = 20;
 
+/// The command line of `cargo xtask tasks`.
+#[derive(clap::Args)]
+pub struct Cli {
+    /// The first seed.
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
+    /// How many seeds (default 10, quick 1).
+    #[arg(long)]
+    seeds: Option<u64>,
+    /// Only these tasks (comma-separated ids: mountain_car, pendulum,
+    /// cartpole, inverted_pendulum, swimmer).
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<String>,
+    /// Only these methods (dkl_pilco, pilco).
+    #[arg(long, value_delimiter = ',')]
+    methods: Vec<String>,
+    /// Cells side by side.
+    #[arg(long, default_value_t = 2)]
+    jobs: usize,
+    /// Output directory (default `target/tasks`, quick `target/tasks-quick`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Budgets cut to a check of the tool (no result).
+    #[arg(long)]
+    quick: bool,
+    /// Also write `docs/tasks.md`.
+    #[arg(long)]
+    docs: bool,
+}
+
+impl Cli {
+    /// The run these arguments ask for, paths under the workspace `root`.
+    pub fn args(self, root: &Path) -> Args {
+        let n = self.seeds.unwrap_or(if self.quick { 1 } else { 10 });
+        Args {
+            seeds: (self.first_seed..self.first_seed + n).collect(),
+            out: self.out.unwrap_or_else(|| {
+                root.join(if self.quick {
+                    "target/tasks-quick"
+                } else {
+                    "target/tasks"
+                })
+            }),
+            tasks: self.tasks,
+            methods: self.methods,
+            jobs: self.jobs,
+            quick: self.quick,
+            docs: self.docs,
+        }
+    }
+}
+
 /// What `cargo xtask tasks` was asked.
 pub struct Args {
     /// The seeds.
@@ -272,14 +324,7 @@ pub fn run(root: &Path, args: &Args) -> Result<()> {
         let r = r.with_context(|| format!("reading {setting} seed {seed}"))?;
         by_setting.entry(setting).or_default().push((seed, r));
     }
-    let md = report_markdown(
-        &tasks,
-        &methods,
-        &by_setting,
-        args,
-        &skipped,
-        t0.elapsed().as_secs_f64(),
-    );
+    let md = report_markdown(&tasks, &methods, &by_setting, args, &skipped);
     std::fs::create_dir_all(&args.out)?;
     std::fs::write(args.out.join("tasks.md"), &md)?;
     if args.docs {
@@ -288,7 +333,11 @@ pub fn run(root: &Path, args: &Args) -> Result<()> {
     println!("{md}");
     let runs: Vec<RunRecord> = by_setting.values().flatten().map(|(_, r)| r.record.clone()).collect();
     pilco::summary::write(&args.out, &pilco::summary::settings(&runs))?;
-    eprintln!("wrote {}", args.out.join("tasks.md").display());
+    eprintln!(
+        "wrote {} ({:.0} s)",
+        args.out.join("tasks.md").display(),
+        t0.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 
@@ -301,7 +350,6 @@ fn report_markdown(
     by_setting: &std::collections::BTreeMap<String, Vec<(u64, RunResult)>>,
     args: &Args,
     skipped: &[String],
-    seconds: f64,
 ) -> String {
     let mut s = String::new();
     let first = args.seeds.first().copied().unwrap_or(0);
@@ -309,10 +357,24 @@ fn report_markdown(
     let _ = writeln!(s, "# Tasks\n");
     let _ = writeln!(
         s,
-        "Each task is a short config of its own (`configs/tasks/<task>.toml`: the system, the reward, the trial and, where the system has none of its own, the success test); each method is its defaults (`configs/methods/<method>.toml`). Nothing in either was chosen on these results. Produced by\n\n    cargo xtask tasks --first-seed {first} --seeds {}{}\n\n(seeds {first} to {last}; {:.0} s on this machine, {} cells side by side). Settings may be chosen on seeds 0-9 only; seeds 10-19 are reported apart.\n",
+        "Each task is a short config of its own (`configs/tasks/<task>.toml`: the system, the reward, the trial and, where the system has none of its own, the success test); each method is its defaults (`configs/methods/<method>.toml`). Nothing in either was chosen on these results. Produced by\n\n    cargo xtask tasks --first-seed {first} --seeds {}{}{}{}\n\n(seeds {first} to {last}; the runs' iterations took {:.0} s of wall time in all, {} cells side by side on this machine). Settings may be chosen on seeds 0-9 only; seeds 10-19 are reported apart.\n",
         args.seeds.len(),
+        if args.tasks.is_empty() {
+            String::new()
+        } else {
+            format!(" --tasks {}", args.tasks.join(","))
+        },
+        if args.methods.is_empty() {
+            String::new()
+        } else {
+            format!(" --methods {}", args.methods.join(","))
+        },
         if args.quick { " --quick" } else { "" },
-        seconds,
+        by_setting
+            .values()
+            .flatten()
+            .map(|(_, r)| r.record.summary().wall_seconds)
+            .sum::<f64>(),
         args.jobs
     );
     if args.quick {
@@ -397,7 +459,10 @@ fn report_markdown(
     for line in skipped {
         let _ = writeln!(s, "- {line}");
     }
-    if !skipped.is_empty() {
+    for t in TASKS.iter().filter(|t| !tasks.iter().any(|u| u.id == t.id)) {
+        let _ = writeln!(s, "- {}: not in this measurement (`--tasks {}`).", t.name, t.id);
+    }
+    if !skipped.is_empty() || tasks.len() < TASKS.len() {
         s.push('\n');
     }
     let _ = writeln!(s, "## One-step accuracy per iteration\n");

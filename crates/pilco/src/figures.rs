@@ -80,6 +80,33 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// A chart of `f64` against `f64` on `DB`.
+type IterationChart<'a, DB> =
+    ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
+
+/// A white chart of a value against the iteration (0: the random
+/// trials), its mesh drawn.
+fn iteration_chart<'a, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    caption: &str,
+    y_desc: &str,
+    (xhi, ylo, yhi): (f64, f64, f64),
+) -> std::result::Result<IterationChart<'a, DB>, DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(caption, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(60)
+        .build_cartesian_2d(-0.2..xhi + 0.2, ylo..yhi)?;
+    chart
+        .configure_mesh()
+        .x_desc("iteration (0: random trials)")
+        .y_desc(y_desc)
+        .draw()?;
+    Ok(chart)
+}
+
 /// `stem.{png,svg}`: the real and the predicted return of every iteration.
 pub fn returns_figure(stem: &Path, metrics: &[IterationMetrics]) -> Result<()> {
     let real: Vec<(f64, f64)> = metrics.iter().map(|m| (m.iteration as f64, m.real_return)).collect();
@@ -95,18 +122,7 @@ pub fn returns_figure(stem: &Path, metrics: &[IterationMetrics]) -> Result<()> {
         predicted: &[(f64, f64)],
         (xhi, ylo, yhi): (f64, f64, f64),
     ) -> DrawResult<DB> {
-        root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(root)
-            .caption("Return per iteration", ("sans-serif", 20))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(-0.2..xhi + 0.2, ylo..yhi)?;
-        chart
-            .configure_mesh()
-            .x_desc("iteration (0: random trials)")
-            .y_desc("return")
-            .draw()?;
+        let mut chart = iteration_chart(root, "Return per iteration", "return", (xhi, ylo, yhi))?;
         chart
             .draw_series(LineSeries::new(real.iter().copied(), REAL.stroke_width(2)))?
             .label("real (environment)")
@@ -158,18 +174,12 @@ pub fn learning_curves_figure(stem: &Path, settings: &[crate::summary::SettingSu
         settings: &[crate::summary::SettingSummary],
         (xhi, ylo, yhi): (f64, f64, f64),
     ) -> DrawResult<DB> {
-        root.fill(&WHITE)?;
-        let mut chart = ChartBuilder::on(root)
-            .caption("Return per iteration (mean, min-max band)", ("sans-serif", 20))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
-            .build_cartesian_2d(-0.2..xhi + 0.2, ylo..yhi)?;
-        chart
-            .configure_mesh()
-            .x_desc("iteration (0: random trials)")
-            .y_desc("real return")
-            .draw()?;
+        let mut chart = iteration_chart(
+            root,
+            "Return per iteration (mean, min-max band)",
+            "real return",
+            (xhi, ylo, yhi),
+        )?;
         for (k, s) in settings.iter().enumerate() {
             let colour = PALETTE[k % PALETTE.len()];
             let band: Vec<(f64, f64)> = s
