@@ -1,5 +1,6 @@
 //! The test modules, and the set-ups they share.
 
+mod accuracy;
 mod bad_input;
 // Runs the `pilco` program, which only the `cli` feature builds.
 #[cfg(feature = "cli")]
