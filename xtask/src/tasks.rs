@@ -274,12 +274,7 @@ pub fn run(root: &Path, args: &Args) -> Result<()> {
     let done = std::sync::atomic::AtomicUsize::new(0);
     let report = sweep.run(args.jobs, &|cell, status| {
         let k = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-        let what = match status {
-            CellStatus::Skipped => "done earlier".to_string(),
-            CellStatus::Done { seconds, .. } => format!("{seconds:.1} s"),
-            CellStatus::Failed { message } => format!("FAILED: {message}"),
-        };
-        eprintln!("[{k}/{total}] {}: {what}", cell.name);
+        eprintln!("[{k}/{total}] {}: {status}", cell.name);
     })?;
     let failures: std::collections::BTreeMap<String, String> = report
         .cells

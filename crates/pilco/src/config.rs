@@ -207,6 +207,13 @@ impl Default for TaskConfig {
 }
 
 impl TaskConfig {
+    /// Whether a run with these iterations' `metrics` (the random trials
+    /// first) is finished: the iteration budget spent, or a learned trial
+    /// succeeded when the run stops on success.
+    pub fn finished(&self, metrics: &[crate::IterationMetrics]) -> bool {
+        metrics.len() > self.iterations || (self.stop_on_success && metrics.iter().skip(1).any(|m| m.success))
+    }
+
     /// Checks the counts and the success test (`d` observation
     /// coordinates).
     fn validate(&self, d: usize) -> Result<()> {
@@ -1265,20 +1272,14 @@ impl Default for PlanningConfig {
 impl RunConfig {
     /// Parses TOML; `origin` names the file in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let config: RunConfig = toml::from_str(text).map_err(|e| PilcoError::ConfigParse {
-            path: origin.to_string(),
-            message: e.to_string().trim_end().replace('\n', " "),
-        })?;
+        let config: RunConfig = crate::error::parse_toml(text, origin)?;
         config.validate()?;
         Ok(config)
     }
 
     /// Reads and parses a TOML file.
     pub fn from_file(path: &std::path::Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| PilcoError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(PilcoError::io(path))?;
         Self::from_toml(&text, &path.display().to_string())
     }
 

@@ -134,6 +134,14 @@ impl PilcoError {
         }
     }
 
+    /// The error of an I/O operation on `path` (for `map_err`).
+    pub fn io(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> Self + '_ {
+        move |source| PilcoError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
     /// A bad config value.
     pub fn value(key: impl Into<String>, message: impl Into<String>) -> Self {
         PilcoError::ConfigValue {
@@ -141,6 +149,15 @@ impl PilcoError {
             message: message.into(),
         }
     }
+}
+
+/// Parses TOML `text` (from `origin`, named in the error) into `T`, the
+/// parser's message on one line; no validation.
+pub(crate) fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, origin: &str) -> Result<T> {
+    toml::from_str(text).map_err(|e| PilcoError::ConfigParse {
+        path: origin.to_string(),
+        message: e.to_string().trim_end().replace('\n', " "),
+    })
 }
 
 /// Result alias of this crate.

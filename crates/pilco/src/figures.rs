@@ -62,10 +62,7 @@ fn with_ext(stem: &Path, ext: &str) -> PathBuf {
 }
 
 fn rename(from: &Path, to: &Path) -> Result<()> {
-    std::fs::rename(from, to).map_err(|source| PilcoError::Io {
-        path: to.to_path_buf(),
-        source,
-    })
+    std::fs::rename(from, to).map_err(PilcoError::io(to))
 }
 
 /// `[lo, hi]` of the finite values, widened a little (and made non-empty).

@@ -259,11 +259,8 @@ impl Learner {
     /// Whether the iteration budget is spent (or the task solved, when the
     /// config stops on success).
     pub fn finished(&self) -> bool {
-        let t = &self.config.task;
-        if self.next_iteration > t.iterations {
-            return true;
-        }
-        t.stop_on_success && self.metrics.iter().skip(1).any(|m| m.success)
+        // One metrics entry per iteration done (`resume` checks it).
+        self.config.task.finished(&self.metrics)
     }
 
     /// Runs iterations until the run is finished, or until `stop_after`
@@ -362,10 +359,9 @@ impl Learner {
                     // stop: the metric is left out).
                     condition_number = self.predict(&model).ok().and_then(|p| {
                         p.condition_numbers
-                            .iter()
-                            .copied()
+                            .into_iter()
                             .filter(|c| c.is_finite())
-                            .fold(None, |m: Option<f64>, c| Some(m.map_or(c, |m| m.max(c))))
+                            .reduce(f64::max)
                     });
                     self.model = Some(model);
                     Some(report)
@@ -449,12 +445,7 @@ impl Learner {
 
     /// Model inputs `[z(x), u]` and targets `Delta` from every trial.
     pub fn training_data(&self) -> Result<(ad_core::Mat<f64>, ad_core::Mat<f64>)> {
-        let set = envs::training_pairs(&self.trials)?;
-        let x = self.features.model_inputs(&set.inputs);
-        let y = ad_core::Mat::from_fn(set.targets.rows, set.targets.cols, |i, j| {
-            set.targets.data[i * set.targets.cols + j]
-        });
-        Ok((x, y))
+        training_data(&self.features, &self.trials)
     }
 
     /// The planner for a model.
@@ -573,6 +564,20 @@ impl Learner {
             },
         )
     }
+}
+
+/// Model inputs `[z(x), u]` (the observations through `features`) and
+/// targets `Delta` of every transition of `trials`, trial after trial.
+pub fn training_data(
+    features: &Features,
+    trials: &[envs::Trajectory],
+) -> Result<(ad_core::Mat<f64>, ad_core::Mat<f64>)> {
+    let set = envs::training_pairs(trials)?;
+    let x = features.model_inputs(&set.inputs);
+    let y = ad_core::Mat::from_fn(set.targets.rows, set.targets.cols, |i, j| {
+        set.targets.data[i * set.targets.cols + j]
+    });
+    Ok((x, y))
 }
 
 /// Slack of [`run_policy_on`]'s clip, relative to a bound's size: a stored

@@ -79,7 +79,7 @@ pub use config::{
 pub use error::{PilcoError, Result, Stage};
 pub use features::Features;
 pub use filter::{BeliefFilter, run_filtered_policy_on, uniform_noise_variance};
-pub use learner::{Event, Learner, run_policy_on};
+pub use learner::{Event, Learner, run_policy_on, training_data};
 pub use metrics::IterationMetrics;
 pub use model::{DynamicsModel, ModelObserver, ModelProgress, ModelReport};
 pub use planner::{ObjectiveError, PlanReport, Planner, PredictedTrajectory};

@@ -35,10 +35,7 @@ impl RunDir {
     /// Opens `path` for a new run: creates it if needed and refuses one that
     /// already holds a run (use [`RunDir::open`]).
     pub fn create(path: &Path) -> Result<Self> {
-        std::fs::create_dir_all(path).map_err(|source| PilcoError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        std::fs::create_dir_all(path).map_err(PilcoError::io(path))?;
         let dir = Self {
             path: path.to_path_buf(),
         };
@@ -95,14 +92,7 @@ impl RunDir {
 
     /// Writes `bytes` to `name` atomically.
     pub fn write_atomic(&self, name: &str, bytes: &[u8]) -> Result<()> {
-        let target = self.file(name);
-        let tmp = self.file(&format!(".{name}.tmp"));
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| PilcoError::Io { path, source }
-        };
-        std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
-        std::fs::rename(&tmp, &target).map_err(io(&target))
+        write_atomic(&self.file(name), bytes)
     }
 
     /// Writes a value as pretty JSON, atomically.
@@ -117,7 +107,7 @@ impl RunDir {
     /// Reads a file as text.
     pub fn read_text(&self, name: &str) -> Result<String> {
         let path = self.file(name);
-        std::fs::read_to_string(&path).map_err(|source| PilcoError::Io { path, source })
+        std::fs::read_to_string(&path).map_err(PilcoError::io(&path))
     }
 
     /// Reads a JSON file; a malformed one is an error naming the file.
@@ -128,4 +118,16 @@ impl RunDir {
             message: e.to_string(),
         })
     }
+}
+
+/// Writes `bytes` to `path` atomically: to `.<name>.tmp` beside it, then
+/// renamed over it.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes).map_err(PilcoError::io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(PilcoError::io(path))
 }

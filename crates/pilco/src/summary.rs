@@ -13,9 +13,9 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::config::RunConfig;
-use crate::error::{PilcoError, Result};
+use crate::error::{PilcoError, Result, parse_toml};
 use crate::metrics::IterationMetrics;
-use crate::run_dir::RunDir;
+use crate::run_dir::{RunDir, write_atomic};
 
 /// Mean, sample standard deviation, minimum and maximum of some values.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -154,18 +154,13 @@ impl RunRecord {
         let text = dir.read_text("config.toml")?;
         // Parsed, not validated: validation builds the system (for a
         // Gymnasium one, a Python process), which a summary does not need.
-        let config: RunConfig = toml::from_str(&text).map_err(|e| PilcoError::ConfigParse {
-            path: dir.file("config.toml").display().to_string(),
-            message: e.to_string().trim_end().replace('\n', " "),
-        })?;
+        let config: RunConfig = parse_toml(&text, &dir.file("config.toml").display().to_string())?;
         let metrics: Vec<IterationMetrics> = if dir.file("metrics.json").exists() {
             dir.read_json("metrics.json")?
         } else {
             Vec::new()
         };
-        let task = &config.task;
-        let finished =
-            metrics.len() > task.iterations || (task.stop_on_success && metrics.iter().skip(1).any(|m| m.success));
+        let finished = config.task.finished(&metrics);
         Ok(Self {
             path: path.to_path_buf(),
             config,
@@ -310,11 +305,7 @@ pub fn one_step_accuracy(path: &Path) -> Result<Vec<ModelAccuracy>> {
         return Ok(Vec::new());
     };
     let features = crate::Features::new(d, &record.config.features.angles, &record.config.features.scale);
-    let set = envs::training_pairs(&trials)?;
-    let x = features.model_inputs(&set.inputs);
-    let y = ad_core::Mat::from_fn(set.targets.rows, set.targets.cols, |i, j| {
-        set.targets.data[i * set.targets.cols + j]
-    });
+    let (x, y) = crate::training_data(&features, &trials)?;
     let lengths: Vec<usize> = trials.iter().map(|t| t.len()).collect();
     let random = record.config.task.initial_rollouts;
     let mut out = Vec::new();
@@ -366,10 +357,6 @@ pub fn one_step_accuracy(path: &Path) -> Result<Vec<ModelAccuracy>> {
 /// Every run directory at or below `path` (a run directory holds
 /// `run.json`; the search does not enter one), sorted.
 pub fn find_runs(path: &Path) -> Result<Vec<PathBuf>> {
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| PilcoError::Io { path: p, source }
-    };
     if !path.is_dir() {
         return Err(PilcoError::RunDir {
             path: path.to_path_buf(),
@@ -381,8 +368,8 @@ pub fn find_runs(path: &Path) -> Result<Vec<PathBuf>> {
     }
     let mut found = Vec::new();
     let mut entries: Vec<PathBuf> = std::fs::read_dir(path)
-        .map_err(io(path))?
-        .map(|e| e.map(|e| e.path()).map_err(io(path)))
+        .map_err(PilcoError::io(path))?
+        .map(|e| e.map(|e| e.path()).map_err(PilcoError::io(path)))
         .collect::<Result<_>>()?;
     entries.sort();
     for e in entries.into_iter().filter(|e| e.is_dir()) {
@@ -440,19 +427,9 @@ pub fn read_runs(dirs: &[PathBuf]) -> Result<Vec<RunRecord>> {
 /// Writes `summary.csv`, `summary.md` and `learning_curves.{png,svg}` of
 /// `settings` into `dir` (made if needed).
 pub fn write(dir: &Path, settings: &[SettingSummary]) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|source| PilcoError::Io {
-        path: dir.to_path_buf(),
-        source,
-    })?;
-    let put = |name: &str, text: String| {
-        let path = dir.join(name);
-        let tmp = dir.join(format!(".{name}.tmp"));
-        std::fs::write(&tmp, text)
-            .and_then(|()| std::fs::rename(&tmp, &path))
-            .map_err(|source| PilcoError::Io { path, source })
-    };
-    put("summary.csv", to_csv(settings))?;
-    put("summary.md", to_markdown(settings))?;
+    std::fs::create_dir_all(dir).map_err(PilcoError::io(dir))?;
+    write_atomic(&dir.join("summary.csv"), to_csv(settings).as_bytes())?;
+    write_atomic(&dir.join("summary.md"), to_markdown(settings).as_bytes())?;
     crate::figures::learning_curves_figure(&dir.join("learning_curves"), settings)
 }
 

@@ -42,9 +42,9 @@ use ad_core::optim::Control;
 use serde::Deserialize;
 
 use crate::config::RunConfig;
-use crate::error::{PilcoError, Result};
+use crate::error::{PilcoError, Result, parse_toml};
 use crate::learner::{Event, Learner};
-use crate::run_dir::RunDir;
+use crate::run_dir::{RunDir, write_atomic};
 use crate::summary::RunRecord;
 
 /// The seeds of a sweep file.
@@ -131,6 +131,20 @@ pub enum CellStatus {
     },
 }
 
+impl std::fmt::Display for CellStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CellStatus::Skipped => f.write_str("finished earlier, skipped"),
+            CellStatus::Done { seconds, resumed: true } => write!(f, "resumed and done in {seconds:.1} s"),
+            CellStatus::Done {
+                seconds,
+                resumed: false,
+            } => write!(f, "done in {seconds:.1} s"),
+            CellStatus::Failed { message } => write!(f, "FAILED: {message}"),
+        }
+    }
+}
+
 /// What the cells of a sweep became, in cell order.
 #[derive(Debug, Clone)]
 pub struct SweepReport {
@@ -161,13 +175,6 @@ fn sweep_error(path: &Path, message: impl Into<String>) -> PilcoError {
     PilcoError::Sweep {
         path: path.to_path_buf(),
         message: message.into(),
-    }
-}
-
-fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> PilcoError + '_ {
-    move |source| PilcoError::Io {
-        path: path.to_path_buf(),
-        source,
     }
 }
 
@@ -234,11 +241,8 @@ impl Sweep {
     /// seed each: the seed changes no dimension), so a sweep that cannot
     /// run writes nothing.
     pub fn from_file(file: &Path, dir: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(file).map_err(io_error(file))?;
-        let spec: SweepFile = toml::from_str(&text).map_err(|e| PilcoError::ConfigParse {
-            path: file.display().to_string(),
-            message: e.to_string().trim_end().replace('\n', " "),
-        })?;
+        let text = std::fs::read_to_string(file).map_err(PilcoError::io(file))?;
+        let spec: SweepFile = parse_toml(&text, &file.display().to_string())?;
         let base_dir = file.parent().unwrap_or(Path::new("."));
         let bases: Vec<(String, toml::Table, String)> = if spec.configs.is_empty() {
             let text = RunConfig::mountain_car_dkl().to_toml()?;
@@ -249,11 +253,8 @@ impl Sweep {
                 .iter()
                 .map(|c| {
                     let path = base_dir.join(c);
-                    let text = std::fs::read_to_string(&path).map_err(io_error(&path))?;
-                    let table: toml::Table = toml::from_str(&text).map_err(|e| PilcoError::ConfigParse {
-                        path: path.display().to_string(),
-                        message: e.to_string().trim_end().replace('\n', " "),
-                    })?;
+                    let text = std::fs::read_to_string(&path).map_err(PilcoError::io(&path))?;
+                    let table: toml::Table = parse_toml(&text, &path.display().to_string())?;
                     let stem = path
                         .file_stem()
                         .map(|s| s.to_string_lossy().into_owned())
@@ -384,11 +385,11 @@ impl Sweep {
     /// another sweep's cells (a cell config that differs, another cell
     /// list) is refused: finished cells would be mixed with new ones.
     pub fn prepare(&self) -> Result<()> {
-        std::fs::create_dir_all(&self.dir).map_err(io_error(&self.dir))?;
+        std::fs::create_dir_all(&self.dir).map_err(PilcoError::io(&self.dir))?;
         let list: String = self.cells.iter().map(|c| format!("{}\n", c.name)).collect();
         let list_path = self.dir.join("cells.txt");
         if list_path.exists() {
-            let old = std::fs::read_to_string(&list_path).map_err(io_error(&list_path))?;
+            let old = std::fs::read_to_string(&list_path).map_err(PilcoError::io(&list_path))?;
             if old != list {
                 return Err(sweep_error(
                     &self.dir,
@@ -399,7 +400,7 @@ impl Sweep {
         for cell in &self.cells {
             let path = self.cell_config(cell);
             if path.exists() {
-                let old = std::fs::read_to_string(&path).map_err(io_error(&path))?;
+                let old = std::fs::read_to_string(&path).map_err(PilcoError::io(&path))?;
                 if old != cell.config_toml {
                     return Err(sweep_error(
                         &self.dir,
@@ -413,7 +414,7 @@ impl Sweep {
                 continue;
             }
             let parent = path.parent().unwrap_or(&self.dir);
-            std::fs::create_dir_all(parent).map_err(io_error(parent))?;
+            std::fs::create_dir_all(parent).map_err(PilcoError::io(parent))?;
             write_atomic(&path, cell.config_toml.as_bytes())?;
         }
         write_atomic(&list_path, list.as_bytes())
@@ -529,7 +530,7 @@ impl Sweep {
         } else {
             if dir.join("run.json").exists() {
                 // Made but killed before its config was written: nothing to keep.
-                std::fs::remove_dir_all(&dir).map_err(io_error(&dir))?;
+                std::fs::remove_dir_all(&dir).map_err(PilcoError::io(&dir))?;
             }
             let config = RunConfig::from_toml(&cell.config_toml, &self.cell_config(cell).display().to_string())?;
             let learner = Learner::new(config, None)?;
@@ -540,7 +541,7 @@ impl Sweep {
             .create(true)
             .append(true)
             .open(&log_path)
-            .map_err(io_error(&log_path))?;
+            .map_err(PilcoError::io(&log_path))?;
         let mut write_error = None;
         let mut observer = |e: Event<'_>| {
             if let Event::Iteration(m) = e {
@@ -576,8 +577,8 @@ impl Sweep {
     /// resubmitted task), `pilco run --resume`. Submit it with
     /// [`sbatch_line`](Self::sbatch_line).
     pub fn slurm_script(&self, program: &Path) -> Result<String> {
-        let dir = std::path::absolute(&self.dir).map_err(io_error(&self.dir))?;
-        let program = std::path::absolute(program).map_err(io_error(program))?;
+        let dir = std::path::absolute(&self.dir).map_err(PilcoError::io(&self.dir))?;
+        let program = std::path::absolute(program).map_err(PilcoError::io(program))?;
         let name = dir
             .file_name()
             .map_or("sweep".to_string(), |s| s.to_string_lossy().into_owned());
@@ -632,14 +633,6 @@ fi
         write_atomic(&path, self.slurm_script(program)?.as_bytes())?;
         Ok(path)
     }
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(io_error(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io_error(path))
 }
 
 #[cfg(test)]

@@ -101,10 +101,7 @@ impl EventWriter {
             "events.out.tfevents.{secs:010}.pilco.{}.{k}",
             std::process::id()
         ));
-        let file = File::create(&path).map_err(|source| PilcoError::Io {
-            path: path.clone(),
-            source,
-        })?;
+        let file = File::create(&path).map_err(PilcoError::io(&path))?;
         let mut w = Self {
             path,
             file: BufWriter::new(file),
@@ -122,13 +119,6 @@ impl EventWriter {
         &self.path
     }
 
-    fn io(&self) -> impl FnOnce(std::io::Error) -> PilcoError + '_ {
-        |source| PilcoError::Io {
-            path: self.path.clone(),
-            source,
-        }
-    }
-
     fn record(&mut self, payload: &[u8]) -> Result<()> {
         let len = (payload.len() as u64).to_le_bytes();
         let mut head = [0u8; 12];
@@ -140,7 +130,7 @@ impl EventWriter {
             .write_all(&head)
             .and_then(|()| self.file.write_all(payload))
             .and_then(|()| self.file.write_all(&crc));
-        r.map_err(self.io())
+        r.map_err(PilcoError::io(&self.path))
     }
 
     /// Logs `value` as the scalar `tag` at `step` (a non-finite value is
@@ -156,7 +146,7 @@ impl EventWriter {
     /// Writes what is buffered to the file.
     pub fn flush(&mut self) -> Result<()> {
         let r = self.file.flush();
-        r.map_err(self.io())
+        r.map_err(PilcoError::io(&self.path))
     }
 }
 

@@ -125,12 +125,7 @@ impl RunOutcome {
 
     /// Model inputs `[z(x), u]` and targets `Delta` of every trial.
     pub fn training_data(&self) -> Result<(Mat<f64>, Mat<f64>)> {
-        let set = envs::training_pairs(&self.trials).context("training pairs")?;
-        let x = self.features().model_inputs(&set.inputs);
-        let y = Mat::from_fn(set.targets.rows, set.targets.cols, |i, j| {
-            set.targets.data[i * set.targets.cols + j]
-        });
-        Ok((x, y))
+        pilco::training_data(&self.features(), &self.trials).context("training pairs")
     }
 
     /// The run's model kind trained on every trial (the run's own last

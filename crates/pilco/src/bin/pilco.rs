@@ -210,17 +210,7 @@ fn sweep(file: PathBuf, out: Option<PathBuf>, jobs: u64, emit: Option<Emit>) -> 
     let done = std::sync::atomic::AtomicUsize::new(0);
     let report = sweep.run(jobs, &|cell, status| {
         let k = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-        let what = match status {
-            pilco::sweep::CellStatus::Skipped => "finished earlier, skipped".to_string(),
-            pilco::sweep::CellStatus::Done { seconds, resumed } => {
-                format!(
-                    "{} in {seconds:.1} s",
-                    if *resumed { "resumed and done" } else { "done" }
-                )
-            }
-            pilco::sweep::CellStatus::Failed { message } => format!("FAILED: {message}"),
-        };
-        println!("[{k}/{total}] {}: {what}", cell.name);
+        println!("[{k}/{total}] {}: {status}", cell.name);
     })?;
     let runs = pilco::summary::read_runs(&[sweep.dir().to_path_buf()])?;
     let settings = pilco::summary::settings(&runs);

@@ -1,9 +1,6 @@
 //! The one-step accuracy of a run's models on the trials after them
 //! (`pilco::summary::one_step_accuracy`), recomputed from the run directory.
 
-use ad_core::optim::Control;
-use pilco::{Learner, RunDir};
-
 /// `summary::one_step_accuracy` scores model `k` (trained before trial `k`)
 /// on trial `k`'s transitions: recomputed here from the run's own data and
 /// model files.
@@ -11,10 +8,7 @@ use pilco::{Learner, RunDir};
 fn one_step_accuracy_scores_each_model_on_the_trial_after_it() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let path = tmp.path().join("run");
-    let mut c = super::small_mountain_car();
-    c.task.iterations = 2;
-    let mut learner = Learner::new(c, Some(RunDir::create(&path).expect("run dir"))).expect("learner");
-    learner.run(None, &mut |_| Control::Continue).expect("run");
+    let learner = super::small_run_in(&path, 2);
     let acc = pilco::summary::one_step_accuracy(&path).expect("accuracy");
     assert_eq!(acc.iter().map(|a| a.iteration).collect::<Vec<_>>(), [1, 2]);
     let (x, y) = learner.training_data().expect("data");

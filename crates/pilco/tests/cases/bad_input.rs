@@ -72,31 +72,8 @@ fn the_resolved_config_names_the_system_s_success_test() {
 /// the system's, both written into the resolved config.
 #[test]
 fn a_config_of_the_system_and_the_reward_runs() {
-    let text = r#"
-[env.system]
-kind = "pendulum"
-
-[reward]
-kind = "exponential"
-target = [1.0, 0.0, 0.0]
-weight = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
-
-# The budget, small for a test.
-[task]
-iterations = 1
-random_rollout_steps = 10
-episode_steps = 10
-[planning]
-horizon = 5
-[planning.optimiser]
-kind = "adam"
-max_iters = 3
-[model]
-kind = "dkl"
-[model.dkl.training]
-epochs = 5
-"#;
-    let config = pilco::RunConfig::from_toml(text, "short.toml").expect("a short config is complete");
+    let text = super::short_pendulum(1, 3, Some(5));
+    let config = pilco::RunConfig::from_toml(&text, "short.toml").expect("a short config is complete");
     let tmp = tempfile::tempdir().expect("temp dir");
     let dir = pilco::RunDir::create(&tmp.path().join("run")).expect("run dir");
     let mut learner = pilco::Learner::new(config, Some(dir)).expect("learner");

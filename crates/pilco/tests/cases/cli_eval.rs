@@ -4,18 +4,6 @@
 
 use std::process::Command;
 
-use ad_core::optim::Control;
-use pilco::{Learner, RunDir};
-
-/// A run directory after the random trial and one learned iteration of a
-/// small mountain-car run (trials of 20 decisions).
-fn small_run(path: &std::path::Path) {
-    let mut c = super::small_mountain_car();
-    c.task.iterations = 1;
-    let mut learner = Learner::new(c, Some(RunDir::create(path).expect("run dir"))).expect("learner");
-    learner.run(None, &mut |_| Control::Continue).expect("run");
-}
-
 fn eval(path: &std::path::Path, extra: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_pilco"))
         .arg("eval")
@@ -31,7 +19,7 @@ fn eval(path: &std::path::Path, extra: &[&str]) -> std::process::Output {
 fn eval_runs_the_asked_episode_length_and_refuses_zero() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let path = tmp.path().join("run");
-    small_run(&path);
+    super::small_run_in(&path, 1);
 
     let default = eval(&path, &[]);
     assert!(default.status.success(), "{}", String::from_utf8_lossy(&default.stderr));
@@ -53,7 +41,7 @@ fn eval_runs_the_asked_episode_length_and_refuses_zero() {
 fn eval_takes_per_coordinate_observation_noise_and_names_a_bad_length() {
     let tmp = tempfile::tempdir().expect("temp dir");
     let path = tmp.path().join("run");
-    small_run(&path);
+    super::small_run_in(&path, 1);
 
     let clean = eval(&path, &[]);
     let position_only = eval(&path, &["--obs-noise", "0.3", "--obs-noise-weights", "1", "0"]);

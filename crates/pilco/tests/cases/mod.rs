@@ -55,3 +55,44 @@ fn small_mountain_car() -> RunConfig {
     }
     c
 }
+
+/// [`small_mountain_car`] with `iterations` learned iterations, run to the
+/// end into a run directory at `path`.
+fn small_run_in(path: &std::path::Path, iterations: usize) -> Learner {
+    let mut c = small_mountain_car();
+    c.task.iterations = iterations;
+    let mut learner = Learner::new(c, Some(pilco::RunDir::create(path).expect("run dir"))).expect("learner");
+    learner.run(None, &mut |_| Control::Continue).expect("run");
+    learner
+}
+
+/// A pendulum config of the system, the reward and a small budget
+/// (`iterations` learned trials of 10 steps, `adam_steps` policy steps, 5
+/// epochs; the horizon the trial's unless given).
+fn short_pendulum(iterations: usize, adam_steps: usize, horizon: Option<usize>) -> String {
+    let horizon = horizon.map_or(String::new(), |h| format!("[planning]\nhorizon = {h}\n"));
+    format!(
+        r#"
+[env.system]
+kind = "pendulum"
+
+[reward]
+kind = "exponential"
+target = [1.0, 0.0, 0.0]
+weight = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
+
+# The budget, small for a test.
+[task]
+iterations = {iterations}
+random_rollout_steps = 10
+episode_steps = 10
+{horizon}[planning.optimiser]
+kind = "adam"
+max_iters = {adam_steps}
+[model]
+kind = "dkl"
+[model.dkl.training]
+epochs = 5
+"#
+    )
+}

@@ -10,30 +10,14 @@ use std::time::{Duration, Instant};
 
 use pilco::IterationMetrics;
 
-const BASE: &str = r#"
-[env.system]
-kind = "pendulum"
-[reward]
-kind = "exponential"
-target = [1.0, 0.0, 0.0]
-weight = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]
-# The budget, small for a test.
-[task]
-iterations = 3
-random_rollout_steps = 10
-episode_steps = 10
-[planning.optimiser]
-kind = "adam"
-max_iters = 4
-[model]
-kind = "dkl"
-[model.dkl.training]
-epochs = 5
-"#;
+/// The base config of the test sweeps: three learned trials, 4 Adam steps.
+fn base() -> String {
+    super::short_pendulum(3, 4, None)
+}
 
 /// A sweep file of 2 settings x 2 seeds (and its base) in `dir`.
 fn sweep_file(dir: &Path) -> PathBuf {
-    std::fs::write(dir.join("small.toml"), BASE).expect("base config");
+    std::fs::write(dir.join("small.toml"), base()).expect("base config");
     let file = dir.join("sweep.toml");
     std::fs::write(
         &file,
@@ -316,7 +300,7 @@ fn one_slurm_array_task_run_by_hand_runs_its_cell() {
 #[test]
 fn a_bad_sweep_is_refused_before_anything_is_written() {
     let tmp = tempfile::tempdir().expect("temp dir");
-    std::fs::write(tmp.path().join("small.toml"), BASE).unwrap();
+    std::fs::write(tmp.path().join("small.toml"), base()).unwrap();
     let cases = [
         ("configs = [\"small.toml\"]\nseeds = [0]\nunknown = 1\n", "unknown"),
         ("configs = [\"small.toml\"]\nseeds = []\n", "seeds"),

@@ -6,9 +6,6 @@
 
 use std::process::Command;
 
-use ad_core::optim::Control;
-use pilco::{Learner, RunDir};
-
 /// Prints `tag step value` for every scalar of the run directory.
 const READER: &str = r#"
 import sys
@@ -27,12 +24,7 @@ fn tensorboard_reads_the_run_s_event_file() {
         .expect("PILCO_PYTHON is not set: run `bash .ci/python-env` and set it to the interpreter it prints");
     let tmp = tempfile::tempdir().expect("temp dir");
     let path = tmp.path().join("run");
-    let mut config = super::small_mountain_car();
-    config.task.iterations = 2;
-    let mut learner = Learner::new(config, Some(RunDir::create(&path).expect("run dir"))).expect("learner");
-    learner.run(None, &mut |_| Control::Continue).expect("run");
-    let metrics = learner.metrics().to_vec();
-    drop(learner);
+    let metrics = super::small_run_in(&path, 2).metrics().to_vec();
 
     let out = Command::new(&python)
         .args(["-c", READER])
