@@ -81,6 +81,19 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 type IterationChart<'a, DB> =
     ChartContext<'a, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>;
 
+/// The legend of a chart's labelled series, in one style for every figure.
+fn legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut IterationChart<'a, DB>,
+    position: SeriesLabelPosition,
+) -> DrawResult<DB> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+}
+
 /// A white chart of a value against the iteration (0: the random
 /// trials), its mesh drawn.
 fn iteration_chart<'a, DB: DrawingBackend>(
@@ -130,12 +143,7 @@ pub fn returns_figure(stem: &Path, metrics: &[IterationMetrics]) -> Result<()> {
             .label("predicted J")
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], PREDICTED));
         chart.draw_series(predicted.iter().map(|&p| Circle::new(p, 3, PREDICTED.filled())))?;
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        Ok(())
+        legend(&mut chart, SeriesLabelPosition::MiddleRight)
     }
     let b = (xhi, ylo, yhi);
     write_both(
@@ -194,13 +202,7 @@ pub fn learning_curves_figure(stem: &Path, settings: &[crate::summary::SettingSu
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
             chart.draw_series(mean.iter().map(|&p| Circle::new(p, 3, colour.filled())))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
-        Ok(())
+        legend(&mut chart, SeriesLabelPosition::LowerRight)
     }
     let b = (xhi, ylo, yhi);
     write_both(
@@ -311,11 +313,7 @@ fn draw_panels<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Pane
                     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], REAL));
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
     }
     Ok(())
 }
